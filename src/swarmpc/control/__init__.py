@@ -1,0 +1,1 @@
+"""Controllers: altitude and planar LAMPCs, attitude PID, and the agent cascade."""

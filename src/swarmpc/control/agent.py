@@ -1,0 +1,142 @@
+"""One agent's cascade (paper, Fig. 1): altitude LAMPC -> x-y LAMPC -> set-points -> attitude PID.
+
+An agent knows its own state, the obstacles its sensor reports and the plans it received;
+nothing else. ``update`` runs once per MPC step, ``attitude_torque`` once per inner-loop step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..coordination.avoidance import SensedObstacle, neighbour_keepouts, obstacle_keepouts
+from ..coordination.constraints import HalfSpaces, KeepOuts
+from ..coordination.messages import PlanMessage
+from ..dynamics.rigid_body import euler_rates, inertial_velocities
+from ..dynamics.state import ANG, POS, S
+from ..dynamics.vehicle import Vehicle
+from ..reference import Reference
+from ..scenario.schema import Scenario
+from .altitude import AltitudeMPC, MPCOutcome
+from .attitude import AttitudePID
+from .planar import PlanarMPC
+from .qp import make_solver
+from .setpoints import attitude_setpoint
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What an agent measures at step k: its state (12,) and the obstacles its sensor reports."""
+
+    step: int
+    time: float
+    state: np.ndarray
+    obstacles: tuple[SensedObstacle, ...] = ()
+
+
+@dataclass(frozen=True)
+class AgentCommand:
+    """Result of one MPC step of one agent.
+
+    thrust: f_t(k), N. virtual: (2,) [u_x, u_y](k). setpoint: (3,) [phi_d, theta_d, psi_d], rad.
+    plan: (Hp+1, 3) positions, row 0 measured, rows 1.. predicted (altitude plan for z).
+    """
+
+    thrust: float
+    virtual: np.ndarray
+    setpoint: np.ndarray
+    plan: np.ndarray
+    altitude: MPCOutcome
+    planar: MPCOutcome
+    n_agent_rows: int
+    n_obstacle_rows: int
+
+
+class AgentController:
+    """The distributed controller of agent ``agent_id``."""
+
+    def __init__(self, agent_id: int, scenario: Scenario, vehicle: Vehicle, solver: str | None = None) -> None:
+        self.id = agent_id
+        self.scenario = scenario
+        self.vehicle = vehicle
+        self.ts = scenario.dt
+        kind = (solver or scenario.simulation.solver.value)
+        qp_solver = make_solver(kind)
+        self.altitude = AltitudeMPC(scenario.altitude_mpc, self.ts, vehicle, qp_solver)
+        self.planar = PlanarMPC(scenario.planar_mpc, scenario.avoidance, self.ts, vehicle, qp_solver)
+        self.pid = AttitudePID(scenario.attitude, self.ts / scenario.attitude.rate_multiple)
+        self.reference = Reference(scenario.reference)
+        self.hp_z = scenario.altitude_mpc.prediction_horizon
+        self.hp = scenario.planar_mpc.prediction_horizon
+        self.thrust = vehicle.hover_thrust  # f_t(k-1): start at hover thrust
+        self.virtual = np.zeros(2)  # [u_x, u_y](k-1)
+        self.setpoint = np.zeros(3)
+        self.plan: np.ndarray | None = None  # own previous plan (Hp+1, 3)
+
+    def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """Own previous plan shifted to steps k+1..k+Hp (last point held); at k=0 a straight line."""
+        hp = self.hp
+        if self.plan is None:
+            return position + np.outer(np.arange(1, hp + 1) * self.ts, velocity)
+        idx = np.minimum(np.arange(2, hp + 2), self.plan.shape[0] - 1)
+        return self.plan[idx]
+
+    def constraints(self, obs: Observation, inbox: dict[int, PlanMessage]) -> tuple[KeepOuts, HalfSpaces]:
+        """Avoidance rows for this step (eqs. 20-21)."""
+        av, r = self.scenario.avoidance, self.vehicle.radius
+        keep = KeepOuts.concat(
+            [
+                neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin),
+                obstacle_keepouts(obs.obstacles, self.hp, self.ts, r, av.margin),
+            ]
+        )
+        return keep, HalfSpaces.empty()
+
+    def update(self, obs: Observation, inbox: dict[int, PlanMessage]) -> AgentCommand:
+        """One MPC step: altitude first, then x-y with this step's thrust (Sec. III-D)."""
+        state = obs.state
+        vel = inertial_velocities(state[None, :])[0]
+        ts = self.ts
+        t_z = obs.time + ts * np.arange(1, self.hp_z + 1)
+        alt = self.altitude.update(
+            state[S.Z], vel[2], state[S.PHI], state[S.THETA], self.thrust,
+            self.reference.position(t_z)[:, 2], self.reference.velocity(t_z)[:, 2],
+        )
+        thrust = float(alt.u[0])
+        z_plan = _fit_horizon(alt.positions, self.hp)
+        t_xy = obs.time + ts * np.arange(1, self.hp + 1)
+        keep, half = self.constraints(obs, inbox)
+        around = self._linearization_points(state[POS], vel)
+        around[:, 2] = z_plan
+        pl = self.planar.update(
+            state[POS][:2], vel[:2], thrust, self.virtual,
+            self.reference.position(t_xy)[:, :2], self.reference.velocity(t_xy)[:, :2],
+            z_plan, keep, half, around,
+        )
+        phi_d, theta_d = attitude_setpoint(pl.u[0], pl.u[1], state[S.PSI])
+        self.thrust, self.virtual = thrust, pl.u
+        self.setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
+        self.plan = np.vstack((state[POS], pl.positions))
+        return AgentCommand(
+            thrust=thrust, virtual=pl.u.copy(), setpoint=self.setpoint.copy(), plan=self.plan,
+            altitude=alt, planar=pl,
+            n_agent_rows=int(np.sum(keep.kind == 0)), n_obstacle_rows=int(np.sum(keep.kind == 1)),
+        )
+
+    def message(self, obs: Observation) -> PlanMessage:
+        """The plan to broadcast after :meth:`update`."""
+        vel = inertial_velocities(obs.state[None, :])[0]
+        return PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius)
+
+    def attitude_torque(self, state: np.ndarray) -> np.ndarray:
+        """Inner loop: torques (3,) for the current set-point."""
+        rates = euler_rates(state[None, :])[0]
+        return self.pid.update(state[ANG], rates, self.setpoint)
+
+
+def _fit_horizon(values: np.ndarray, horizon: int) -> np.ndarray:
+    """Truncate, or extend by holding the last value, to ``horizon`` entries."""
+    if values.size >= horizon:
+        return values[:horizon].copy()
+    return np.concatenate((values, np.full(horizon - values.size, values[-1])))

@@ -1,0 +1,223 @@
+"""X-Y plane LAMPC, eqs. (11)-(18), with the avoidance rows of eqs. (20)-(21).
+
+Decision vector x = [Δu_x(k..k+Hc-1), Δu_y(k..k+Hc-1), s_agent, s_obstacle]: the moves of the
+two virtual controls (11a-b) and one slack per kind of keep-out row. The x and y models (14),
+(15) share B_k = [0, -Ts f_t,k / m]^T computed from this step's thrust (from the altitude MPC).
+Keep-out rows are half-spaces in 3D with the agent's own altitude plan fixed:
+
+    n_x x(h) + n_y y(h) + s >= b - n_z z(h),      s >= 0, penalised by w2 s^2 + w1 s.
+
+The slack is needed: x(1), y(1) do not depend on the moves (forward Euler), so a row at h = 1
+cannot be met by the optimiser when agents start close or a plane moves.
+
+Two solver paths share the cost: DAQP (keep-out spheres linearised around the previous plan,
+re-linearised ``relinearizations`` times around the new one), and SLSQP on the nonconvex OCP
+with true distances (the paper's SQP).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..coordination.constraints import HalfSpaces, KeepOuts, Kind, keepout_distances, linearize
+from ..dynamics.prediction import CondensedAxis
+from ..dynamics.vehicle import Vehicle
+from ..scenario.schema import AvoidanceConfig, PlanarMPCConfig
+from .altitude import Fallback, MPCOutcome
+from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints
+from .tracking import cumulative_rows, tracking_terms
+
+SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
+
+
+class PlanarMPC:
+    """Joint x-y LAMPC of one agent."""
+
+    def __init__(
+        self, config: PlanarMPCConfig, avoidance: AvoidanceConfig, ts: float, vehicle: Vehicle, solver
+    ) -> None:
+        self.cfg = config
+        self.avoid = avoidance
+        self.ts = ts
+        self.vehicle = vehicle
+        self.solver = solver
+        self.nonconvex = isinstance(solver, SLSQPSolver)
+        hc = config.control_horizon
+        self.hc = hc
+        self.n = 2 * hc + 2
+        self.axis = CondensedAxis(ts, config.prediction_horizon, hc)
+        cum = cumulative_rows(hc)
+        self._input_rows = np.zeros((2 * hc, self.n))
+        self._input_rows[:hc, :hc] = cum
+        self._input_rows[hc:, hc : 2 * hc] = cum
+        self._lb = np.concatenate((np.full(2 * hc, -config.delta_bound), [0.0, 0.0]))
+        self._ub = np.concatenate((np.full(2 * hc, config.delta_bound), [SLACK_CAP, SLACK_CAP]))
+        self._prev_x = np.zeros(self.n)
+
+    # -- problem pieces -------------------------------------------------------------------
+    def _cost(self, gain, free_p, free_v, ref_p, ref_v) -> tuple[np.ndarray, np.ndarray]:
+        cfg, hc = self.cfg, self.hc
+        hess = np.zeros((self.n, self.n))
+        lin = np.zeros(self.n)
+        for axis in range(2):
+            sl = slice(axis * hc, (axis + 1) * hc)
+            h_ax, f_ax = tracking_terms(
+                gain * self.axis.sp, gain * self.axis.sv,
+                free_p[:, axis] - ref_p[:, axis], free_v[:, axis] - ref_v[:, axis],
+                cfg.q_position, cfg.q_velocity, cfg.r,
+            )
+            hess[sl, sl] = h_ax
+            lin[sl] = f_ax
+        w2, w1 = self.avoid.slack_weight, self.avoid.slack_linear_weight
+        hess[2 * hc, 2 * hc] = hess[2 * hc + 1, 2 * hc + 1] = 2.0 * w2
+        lin[2 * hc] = lin[2 * hc + 1] = w1
+        return hess, lin
+
+    def _halfspace_rows(
+        self, hs: HalfSpaces, gain: float, free_p: np.ndarray, z_plan: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Rows A x >= lower for half-spaces, in the decision vector."""
+        hc = self.hc
+        rows = np.zeros((len(hs), self.n))
+        h = hs.step - 1
+        sens = gain * self.axis.sp[h]  # (m, Hc)
+        rows[:, :hc] = hs.normal[:, :1] * sens
+        rows[:, hc : 2 * hc] = hs.normal[:, 1:2] * sens
+        rows[np.arange(len(hs)), 2 * hc + hs.kind] = 1.0
+        lower = hs.offset - hs.normal[:, 2] * z_plan[h] - np.einsum("ij,ij->i", hs.normal[:, :2], free_p[h])
+        return rows, lower
+
+    def _plan(self, x: np.ndarray, gain, free_p, free_v, z_plan) -> tuple[np.ndarray, np.ndarray]:
+        hc = self.hc
+        moves = np.column_stack((x[:hc], x[hc : 2 * hc]))
+        pos = free_p + gain * self.axis.sp @ moves
+        vel = free_v + gain * self.axis.sv @ moves
+        return np.column_stack((pos, z_plan)), vel
+
+    # -- the step -------------------------------------------------------------------------
+    def update(
+        self,
+        pos_xy: np.ndarray,
+        vel_xy: np.ndarray,
+        thrust: float,
+        u_prev: np.ndarray,
+        ref_p: np.ndarray,
+        ref_v: np.ndarray,
+        z_plan: np.ndarray,
+        keepouts: KeepOuts,
+        halfspaces: HalfSpaces,
+        around: np.ndarray,
+    ) -> MPCOutcome:
+        """Solve (16)-(18) with avoidance rows at step k.
+
+        Args:
+            pos_xy, vel_xy: (2,) measured inertial position (m) and velocity (m/s).
+            thrust: f_t(k) from the altitude MPC, N (adaptive B_k).
+            u_prev: (2,) [u_x, u_y](k-1).
+            ref_p, ref_v: (Hp, 2) references at k+1..k+Hp.
+            z_plan: (Hp,) own altitude plan at k+1..k+Hp (from the altitude MPC), m.
+            keepouts: spheres to avoid (linearised here, or exact in SLSQP mode).
+            halfspaces: half-spaces already linear (e.g. the safe formulation's planes).
+            around: (Hp, 3) linearisation points (own previous plan, shifted).
+        """
+        cfg, hc = self.cfg, self.hc
+        gain = -self.ts * thrust / self.vehicle.mass  # B_k of (14)-(15)
+        free = [self.axis.free_response(pos_xy[a], vel_xy[a], u_prev[a], gain) for a in range(2)]
+        free_p = np.column_stack((free[0][0], free[1][0]))
+        free_v = np.column_stack((free[0][1], free[1][1]))
+        hess, lin = self._cost(gain, free_p, free_v, ref_p, ref_v)
+        bound = cfg.input_bound
+        in_lower = np.concatenate((np.full(hc, -bound - u_prev[0]), np.full(hc, -bound - u_prev[1])))
+        in_upper = np.concatenate((np.full(hc, bound - u_prev[0]), np.full(hc, bound - u_prev[1])))
+
+        def make_qp(hs: HalfSpaces) -> QuadraticProgram:
+            rows, lower = self._halfspace_rows(hs, gain, free_p, z_plan)
+            return QuadraticProgram(
+                hess, lin, self._lb, self._ub,
+                np.vstack((self._input_rows, rows)),
+                np.concatenate((in_lower, lower)),
+                np.concatenate((in_upper, np.full(len(hs), np.inf))),
+                np.zeros(2 * hc + len(hs), dtype=bool),
+            )
+
+        t0 = time.perf_counter()
+        iterations = 0
+        if self.nonconvex:
+            sol_x, status = self._solve_nonconvex(make_qp(halfspaces), keepouts, gain, free_p, free_v, z_plan)
+        else:
+            passes = 1 + (self.avoid.relinearizations if len(keepouts) else 0)
+            status = QPStatus.OPTIMAL
+            sol_x = None
+            for i in range(passes):
+                hs = HalfSpaces.concat([halfspaces, linearize(keepouts, around)])
+                sol = self.solver.solve(make_qp(hs))
+                iterations += sol.iterations
+                if i == 0:
+                    status = sol.status
+                if sol.status is not QPStatus.OPTIMAL:
+                    break
+                sol_x = sol.x
+                around, _ = self._plan(sol_x, gain, free_p, free_v, z_plan)
+        elapsed = time.perf_counter() - t0
+
+        fallback = Fallback.NONE
+        if sol_x is None:
+            fallback, sol_x = Fallback.HOLD, np.zeros(self.n)
+        self._prev_x = sol_x
+        positions, velocities = self._plan(sol_x, gain, free_p, free_v, z_plan)
+        u = np.clip(u_prev + np.array([sol_x[0], sol_x[hc]]), -bound, bound)
+        return MPCOutcome(
+            u=u, moves=sol_x[: 2 * hc], positions=positions, velocities=velocities,
+            status=status, fallback=fallback, solve_time=elapsed, iterations=iterations,
+            slack=float(max(sol_x[2 * hc], sol_x[2 * hc + 1], 0.0)),
+        )
+
+    def _solve_nonconvex(
+        self, qp: QuadraticProgram, keepouts: KeepOuts, gain, free_p, free_v, z_plan
+    ) -> tuple[np.ndarray | None, QPStatus]:
+        """The OCP with true distances |p(h) - c| >= d - s (SLSQP), warm-started from the last plan."""
+        hc = self.hc
+        x0 = np.zeros(self.n)
+        x0[: hc - 1] = self._prev_x[1:hc]
+        x0[hc : 2 * hc - 1] = self._prev_x[hc + 1 : 2 * hc]
+        x0 = np.clip(x0, qp.lb, qp.ub)
+        cons = qp_constraints(qp)
+        if len(keepouts):
+            h = keepouts.step - 1
+            sens = gain * self.axis.sp[h]
+            slack_col = 2 * hc + keepouts.kind
+
+            def dist(x: np.ndarray) -> np.ndarray:
+                pos, _ = self._plan(x, gain, free_p, free_v, z_plan)
+                return keepout_distances(keepouts, pos) + x[slack_col]
+
+            def dist_jac(x: np.ndarray) -> np.ndarray:
+                pos, _ = self._plan(x, gain, free_p, free_v, z_plan)
+                diff = pos[h] - keepouts.center
+                norm = np.maximum(np.linalg.norm(diff, axis=1, keepdims=True), 1e-9)
+                unit = diff / norm
+                jac = np.zeros((len(keepouts), self.n))
+                jac[:, :hc] = unit[:, :1] * sens
+                jac[:, hc : 2 * hc] = unit[:, 1:2] * sens
+                jac[np.arange(len(keepouts)), slack_col] = 1.0
+                return jac
+
+            cons.append({"type": "ineq", "fun": dist, "jac": dist_jac})
+        res = minimize(
+            qp.objective, x0, jac=lambda x: qp.H @ x + qp.f, method="SLSQP",
+            bounds=list(zip(qp.lb, qp.ub)), constraints=cons,
+            options={"ftol": 1e-9, "maxiter": 200},
+        )
+        x = np.asarray(res.x, dtype=float)
+        if not np.all(np.isfinite(x)):
+            return None, QPStatus.FAILED
+        ok = bool(res.success)
+        # SLSQP can stop short of its tolerance; accept a feasible iterate, count it as failed.
+        feasible = qp.violation(x) < 1e-6 and (not len(keepouts) or np.all(
+            keepout_distances(keepouts, self._plan(x, gain, free_p, free_v, z_plan)[0]) + x[2 * hc + keepouts.kind] > -1e-6))
+        if not feasible:
+            return None, QPStatus.FAILED
+        return x, (QPStatus.OPTIMAL if ok else QPStatus.FAILED)

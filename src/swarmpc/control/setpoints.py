@@ -1,0 +1,23 @@
+"""Angle set-points from the virtual controls: eqs. (11)-(13), solved exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def attitude_setpoint(u_x: float, u_y: float, psi: float) -> tuple[float, float]:
+    """(phi_d, theta_d) in rad such that (11a)-(11b) hold for the given yaw psi.
+
+    (11a) u_x = c_phi c_psi s_theta + s_phi s_psi,  (11b) u_y = c_phi s_psi s_theta - c_psi s_phi.
+    With a = c_phi s_theta and b = s_phi these are a rotation of (a, b):
+    a = c_psi u_x + s_psi u_y, b = s_psi u_x - c_psi u_y, hence
+
+        phi_d = asin(s_psi u_x - c_psi u_y),   theta_d = asin((c_psi u_x + s_psi u_y) / c_phi_d).
+
+    At psi = 0 this is theta_d = asin(u_x / c_phi_d) (eq. 12 as printed) and phi_d = -asin(u_y);
+    the paper's (13) prints +asin(u_y), which drives a +y reference to -y (NOTES.md).
+    """
+    cp, sp = np.cos(psi), np.sin(psi)
+    phi = float(np.arcsin(np.clip(sp * u_x - cp * u_y, -1.0, 1.0)))
+    theta = float(np.arcsin(np.clip((cp * u_x + sp * u_y) / np.cos(phi), -1.0, 1.0)))
+    return phi, theta

@@ -1,0 +1,1 @@
+"""Coordination between agents: messages, transport, avoidance constraints."""

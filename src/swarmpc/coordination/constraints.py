@@ -1,0 +1,105 @@
+"""Avoidance constraints as data: keep-out spheres (eqs. 20-21) and their linearisation.
+
+A :class:`KeepOuts` row says "at prediction step h, stay at least ``distance`` from
+``center``"; it is nonconvex. :func:`linearize` turns it into the half-space tangent to the
+sphere seen from a linearisation point. Since the norm is convex,
+n^T (p - c) >= d with |n| = 1 implies |p - c| >= d (Cauchy-Schwarz): the half-space is an
+inner (safe) approximation of the keep-out for every p, not only near the linearisation point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+
+class Kind(IntEnum):
+    AGENT = 0  #: collision avoidance between agents, eq. (20)
+    OBSTACLE = 1  #: obstacle avoidance, eq. (21)
+
+
+@dataclass(frozen=True)
+class KeepOuts:
+    """m keep-out rows. step: (m,) in 1..Hp; center: (m, 3) m; distance: (m,) m; kind: (m,) Kind."""
+
+    step: np.ndarray
+    center: np.ndarray
+    distance: np.ndarray
+    kind: np.ndarray
+
+    @staticmethod
+    def empty() -> "KeepOuts":
+        return KeepOuts(np.zeros(0, dtype=int), np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=int))
+
+    @staticmethod
+    def concat(parts: list["KeepOuts"]) -> "KeepOuts":
+        parts = [p for p in parts if p.step.size]
+        if not parts:
+            return KeepOuts.empty()
+        return KeepOuts(
+            np.concatenate([p.step for p in parts]),
+            np.concatenate([p.center for p in parts]),
+            np.concatenate([p.distance for p in parts]),
+            np.concatenate([p.kind for p in parts]),
+        )
+
+    def __len__(self) -> int:
+        return int(self.step.size)
+
+
+@dataclass(frozen=True)
+class HalfSpaces:
+    """m rows normal^T p(step) >= offset in 3D. step: (m,); normal: (m, 3) unit; offset: (m,) m."""
+
+    step: np.ndarray
+    normal: np.ndarray
+    offset: np.ndarray
+    kind: np.ndarray
+
+    @staticmethod
+    def empty() -> "HalfSpaces":
+        return HalfSpaces(np.zeros(0, dtype=int), np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=int))
+
+    @staticmethod
+    def concat(parts: list["HalfSpaces"]) -> "HalfSpaces":
+        parts = [p for p in parts if p.step.size]
+        if not parts:
+            return HalfSpaces.empty()
+        return HalfSpaces(
+            np.concatenate([p.step for p in parts]),
+            np.concatenate([p.normal for p in parts]),
+            np.concatenate([p.offset for p in parts]),
+            np.concatenate([p.kind for p in parts]),
+        )
+
+    def __len__(self) -> int:
+        return int(self.step.size)
+
+
+def unit_rows(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Rows of ``vectors`` (m, 3) scaled to unit length; near-zero rows take ``fallback`` (m, 3)."""
+    norms = np.linalg.norm(vectors, axis=1, keepdims=True)
+    safe = norms[:, 0] > 1e-9
+    out = fallback / np.maximum(np.linalg.norm(fallback, axis=1, keepdims=True), 1e-12)
+    out[safe] = vectors[safe] / norms[safe]
+    return out
+
+
+def linearize(keepouts: KeepOuts, around: np.ndarray) -> HalfSpaces:
+    """Tangent half-spaces of the keep-outs seen from ``around`` (Hp, 3): row h uses around[h-1]."""
+    if not len(keepouts):
+        return HalfSpaces.empty()
+    points = around[keepouts.step - 1]
+    fallback = np.tile([1.0, 0.0, 0.0], (len(keepouts), 1))
+    normal = unit_rows(points - keepouts.center, fallback)
+    offset = np.einsum("ij,ij->i", normal, keepouts.center) + keepouts.distance
+    return HalfSpaces(keepouts.step, normal, offset, keepouts.kind)
+
+
+def keepout_distances(keepouts: KeepOuts, positions: np.ndarray) -> np.ndarray:
+    """|p(step) - center| - distance for each row, positions (Hp, 3); >= 0 means satisfied."""
+    if not len(keepouts):
+        return np.zeros(0)
+    return np.linalg.norm(positions[keepouts.step - 1] - keepouts.center, axis=1) - keepouts.distance

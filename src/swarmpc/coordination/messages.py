@@ -1,0 +1,38 @@
+"""What agents tell each other."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PlanMessage:
+    """An agent's predicted trajectory, broadcast once per control step.
+
+    Attributes:
+        sender: agent index (0-based).
+        step: control step k at which the plan was made.
+        time: t_k, s.
+        positions: (Hp+1, 3) inertial positions, m: row 0 is the measured position at t_k,
+            row h the prediction for t_{k+h}.
+        velocity: (3,) measured inertial velocity at t_k, m/s.
+        radius: sender's safe radius r_ag, m.
+    """
+
+    sender: int
+    step: int
+    time: float
+    positions: np.ndarray
+    velocity: np.ndarray
+    radius: float
+
+    def positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted positions for steps ``step+1 .. step+horizon`` as (horizon, 3), and a mask
+        (horizon,) of which of them the plan really covers (the rest hold its last point)."""
+        offset = step - self.step
+        idx = offset + np.arange(1, horizon + 1)
+        last = self.positions.shape[0] - 1
+        covered = idx <= last
+        return self.positions[np.minimum(idx, last)], covered

@@ -1,0 +1,100 @@
+"""Load scenarios from built-in names or TOML files; write them back with defaults filled in."""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+import tomli_w
+from pydantic import ValidationError
+
+from .schema import Scenario
+
+CASES_PACKAGE = "swarmpc.scenario.cases"
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message names the key and what was expected."""
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped inside the package."""
+    files = resources.files(CASES_PACKAGE)
+    return sorted(p.name[: -len(".toml")] for p in files.iterdir() if p.name.endswith(".toml"))
+
+
+def builtin_text(name: str) -> str:
+    return resources.files(CASES_PACKAGE).joinpath(f"{name}.toml").read_text(encoding="utf-8")
+
+
+def _format_loc(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("line", "spiral"):  # discriminated-union tag, not a key
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _describe(err: dict) -> str:
+    loc = _format_loc(tuple(err.get("loc", ())))
+    kind = err.get("type", "")
+    msg = err.get("msg", "invalid value")
+    if kind == "extra_forbidden":
+        return f"{loc}: unknown key"
+    if kind == "missing":
+        return f"{loc}: missing required key"
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    given = err.get("input")
+    if kind != "value_error" and not isinstance(given, (dict, list)) and given is not None:
+        return f"{loc}: {msg} (got {given!r})"
+    return f"{loc}: {msg}" if loc != "(top level)" else msg
+
+
+def parse_scenario(data: dict, origin: str = "scenario") -> Scenario:
+    """Validate a parsed TOML table into a :class:`Scenario`, or raise :class:`ScenarioError`."""
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        errors = exc.errors()
+        first = _describe(errors[0])
+        more = f" (and {len(errors) - 1} more problem(s))" if len(errors) > 1 else ""
+        raise ScenarioError(f"{origin}: {first}{more}") from None
+
+
+def loads_scenario(text: str, origin: str = "scenario") -> Scenario:
+    """Parse TOML text into a validated scenario."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{origin}: not valid TOML: {exc}") from None
+    return parse_scenario(data, origin)
+
+
+def load_scenario(source: str | Path) -> Scenario:
+    """A built-in scenario by name (``"case1"``) or a TOML file by path."""
+    text_source = str(source)
+    if text_source in builtin_names():
+        return loads_scenario(builtin_text(text_source), f"built-in {text_source}")
+    path = Path(source)
+    if not path.is_file():
+        raise ScenarioError(
+            f"{text_source}: no such file, and not a built-in scenario "
+            f"(expected one of: {', '.join(builtin_names())}, or a path to a .toml file)"
+        )
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from None
+    return loads_scenario(text, str(path))
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The scenario as TOML with every default filled in (what was run)."""
+    data = scenario.model_dump(mode="json", exclude_none=True)
+    return tomli_w.dumps(data)

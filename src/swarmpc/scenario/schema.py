@@ -1,0 +1,208 @@
+"""The scenario file schema (TOML), validated with pydantic.
+
+This schema is a public contract: it is documented in the README. Every table rejects
+unknown keys; every number has a range. Defaults are the paper's values (Tables I-IV).
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Vec3 = tuple[float, float, float]
+Vec2 = tuple[float, float]
+PosFloat = Annotated[float, Field(gt=0)]
+
+
+class Strict(BaseModel):
+    """Base: unknown keys are errors, models are immutable."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class SolverKind(str, Enum):
+    """How the MPC problems are solved."""
+
+    DAQP = "daqp"  #: keep-out rows linearised, convex QPs solved by DAQP (default)
+    SLSQP = "slsqp"  #: the nonconvex OCP with true distances, SciPy SLSQP (the paper's SQP)
+
+
+class Formulation(str, Enum):
+    """Which collision/obstacle avoidance constraints the planar MPC uses."""
+
+    PAPER = "paper"  #: eqs. (20)-(21): keep-out rows against the neighbours' k-1 plans, with slack
+    SAFE = "safe"  #: separating planes both agents agree on, tightened; see coordination/avoidance
+
+
+class IntegratorKind(str, Enum):
+    RK45 = "rk45"
+    RK4 = "rk4"
+
+
+class VehicleConfig(Strict):
+    """Table I. mass m (kg), arm length l (m), safe radius r_ag (m), inertia (kg m^2), g (m/s^2)."""
+
+    mass: PosFloat = 1.0
+    arm_length: PosFloat = 0.24
+    radius: PosFloat = 0.3
+    inertia: tuple[PosFloat, PosFloat, PosFloat] = (8e-3, 8e-3, 14.2e-3)
+    gravity: PosFloat = 9.81
+
+
+class LineReference(Strict):
+    """p(t) = start + velocity * t."""
+
+    type: Literal["line"]
+    start: Vec3
+    velocity: Vec3
+
+
+class SpiralReference(Strict):
+    """x = cx + radius cos(omega t + phase), y = cy + radius sin(omega t + phase), z = z0 + climb_rate t."""
+
+    type: Literal["spiral"]
+    center: Vec2
+    radius: PosFloat
+    omega: float = Field(description="rad/s")
+    phase: float = 0.0
+    z0: float
+    climb_rate: float
+
+
+ReferenceConfig = Annotated[Union[LineReference, SpiralReference], Field(discriminator="type")]
+
+
+class AgentConfig(Strict):
+    """One quadcopter: its start position [x, y, z] in m (NED)."""
+
+    start: Vec3
+
+
+class ObstacleConfig(Strict):
+    """A spherical obstacle of radius r_obs (m), unknown to the agents until sensed."""
+
+    center: Vec3
+    radius: PosFloat
+
+
+class AvoidanceConfig(Strict):
+    """Collision (eq. 20) and obstacle (eq. 21) avoidance.
+
+    detection_range: d_thres, m. formulation: "paper" or "safe". slack_weight: quadratic
+    penalty on the keep-out slack; slack_linear_weight: its exact (linear) penalty.
+    relinearizations: extra QP passes re-linearising keep-out rows around the new plan.
+    margin: extra distance added to 2 r_ag and r_ag + r_obs in the constraints, m.
+    """
+
+    detection_range: PosFloat = 3.0
+    formulation: Formulation = Formulation.SAFE
+    slack_weight: PosFloat = 1e4
+    slack_linear_weight: Annotated[float, Field(ge=0)] = 1e3
+    relinearizations: Annotated[int, Field(ge=0, le=5)] = 1
+    margin: Annotated[float, Field(ge=0, le=1.0)] = 0.0
+
+
+class AltitudeMPCConfig(Strict):
+    """Altitude LAMPC, eqs. (8)-(10), Tables II-IV."""
+
+    prediction_horizon: Annotated[int, Field(ge=2, le=200)] = 40  # H_pz
+    control_horizon: Annotated[int, Field(ge=1, le=50)] = 3  # H_cz
+    q_position: PosFloat = 2.0  # Q1 = q I
+    q_velocity: PosFloat = 0.05  # Q2 = q I
+    r: PosFloat = 0.01  # R = r I
+    delta_bound: PosFloat = 5.0  # |Δf_t| <= 5 N
+    thrust_bound: PosFloat = 20.0  # |f_t| <= 20 N
+    terminal_constraints: bool = True  # (10g)-(10h), hard with a soft fallback
+    terminal_soft_weight: PosFloat = 1e5
+
+    @model_validator(mode="after")
+    def _horizons(self) -> "AltitudeMPCConfig":
+        if self.control_horizon > self.prediction_horizon:
+            raise ValueError("control_horizon must not exceed prediction_horizon")
+        return self
+
+
+class PlanarMPCConfig(Strict):
+    """X-Y plane LAMPC, eqs. (11)-(18), Tables II-IV."""
+
+    prediction_horizon: Annotated[int, Field(ge=2, le=200)] = 40  # H_pxy
+    control_horizon: Annotated[int, Field(ge=1, le=50)] = 6  # H_cxy
+    q_position: PosFloat = 1.5
+    q_velocity: PosFloat = 0.5
+    r: PosFloat = 0.01
+    delta_bound: PosFloat = 0.05  # |Δu_x|, |Δu_y|
+    input_bound: Annotated[float, Field(gt=0, lt=1)] = 0.2  # |u_x|, |u_y|
+
+    @model_validator(mode="after")
+    def _horizons(self) -> "PlanarMPCConfig":
+        if self.control_horizon > self.prediction_horizon:
+            raise ValueError("control_horizon must not exceed prediction_horizon")
+        return self
+
+
+class AttitudeConfig(Strict):
+    """Attitude PID, eq. (19), per axis [roll, pitch, yaw]; runs rate_multiple times per MPC step.
+
+    Gains are designed for a natural frequency of 30 rad/s and damping 0.9 on Table I inertias.
+    """
+
+    kp: tuple[float, float, float] = (7.2, 7.2, 12.78)
+    ki: tuple[float, float, float] = (10.8, 10.8, 19.17)
+    kd: tuple[float, float, float] = (0.432, 0.432, 0.767)
+    rate_multiple: Annotated[int, Field(ge=1, le=100)] = 5
+    integral_limit: PosFloat = 0.5  # |∫e dt| anti-windup clamp, rad s
+    torque_limit: PosFloat = 2.0  # |tau| per axis, N m
+
+
+class SimulationConfig(Strict):
+    """integrator: plant integration, "rk45" (ode45, faithful) or "rk4" (fast). solver: "daqp" or "slsqp"."""
+
+    integrator: IntegratorKind = IntegratorKind.RK45
+    solver: SolverKind = SolverKind.DAQP
+
+
+class Scenario(Strict):
+    """A complete scenario: what to fly, and how the controllers are tuned."""
+
+    name: str
+    description: str = ""
+    duration: Annotated[float, Field(gt=0, le=3600)]
+    dt: Annotated[float, Field(gt=0, le=1.0)] = 0.02
+    vehicle: VehicleConfig = VehicleConfig()
+    reference: ReferenceConfig
+    agents: Annotated[list[AgentConfig], Field(min_length=1, max_length=1000)]
+    obstacles: list[ObstacleConfig] = []
+    avoidance: AvoidanceConfig = AvoidanceConfig()
+    altitude_mpc: AltitudeMPCConfig = AltitudeMPCConfig()
+    planar_mpc: PlanarMPCConfig = PlanarMPCConfig()
+    attitude: AttitudeConfig = AttitudeConfig()
+    simulation: SimulationConfig = SimulationConfig()
+
+    @model_validator(mode="after")
+    def _geometry(self) -> "Scenario":
+        diameter = 2.0 * self.vehicle.radius
+        starts = [a.start for a in self.agents]
+        for i, pi in enumerate(starts):
+            for j in range(i):
+                dist = sum((a - b) ** 2 for a, b in zip(pi, starts[j])) ** 0.5
+                if dist < diameter:
+                    raise ValueError(
+                        f"agents[{i}].start is {dist:.3f} m from agents[{j}].start; "
+                        f"expected at least 2 * vehicle.radius = {diameter:.3f} m"
+                    )
+            for m, obs in enumerate(self.obstacles):
+                dist = sum((a - b) ** 2 for a, b in zip(pi, obs.center)) ** 0.5
+                need = obs.radius + self.vehicle.radius
+                if dist < need:
+                    raise ValueError(
+                        f"agents[{i}].start is inside obstacles[{m}] ({dist:.3f} m from its centre); "
+                        f"expected at least radius + vehicle.radius = {need:.3f} m"
+                    )
+        return self
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps K; states are recorded at k = 0..K."""
+        return int(round(self.duration / self.dt))

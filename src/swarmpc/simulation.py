@@ -1,0 +1,188 @@
+"""The closed loop: plant, sensors, agents and transport, stepped at the MPC rate.
+
+Lifecycle (as in do-mpc): configure a :class:`Simulation` from a scenario, then ``step()`` it
+(or ``run()`` to the end); the recorded :class:`~swarmpc.result.SimulationResult` is drawn
+afterwards. Per control step k:
+
+1. every agent observes its own state and the obstacles within its detection range,
+   reads the plans received (made at k-1), runs its MPCs and publishes its new plan;
+2. the inner loop runs ``rate_multiple`` times: each agent's PID turns its set-point into
+   torques, and the plant integrates all agents over dt / rate_multiple with inputs held;
+3. the transport delivers the step's messages.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .control.agent import AgentController, Observation
+from .control.qp import QPStatus
+from .coordination.avoidance import SensedObstacle
+from .coordination.transport import InProcessTransport, Transport
+from .dynamics.integrators import Integrator, PlantInputs, plant_step
+from .dynamics.state import POS, STATE_DIM, S
+from .dynamics.vehicle import Vehicle
+from .metrics import compute_metrics
+from .reference import Reference
+from .result import SimulationResult, SolverLog
+from .scenario import Scenario
+
+_STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
+_FALLBACK = {"none": 0, "soft": 1, "hold": 2}
+
+
+def vehicle_of(scenario: Scenario) -> Vehicle:
+    v = scenario.vehicle
+    return Vehicle(mass=v.mass, arm_length=v.arm_length, radius=v.radius, inertia=v.inertia, gravity=v.gravity)
+
+
+@dataclass(frozen=True)
+class World:
+    """Static obstacles: centres (M, 3) m, radii (M,) m."""
+
+    centers: np.ndarray
+    radii: np.ndarray
+
+    def sense(self, position: np.ndarray, detection_range: float) -> tuple[tuple[SensedObstacle, ...], np.ndarray]:
+        """Obstacles whose centre is closer than d_thres (eq. 21's activation), and the mask (M,)."""
+        if not self.radii.size:
+            return (), np.zeros(0, dtype=bool)
+        mask = np.linalg.norm(self.centers - position, axis=1) < detection_range
+        sensed = tuple(
+            SensedObstacle(self.centers[m].copy(), float(self.radii[m]), np.zeros(3)) for m in np.flatnonzero(mask)
+        )
+        return sensed, mask
+
+
+class Simulation:
+    """Configure, then :meth:`step` or :meth:`run`."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        solver: str | None = None,
+        integrator: str | None = None,
+        transport: Transport | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.vehicle = vehicle_of(scenario)
+        self.integrator = Integrator(integrator or scenario.simulation.integrator.value)
+        self.solver = solver or scenario.simulation.solver.value
+        n = len(scenario.agents)
+        self.n = n
+        self.transport = transport or InProcessTransport(n)
+        self.agents = [AgentController(i, scenario, self.vehicle, self.solver) for i in range(n)]
+        self.reference = Reference(scenario.reference)
+        self.world = World(
+            np.array([o.center for o in scenario.obstacles], dtype=float).reshape(-1, 3),
+            np.array([o.radius for o in scenario.obstacles], dtype=float),
+        )
+        self.states = np.zeros((n, STATE_DIM))
+        self.states[:, POS] = np.array([a.start for a in scenario.agents], dtype=float)
+        self.k = 0
+        self._allocate()
+
+    def _allocate(self) -> None:
+        steps, n, m = self.scenario.steps + 1, self.n, self.world.radii.size
+        hp = self.scenario.planar_mpc.prediction_horizon
+        self._rec = {
+            "states": np.zeros((steps, n, STATE_DIM)),
+            "thrust": np.zeros((steps, n)),
+            "virtual": np.zeros((steps, n, 2)),
+            "setpoint": np.zeros((steps, n, 3)),
+            "plans": np.zeros((steps, n, hp + 1, 3)),
+            "sensed": np.zeros((steps, n, m), dtype=bool),
+        }
+        self._log = SolverLog.allocate(steps, n)
+
+    @property
+    def time(self) -> float:
+        return self.k * self.scenario.dt
+
+    @property
+    def done(self) -> bool:
+        return self.k > self.scenario.steps
+
+    def step(self) -> None:
+        """One control step k: observe, solve, publish, record, then advance the plant (k < K)."""
+        k, t, rec, log = self.k, self.time, self._rec, self._log
+        detection = self.scenario.avoidance.detection_range
+        rec["states"][k] = self.states
+        for i, agent in enumerate(self.agents):
+            sensed, mask = self.world.sense(self.states[i, POS], detection)
+            obs = Observation(k, t, self.states[i].copy(), sensed)
+            cmd = agent.update(obs, self.transport.receive(i))
+            self.transport.publish(agent.message(obs))
+            rec["thrust"][k, i] = cmd.thrust
+            rec["virtual"][k, i] = cmd.virtual
+            rec["setpoint"][k, i] = cmd.setpoint
+            rec["plans"][k, i] = cmd.plan
+            rec["sensed"][k, i] = mask
+            log.altitude_status[k, i] = _STATUS[cmd.altitude.status]
+            log.altitude_fallback[k, i] = _FALLBACK[cmd.altitude.fallback.value]
+            log.altitude_time[k, i] = cmd.altitude.solve_time
+            log.planar_status[k, i] = _STATUS[cmd.planar.status]
+            log.planar_fallback[k, i] = _FALLBACK[cmd.planar.fallback.value]
+            log.planar_time[k, i] = cmd.planar.solve_time
+            log.planar_slack[k, i] = cmd.planar.slack
+            log.agent_rows[k, i] = cmd.n_agent_rows
+            log.obstacle_rows[k, i] = cmd.n_obstacle_rows
+        if k < self.scenario.steps:
+            self._advance_plant()
+        self.transport.end_step()
+        self.k += 1
+
+    def _advance_plant(self) -> None:
+        sub = self.scenario.attitude.rate_multiple
+        dt_in = self.scenario.dt / sub
+        thrust = np.array([a.thrust for a in self.agents])
+        for _ in range(sub):
+            torque = np.array([a.attitude_torque(self.states[i]) for i, a in enumerate(self.agents)])
+            self.states = plant_step(self.states, PlantInputs(thrust, torque), dt_in, self.vehicle, self.integrator)
+        if not np.all(np.isfinite(self.states)):
+            raise FloatingPointError(f"plant state became non-finite at step {self.k}")
+
+    def run(self, progress: bool = False) -> SimulationResult:
+        """Step to the end and return the recorded result (with metrics)."""
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=self.scenario.steps + 1, desc=self.scenario.name, unit="step", leave=False)
+        t0 = time.perf_counter()
+        while not self.done:
+            self.step()
+            if bar is not None:
+                bar.update(1)
+        wall = time.perf_counter() - t0
+        if bar is not None:
+            bar.close()
+        return self.result(wall)
+
+    def result(self, wall_time_s: float = float("nan")) -> SimulationResult:
+        steps = self.k
+        rec = {key: val[:steps] for key, val in self._rec.items()}
+        t = np.arange(steps) * self.scenario.dt
+        ref = np.repeat(self.reference.position(t)[:, None, :], self.n, axis=1)
+        log = SolverLog(*(getattr(self._log, f)[:steps] for f in self._log.__dataclass_fields__))
+        res = SimulationResult(
+            scenario=self.scenario, t=t, states=rec["states"], reference=ref, thrust=rec["thrust"],
+            virtual=rec["virtual"], setpoint=rec["setpoint"], plans=rec["plans"],
+            obstacle_centers=np.repeat(self.world.centers[None], steps, axis=0), obstacle_radii=self.world.radii,
+            sensed=rec["sensed"], solver=log, wall_time_s=wall_time_s,
+        )
+        res.metrics.update(compute_metrics(res))
+        return res
+
+
+def run(scenario: Scenario | str, *, solver: str | None = None, integrator: str | None = None,
+        progress: bool = False) -> SimulationResult:
+    """Run a scenario (object, built-in name or TOML path) to the end."""
+    from .scenario import load_scenario
+
+    sc = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+    return Simulation(sc, solver=solver, integrator=integrator).run(progress=progress)

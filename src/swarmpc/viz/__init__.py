@@ -1,0 +1,1 @@
+"""Figures, animation and the 3D viewer (matplotlib is imported only here)."""
