@@ -347,9 +347,9 @@ def test_planar_obstacle_keepout_is_respected_by_the_plan():
 
 
 @pytest.mark.xfail(
-    reason="BUG: with the default slack penalties (slack_linear_weight 1e5, near slack x1e3) SciPy "
-    "SLSQP stops at its zero start (all moves 0) and the planar MPC's slsqp path never moves",
-    strict=True,
+    reason="KNOWN: SciPy SLSQP sometimes stops early ('Positive directional derivative', or a "
+    "premature success) on the planar QP even in scaled variables; open in the solver notes",
+    strict=False,
 )
 def test_planar_slsqp_path_agrees_with_daqp_without_keepouts():
     rng = np.random.default_rng(4)
@@ -647,12 +647,6 @@ def test_single_agent_moves_towards_the_reference(offset, axis):
         assert res.thrust[0, 0] > TABLE_I.hover_thrust
 
 
-@pytest.mark.xfail(
-    reason="BUG: with solver = 'slsqp' every planar solve reports FAILED and keeps all moves at 0, "
-    "so a single agent never leaves its start (SLSQP stalls at its zero start on the heavily "
-    "penalised slacks)",
-    strict=True,
-)
 def test_single_agent_moves_towards_the_reference_with_slsqp():
     sc = loads_scenario(single_agent((1.0, 0.0, 0.0), duration=2.0) + 'solver = "slsqp"\n')
     res = swarmpc.Simulation(sc).run()

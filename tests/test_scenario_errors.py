@@ -189,12 +189,6 @@ NON_FINITE = {
 }
 
 
-@pytest.mark.xfail(
-    reason="BUG: non-finite numbers (nan, inf) are accepted by the schema: a nan start crashes the "
-    "run with a ValueError traceback from solve_ivp, an inf reference velocity runs to the end and "
-    "writes NaN results with exit code 0",
-    strict=True,
-)
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @pytest.mark.parametrize("text", list(NON_FINITE.values()), ids=list(NON_FINITE))
 def test_non_finite_numbers_are_rejected(tmp_path, capsys, text):
@@ -202,21 +196,11 @@ def test_non_finite_numbers_are_rejected(tmp_path, capsys, text):
     assert_one_line_error(rc, out_text, err, out_dir)
 
 
-@pytest.mark.xfail(
-    reason="BUG: the attitude PID gains kp/ki/kd have no range (plain floats), so a negative gain, "
-    "which makes the inner loop unstable, is accepted; the schema promises every number a range",
-    strict=True,
-)
 def test_negative_pid_gain_is_rejected(tmp_path, capsys):
     rc, out_text, err, out_dir = run_cli(tmp_path, BASE + "[attitude]\nkp = [-7.2, 7.2, 12.78]\n", capsys)
     assert_one_line_error(rc, out_text, err, out_dir, "attitude.kp")
 
 
-@pytest.mark.xfail(
-    reason="BUG: pydantic's lax mode coerces strings in the TOML: duration = \"0.1\" and "
-    "terminal_constraints = \"yes\" are accepted instead of being reported as the wrong type",
-    strict=True,
-)
 @pytest.mark.parametrize(
     "text",
     [BASE.replace("duration = 0.1", 'duration = "0.1"'), BASE + '[altitude_mpc]\nterminal_constraints = "yes"\n'],
@@ -227,11 +211,6 @@ def test_strings_are_not_coerced(tmp_path, capsys, text):
     assert_one_line_error(rc, out_text, err, out_dir)
 
 
-@pytest.mark.xfail(
-    reason="BUG: an unknown key is reported as '<key>: unknown key' without saying what was expected "
-    "(the allowed keys of that table, e.g. 'mass' for 'mas')",
-    strict=True,
-)
 def test_unknown_key_message_says_what_was_expected(tmp_path, capsys):
     rc, out_text, err, out_dir = run_cli(tmp_path, BASE + "[vehicle]\nmas = 1\n", capsys)
     assert_one_line_error(rc, out_text, err, out_dir, "vehicle.mas", "mass")

@@ -85,6 +85,9 @@ class Simulation:
         self.states[:, POS] = np.array([a.start for a in scenario.agents], dtype=float)
         self.k = 0
         self._allocate()
+        for i, agent in enumerate(self.agents):  # handshake: every agent announces where it is
+            self.transport.publish(agent.initial_message(self.states[i]))
+        self.transport.end_step()
 
     def _allocate(self) -> None:
         steps, n, m = self.scenario.steps + 1, self.n, self.world.radii.size

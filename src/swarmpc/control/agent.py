@@ -10,14 +10,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..coordination.avoidance import SensedObstacle, neighbour_keepouts, obstacle_keepouts
+from ..coordination.avoidance import (
+    SensedObstacle,
+    neighbour_keepouts,
+    obstacle_keepouts,
+    obstacle_planes,
+    separating_planes,
+)
 from ..coordination.constraints import HalfSpaces, KeepOuts
 from ..coordination.messages import PlanMessage
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
 from ..dynamics.vehicle import Vehicle
 from ..reference import Reference
-from ..scenario.schema import Scenario
+from ..scenario.schema import Formulation, Scenario
 from .altitude import AltitudeMPC, MPCOutcome
 from .attitude import AttitudePID
 from .planar import PlanarMPC
@@ -73,6 +79,7 @@ class AgentController:
         self.virtual = np.zeros(2)  # [u_x, u_y](k-1)
         self.setpoint = np.zeros(3)
         self.plan: np.ndarray | None = None  # own previous plan (Hp+1, 3)
+        self.last_message: PlanMessage | None = None  # what this agent broadcast last
 
     def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Own previous plan shifted to steps k+1..k+Hp (last point held); at k=0 a straight line."""
@@ -82,16 +89,25 @@ class AgentController:
         idx = np.minimum(np.arange(2, hp + 2), self.plan.shape[0] - 1)
         return self.plan[idx]
 
-    def constraints(self, obs: Observation, inbox: dict[int, PlanMessage]) -> tuple[KeepOuts, HalfSpaces]:
-        """Avoidance rows for this step (eqs. 20-21)."""
+    def constraints(
+        self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray
+    ) -> tuple[KeepOuts, HalfSpaces]:
+        """Avoidance rows for this step: keep-out spheres (paper, eqs. 20-21, linearised by the
+        planar MPC) or separating and tangent planes (safe formulation)."""
         av, r = self.scenario.avoidance, self.vehicle.radius
-        keep = KeepOuts.concat(
-            [
-                neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin),
-                obstacle_keepouts(obs.obstacles, self.hp, self.ts, r, av.margin),
-            ]
-        )
-        return keep, HalfSpaces.empty()
+        if av.formulation is Formulation.PAPER:
+            keep = KeepOuts.concat(
+                [
+                    neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin),
+                    obstacle_keepouts(obs.obstacles, self.hp, self.ts, r, av.margin),
+                ]
+            )
+            return keep, HalfSpaces.empty()
+        tight = (av.margin, av.margin_growth, av.margin_growth_steps)
+        planes = [obstacle_planes(obs.obstacles, around, self.ts, r, *tight)]
+        if self.last_message is not None:
+            planes.append(separating_planes(obs.step, self.last_message, inbox, self.hp, *tight))
+        return KeepOuts.empty(), HalfSpaces.concat(planes)
 
     def update(self, obs: Observation, inbox: dict[int, PlanMessage]) -> AgentCommand:
         """One MPC step: altitude first, then x-y with this step's thrust (Sec. III-D)."""
@@ -106,9 +122,9 @@ class AgentController:
         thrust = float(alt.u[0])
         z_plan = _fit_horizon(alt.positions, self.hp)
         t_xy = obs.time + ts * np.arange(1, self.hp + 1)
-        keep, half = self.constraints(obs, inbox)
         around = self._linearization_points(state[POS], vel)
         around[:, 2] = z_plan
+        keep, half = self.constraints(obs, inbox, around)
         pl = self.planar.update(
             state[POS][:2], vel[:2], thrust, self.virtual,
             self.reference.position(t_xy)[:, :2], self.reference.velocity(t_xy)[:, :2],
@@ -121,13 +137,25 @@ class AgentController:
         return AgentCommand(
             thrust=thrust, virtual=pl.u.copy(), setpoint=self.setpoint.copy(), plan=self.plan,
             altitude=alt, planar=pl,
-            n_agent_rows=int(np.sum(keep.kind == 0)), n_obstacle_rows=int(np.sum(keep.kind == 1)),
+            n_agent_rows=int(np.sum(keep.kind == 0) + np.sum(half.kind == 0)),
+            n_obstacle_rows=int(np.sum(keep.kind == 1) + np.sum(half.kind == 1)),
         )
 
     def message(self, obs: Observation) -> PlanMessage:
         """The plan to broadcast after :meth:`update`."""
         vel = inertial_velocities(obs.state[None, :])[0]
-        return PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius)
+        self.last_message = PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius)
+        return self.last_message
+
+    def initial_message(self, state: np.ndarray) -> PlanMessage:
+        """Handshake before step 0: a plan that holds the start position (made at step -1).
+
+        Starts are validated to be at least 2 r_ag apart, so these plans are separated and the
+        first separating planes are feasible.
+        """
+        self.plan = np.tile(state[POS], (self.hp + 1, 1))
+        self.last_message = PlanMessage(self.id, -1, -self.ts, self.plan, np.zeros(3), self.vehicle.radius)
+        return self.last_message
 
     def attitude_torque(self, state: np.ndarray) -> np.ndarray:
         """Inner loop: torques (3,) for the current set-point."""

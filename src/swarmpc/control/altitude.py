@@ -90,7 +90,7 @@ class AltitudeMPC:
         hess, lin = tracking_terms(gain_p, gain_v, err_p, err_v, cfg.q_position, cfg.q_velocity, cfg.r)
         bound = cfg.thrust_bound
         rows = self._cum
-        lower = np.full(rows.shape[0], -bound - thrust_prev)
+        lower = np.full(rows.shape[0], cfg.thrust_lower - thrust_prev)
         upper = np.full(rows.shape[0], bound - thrust_prev)
         eq = np.zeros(rows.shape[0], dtype=bool)
 
@@ -119,7 +119,7 @@ class AltitudeMPC:
             fallback, moves = Fallback.HOLD, np.zeros(cfg.control_horizon)
         positions = p_free + gain_p @ moves
         velocities = v_free + gain_v @ moves
-        thrust = float(np.clip(thrust_prev + moves[0], -bound, bound))
+        thrust = float(np.clip(thrust_prev + moves[0], cfg.thrust_lower, bound))
         return MPCOutcome(
             u=np.array([thrust]), moves=moves, positions=positions, velocities=velocities,
             status=solutions[0].status, fallback=fallback,

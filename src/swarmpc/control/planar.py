@@ -1,7 +1,10 @@
 """X-Y plane LAMPC, eqs. (11)-(18), with the avoidance rows of eqs. (20)-(21).
 
-Decision vector x = [Δu_x(k..k+Hc-1), Δu_y(k..k+Hc-1), s_agent, s_obstacle]: the moves of the
-two virtual controls (11a-b) and one slack per kind of keep-out row. The x and y models (14),
+Decision vector x = [Δu_x(k..k+Hc-1), Δu_y(k..k+Hc-1), s_agent, s_obstacle, s_near]: the moves
+of the two virtual controls (11a-b), one slack per kind of keep-out row, and one slack shared by
+the rows of the first NEAR_STEPS prediction steps (of either kind), penalised NEAR_FACTOR times
+harder: the next positions are what safety at the next steps rests on, while far rows only keep
+the plan heading somewhere feasible. The x and y models (14),
 (15) share B_k = [0, -Ts f_t,k / m]^T computed from this step's thrust (from the altitude MPC).
 Keep-out rows are half-spaces in 3D with the agent's own altitude plan fixed:
 
@@ -20,17 +23,19 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.optimize import minimize
 
-from ..coordination.constraints import HalfSpaces, KeepOuts, Kind, keepout_distances, linearize
+from ..coordination.constraints import HalfSpaces, KeepOuts, keepout_distances, linearize
 from ..dynamics.prediction import CondensedAxis
 from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AvoidanceConfig, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
-from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints
+from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
 from .tracking import cumulative_rows, tracking_terms
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
+N_SLACK = 3
+NEAR_STEPS = 5  # rows at h <= NEAR_STEPS use the near slack
+NEAR_FACTOR = 1e3  # near slack penalty / far slack penalty
 
 
 class PlanarMPC:
@@ -47,17 +52,21 @@ class PlanarMPC:
         self.nonconvex = isinstance(solver, SLSQPSolver)
         hc = config.control_horizon
         self.hc = hc
-        self.n = 2 * hc + 2
+        self.n = 2 * hc + N_SLACK
         self.axis = CondensedAxis(ts, config.prediction_horizon, hc)
         cum = cumulative_rows(hc)
         self._input_rows = np.zeros((2 * hc, self.n))
         self._input_rows[:hc, :hc] = cum
         self._input_rows[hc:, hc : 2 * hc] = cum
-        self._lb = np.concatenate((np.full(2 * hc, -config.delta_bound), [0.0, 0.0]))
-        self._ub = np.concatenate((np.full(2 * hc, config.delta_bound), [SLACK_CAP, SLACK_CAP]))
+        self._lb = np.concatenate((np.full(2 * hc, -config.delta_bound), np.zeros(N_SLACK)))
+        self._ub = np.concatenate((np.full(2 * hc, config.delta_bound), np.full(N_SLACK, SLACK_CAP)))
         self._prev_x = np.zeros(self.n)
 
     # -- problem pieces -------------------------------------------------------------------
+    def _slack_column(self, step: np.ndarray, kind: np.ndarray) -> np.ndarray:
+        """Decision-vector column of each row's slack: near rows share one, far rows one per kind."""
+        return np.where(step <= NEAR_STEPS, 2 * self.hc + 2, 2 * self.hc + kind)
+
     def _cost(self, gain, free_p, free_v, ref_p, ref_v) -> tuple[np.ndarray, np.ndarray]:
         cfg, hc = self.cfg, self.hc
         hess = np.zeros((self.n, self.n))
@@ -72,8 +81,10 @@ class PlanarMPC:
             hess[sl, sl] = h_ax
             lin[sl] = f_ax
         w2, w1 = self.avoid.slack_weight, self.avoid.slack_linear_weight
-        hess[2 * hc, 2 * hc] = hess[2 * hc + 1, 2 * hc + 1] = 2.0 * w2
-        lin[2 * hc] = lin[2 * hc + 1] = w1
+        scale = np.array([1.0, 1.0, NEAR_FACTOR])
+        slack = np.arange(2 * hc, self.n)
+        hess[slack, slack] = 2.0 * w2 * scale
+        lin[slack] = w1 * scale
         return hess, lin
 
     def _halfspace_rows(
@@ -86,7 +97,7 @@ class PlanarMPC:
         sens = gain * self.axis.sp[h]  # (m, Hc)
         rows[:, :hc] = hs.normal[:, :1] * sens
         rows[:, hc : 2 * hc] = hs.normal[:, 1:2] * sens
-        rows[np.arange(len(hs)), 2 * hc + hs.kind] = 1.0
+        rows[np.arange(len(hs)), self._slack_column(hs.step, hs.kind)] = 1.0
         lower = hs.offset - hs.normal[:, 2] * z_plan[h] - np.einsum("ij,ij->i", hs.normal[:, :2], free_p[h])
         return rows, lower
 
@@ -172,7 +183,7 @@ class PlanarMPC:
         return MPCOutcome(
             u=u, moves=sol_x[: 2 * hc], positions=positions, velocities=velocities,
             status=status, fallback=fallback, solve_time=elapsed, iterations=iterations,
-            slack=float(max(sol_x[2 * hc], sol_x[2 * hc + 1], 0.0)),
+            slack=float(max(sol_x[2 * hc :].max(), 0.0)),
         )
 
     def _solve_nonconvex(
@@ -188,7 +199,7 @@ class PlanarMPC:
         if len(keepouts):
             h = keepouts.step - 1
             sens = gain * self.axis.sp[h]
-            slack_col = 2 * hc + keepouts.kind
+            slack_col = self._slack_column(keepouts.step, keepouts.kind)
 
             def dist(x: np.ndarray) -> np.ndarray:
                 pos, _ = self._plan(x, gain, free_p, free_v, z_plan)
@@ -206,18 +217,15 @@ class PlanarMPC:
                 return jac
 
             cons.append({"type": "ineq", "fun": dist, "jac": dist_jac})
-        res = minimize(
-            qp.objective, x0, jac=lambda x: qp.H @ x + qp.f, method="SLSQP",
-            bounds=list(zip(qp.lb, qp.ub)), constraints=cons,
-            options={"ftol": 1e-9, "maxiter": 200},
-        )
+        res = slsqp_minimize(qp, x0, cons, 1e-12, 200)
         x = np.asarray(res.x, dtype=float)
         if not np.all(np.isfinite(x)):
             return None, QPStatus.FAILED
         ok = bool(res.success)
         # SLSQP can stop short of its tolerance; accept a feasible iterate, count it as failed.
         feasible = qp.violation(x) < 1e-6 and (not len(keepouts) or np.all(
-            keepout_distances(keepouts, self._plan(x, gain, free_p, free_v, z_plan)[0]) + x[2 * hc + keepouts.kind] > -1e-6))
+            keepout_distances(keepouts, self._plan(x, gain, free_p, free_v, z_plan)[0])
+            + x[self._slack_column(keepouts.step, keepouts.kind)] > -1e-6))
         if not feasible:
             return None, QPStatus.FAILED
         return x, (QPStatus.OPTIMAL if ok else QPStatus.FAILED)

@@ -110,18 +110,39 @@ class SLSQPSolver:
 
     def solve(self, qp: QuadraticProgram, x0: np.ndarray | None = None) -> QPSolution:
         start = np.zeros(qp.n) if x0 is None else np.clip(x0, qp.lb, qp.ub)
-        cons = qp_constraints(qp)
         t0 = time.perf_counter()
-        res = minimize(
-            qp.objective, start, jac=lambda x: qp.H @ x + qp.f, method="SLSQP",
-            bounds=list(zip(qp.lb, qp.ub)), constraints=cons,
-            options={"ftol": self.tol, "maxiter": self.maxiter},
-        )
+        res = slsqp_minimize(qp, start, qp_constraints(qp), self.tol, self.maxiter)
         elapsed = time.perf_counter() - t0
         x = np.asarray(res.x, dtype=float)
         ok = bool(res.success) and np.all(np.isfinite(x)) and qp.violation(x) < 1e-6
         status = QPStatus.OPTIMAL if ok else (QPStatus.INFEASIBLE if res.status == 4 else QPStatus.FAILED)
         return QPSolution(x, status, qp.objective(x), elapsed, int(res.nit))
+
+
+def slsqp_minimize(qp: QuadraticProgram, x0: np.ndarray, constraints: list[dict], tol: float, maxiter: int):
+    """SciPy SLSQP on the QP's objective (plus any extra constraints), in scaled variables.
+
+    The slack penalties make the Hessian's diagonal span ~1e-3..1e8, where SLSQP stops at its
+    starting point. With x = D y, D = diag(H)^-1/2, the scaled Hessian has a unit diagonal;
+    the minimiser is unchanged. Returns SciPy's result with ``x`` mapped back.
+    """
+    d = 1.0 / np.sqrt(np.maximum(np.abs(np.diag(qp.H)), 1e-12))
+    H, f = qp.H * np.outer(d, d), qp.f * d
+    scaled = []
+    for con in constraints:
+        fun, jac = con["fun"], con["jac"]
+        scaled.append({
+            "type": con["type"],
+            "fun": lambda y, fun=fun: fun(d * y),
+            "jac": lambda y, jac=jac: np.atleast_2d(jac(d * y)) * d,
+        })
+    res = minimize(
+        lambda y: 0.5 * y @ H @ y + f @ y, x0 / d, jac=lambda y: H @ y + f, method="SLSQP",
+        bounds=list(zip(qp.lb / d, qp.ub / d)), constraints=scaled,
+        options={"ftol": tol, "maxiter": maxiter},
+    )
+    res.x = d * res.x
+    return res
 
 
 def qp_constraints(qp: QuadraticProgram) -> list[dict]:

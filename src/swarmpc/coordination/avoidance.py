@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constraints import KeepOuts, Kind
+from .constraints import HalfSpaces, KeepOuts, Kind, linearize, unit_rows
 from .messages import PlanMessage
 
 
@@ -61,3 +61,79 @@ def obstacle_keepouts(
             )
         )
     return KeepOuts.concat(parts)
+
+
+def margin_schedule(steps: np.ndarray, margin: float, growth: float, growth_steps: int) -> np.ndarray:
+    """Constraint tightening per prediction step h: margin + growth * min(h, growth_steps) (m).
+
+    Growing with h leaves the shifted previous plan feasible when the plant deviates a little
+    from the prediction model between two steps (robust-MPC-style tightening); capping it keeps
+    the far rows from pushing agents further apart than needed.
+    """
+    return margin + growth * np.minimum(steps, growth_steps)
+
+
+def separating_planes(
+    step: int,
+    own: PlanMessage,
+    inbox: dict[int, PlanMessage],
+    horizon: int,
+    margin: float,
+    growth: float,
+    growth_steps: int,
+    first_step: int = 2,
+) -> HalfSpaces:
+    """Safe formulation: one plane per neighbour and prediction step that both agents agree on.
+
+    For agents i, j and step h, both take the plans they broadcast at the same earlier step
+    (here: k-1, the newest), P_i and P_j, at time t_{k+h}; the plane has the unit normal
+    n = (P_i - P_j) / |P_i - P_j| and passes through the point that splits the segment in the
+    ratio of their radii. Agent i keeps n^T p_i(h) >= n^T m + r_i + eps(h) and agent j, which
+    computes the same plane with the opposite normal, keeps -n^T p_j(h) >= -n^T m + r_j + eps(h).
+    Adding the two gives n^T (p_i - p_j) >= r_i + r_j + 2 eps(h), hence |p_i - p_j| >= r_i + r_j:
+    the predicted trajectories cannot collide whatever each agent decides, because each stays in
+    its own half-space. This is the linear safe corridor / buffered-Voronoi idea of
+    Park & Kim (RA-L 2022, "Online distributed trajectory planning for quadrotor swarm with
+    feasibility guarantee using linear safe corridor") and Zhou et al. (RA-L 2017, "Fast,
+    on-line collision avoidance for dynamic vehicles using buffered Voronoi cells").
+    Rows start at ``first_step``: p(1) is fixed by the measured state (forward Euler), so a row
+    there cannot be met by any decision.
+    """
+    parts = []
+    steps = np.arange(first_step, horizon + 1)
+    own_pos, _ = own.positions_at(step, horizon)
+    own_pos = own_pos[steps - 1]
+    eps = margin_schedule(steps, margin, growth, growth_steps)
+    for msg in inbox.values():
+        if msg.step != own.step:
+            continue  # only plans made at the same step give planes both agents agree on
+        other, _ = msg.positions_at(step, horizon)
+        other = other[steps - 1]
+        # coincident plans: a deterministic normal both agents derive (by index order)
+        sign = 1.0 if own.sender < msg.sender else -1.0
+        fallback = np.tile([sign, 0.0, 0.0], (steps.size, 1))
+        normal = unit_rows(own_pos - other, fallback)
+        gap = np.einsum("ij,ij->i", normal, own_pos - other)
+        split = other + normal * (gap * msg.radius / (own.radius + msg.radius))[:, None]
+        offset = np.einsum("ij,ij->i", normal, split) + own.radius + eps
+        parts.append(HalfSpaces(steps, normal, offset, np.full(steps.size, Kind.AGENT, dtype=int)))
+    return HalfSpaces.concat(parts)
+
+
+def obstacle_planes(
+    sensed: tuple[SensedObstacle, ...],
+    around: np.ndarray,
+    ts: float,
+    radius: float,
+    margin: float,
+    growth: float,
+    growth_steps: int,
+) -> HalfSpaces:
+    """Safe formulation for obstacles: tangent planes of the (tightened) keep-out spheres seen from
+    the own previous plan ``around`` (Hp, 3); each plane excludes the whole sphere."""
+    horizon = around.shape[0]
+    keep = obstacle_keepouts(sensed, horizon, ts, radius, 0.0)
+    if not len(keep):
+        return HalfSpaces.empty()
+    keep = KeepOuts(keep.step, keep.center, keep.distance + margin_schedule(keep.step, margin, growth, growth_steps), keep.kind)
+    return linearize(keep, around)

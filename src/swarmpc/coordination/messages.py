@@ -30,9 +30,18 @@ class PlanMessage:
 
     def positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         """Predicted positions for steps ``step+1 .. step+horizon`` as (horizon, 3), and a mask
-        (horizon,) of which of them the plan really covers (the rest hold its last point)."""
+        (horizon,) of which of them the plan really covers. Steps past the plan's end are
+        extrapolated with the plan's final velocity and acceleration: its input is held there
+        (eqs. 10d, 18g), so under the prediction model the increments grow linearly."""
         offset = step - self.step
         idx = offset + np.arange(1, horizon + 1)
         last = self.positions.shape[0] - 1
         covered = idx <= last
-        return self.positions[np.minimum(idx, last)], covered
+        out = self.positions[np.minimum(idx, last)]
+        if not covered.all() and last >= 2:
+            pos = self.positions
+            step_v = pos[last] - pos[last - 1]
+            step_a = step_v - (pos[last - 1] - pos[last - 2])
+            extra = np.maximum(idx - last, 0)[:, None].astype(float)
+            out = out + extra * step_v + 0.5 * extra * (extra + 1.0) * step_a
+        return out, covered

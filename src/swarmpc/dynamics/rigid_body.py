@@ -98,8 +98,17 @@ def swarm_derivative(
     out = np.empty_like(states)
     out[:, POS] = v_i  # (1a)
     out[:, ANG] = np.einsum("nij,nj->ni", euler_rate_matrices(ang[:, 0], ang[:, 1]), omega)  # (1b)
-    out[:, VEL_B] = force_b / veh.mass - np.cross(omega, v_b)  # (3a)
-    out[:, RATE_B] = (torque - np.cross(omega, inertia * omega)) / inertia  # (3b)
+    out[:, VEL_B] = force_b / veh.mass - _cross(omega, v_b)  # (3a)
+    out[:, RATE_B] = (torque - _cross(omega, inertia * omega)) / inertia  # (3b)
+    return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a x b for (N, 3) arrays (np.cross is several times slower on small arrays)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     return out
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -40,12 +41,36 @@ def _format_loc(loc: tuple) -> str:
     return out or "(top level)"
 
 
+def _allowed_keys(loc: tuple) -> list[str]:
+    """Keys accepted by the table that holds ``loc`` (the unknown key's location)."""
+    from pydantic import BaseModel
+
+    model: type[BaseModel] = Scenario
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        if part in ("line", "spiral"):
+            from .schema import LineReference, SpiralReference
+
+            model = LineReference if part == "line" else SpiralReference
+            continue
+        field = model.model_fields.get(str(part))
+        if field is None:
+            break
+        ann = field.annotation
+        args = getattr(ann, "__args__", ())
+        cand = [a for a in (ann, *args) if isinstance(a, type) and issubclass(a, BaseModel)]
+        if cand:
+            model = cand[0]
+    return sorted(model.model_fields)
+
+
 def _describe(err: dict) -> str:
     loc = _format_loc(tuple(err.get("loc", ())))
     kind = err.get("type", "")
     msg = err.get("msg", "invalid value")
     if kind == "extra_forbidden":
-        return f"{loc}: unknown key"
+        return f"{loc}: unknown key; expected one of: {', '.join(_allowed_keys(err.get('loc', ())))}"
     if kind == "missing":
         return f"{loc}: missing required key"
     if msg.startswith("Value error, "):
@@ -59,7 +84,9 @@ def _describe(err: dict) -> str:
 def parse_scenario(data: dict, origin: str = "scenario") -> Scenario:
     """Validate a parsed TOML table into a :class:`Scenario`, or raise :class:`ScenarioError`."""
     try:
-        return Scenario.model_validate(data)
+        # Strict JSON-mode validation: TOML arrays become tuples, but a string is never read as a
+        # number or a bool, and NaN/inf are rejected.
+        return Scenario.model_validate_json(json.dumps(data, default=str), strict=True)
     except ValidationError as exc:
         errors = exc.errors()
         first = _describe(errors[0])

@@ -14,12 +14,13 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 Vec3 = tuple[float, float, float]
 Vec2 = tuple[float, float]
 PosFloat = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
 
 
 class Strict(BaseModel):
     """Base: unknown keys are errors, models are immutable."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class SolverKind(str, Enum):
@@ -87,21 +88,43 @@ class ObstacleConfig(Strict):
     radius: PosFloat
 
 
+SAFE_MARGIN = 0.01  # m, eps(1) of the safe formulation's tightening
+SAFE_MARGIN_GROWTH = 0.0025  # m per prediction step
+
+
 class AvoidanceConfig(Strict):
     """Collision (eq. 20) and obstacle (eq. 21) avoidance.
 
     detection_range: d_thres, m. formulation: "paper" or "safe". slack_weight: quadratic
     penalty on the keep-out slack; slack_linear_weight: its exact (linear) penalty.
     relinearizations: extra QP passes re-linearising keep-out rows around the new plan.
-    margin: extra distance added to 2 r_ag and r_ag + r_obs in the constraints, m.
+    margin, margin_growth, margin_growth_steps: tightening
+    eps(h) = margin + margin_growth * min(h, margin_growth_steps) (m) added to r_ag on each side
+    of a separating plane, and to r_ag + r_obs (defaults of the first two depend on the formulation).
     """
 
     detection_range: PosFloat = 3.0
     formulation: Formulation = Formulation.SAFE
-    slack_weight: PosFloat = 1e4
-    slack_linear_weight: Annotated[float, Field(ge=0)] = 1e3
+    slack_weight: PosFloat = 1e5
+    slack_linear_weight: Annotated[float, Field(ge=0)] = 1e5
     relinearizations: Annotated[int, Field(ge=0, le=5)] = 1
-    margin: Annotated[float, Field(ge=0, le=1.0)] = 0.0
+    margin: Annotated[float, Field(ge=0, le=1.0)] = None  # type: ignore[assignment]
+    margin_growth: Annotated[float, Field(ge=0, le=0.1)] = None  # type: ignore[assignment]
+    margin_growth_steps: Annotated[int, Field(ge=0, le=200)] = 25
+
+    @model_validator(mode="before")
+    @classmethod
+    def _formulation_defaults(cls, data):
+        """margin / margin_growth default to 0 for "paper" (as published) and to
+        SAFE_MARGIN / SAFE_MARGIN_GROWTH for "safe"."""
+        if isinstance(data, dict):
+            data = dict(data)
+            safe = str(data.get("formulation", Formulation.SAFE.value)) in ("safe", str(Formulation.SAFE))
+            if data.get("margin") is None:
+                data["margin"] = SAFE_MARGIN if safe else 0.0
+            if data.get("margin_growth") is None:
+                data["margin_growth"] = SAFE_MARGIN_GROWTH if safe else 0.0
+        return data
 
 
 class AltitudeMPCConfig(Strict):
@@ -113,7 +136,8 @@ class AltitudeMPCConfig(Strict):
     q_velocity: PosFloat = 0.05  # Q2 = q I
     r: PosFloat = 0.01  # R = r I
     delta_bound: PosFloat = 5.0  # |Δf_t| <= 5 N
-    thrust_bound: PosFloat = 20.0  # |f_t| <= 20 N
+    thrust_bound: PosFloat = 20.0  # f_t <= 20 N (10f)
+    thrust_min: float | None = None  # f_t >= thrust_min, N; None: -thrust_bound as in Table IV
     terminal_constraints: bool = True  # (10g)-(10h), hard with a soft fallback
     terminal_soft_weight: PosFloat = 1e5
 
@@ -121,7 +145,13 @@ class AltitudeMPCConfig(Strict):
     def _horizons(self) -> "AltitudeMPCConfig":
         if self.control_horizon > self.prediction_horizon:
             raise ValueError("control_horizon must not exceed prediction_horizon")
+        if self.thrust_min is not None and not -self.thrust_bound <= self.thrust_min < self.thrust_bound:
+            raise ValueError("thrust_min must lie in [-thrust_bound, thrust_bound)")
         return self
+
+    @property
+    def thrust_lower(self) -> float:
+        return -self.thrust_bound if self.thrust_min is None else self.thrust_min
 
 
 class PlanarMPCConfig(Strict):
@@ -148,9 +178,9 @@ class AttitudeConfig(Strict):
     Gains are designed for a natural frequency of 30 rad/s and damping 0.9 on Table I inertias.
     """
 
-    kp: tuple[float, float, float] = (7.2, 7.2, 12.78)
-    ki: tuple[float, float, float] = (10.8, 10.8, 19.17)
-    kd: tuple[float, float, float] = (0.432, 0.432, 0.767)
+    kp: tuple[NonNeg, NonNeg, NonNeg] = (7.2, 7.2, 12.78)
+    ki: tuple[NonNeg, NonNeg, NonNeg] = (10.8, 10.8, 19.17)
+    kd: tuple[NonNeg, NonNeg, NonNeg] = (0.432, 0.432, 0.767)
     rate_multiple: Annotated[int, Field(ge=1, le=100)] = 5
     integral_limit: PosFloat = 0.5  # |∫e dt| anti-windup clamp, rad s
     torque_limit: PosFloat = 2.0  # |tau| per axis, N m
