@@ -73,6 +73,7 @@ def _describe(err: dict) -> str:
         return f"{loc}: unknown key; expected one of: {', '.join(_allowed_keys(err.get('loc', ())))}"
     if kind == "missing":
         return f"{loc}: missing required key"
+    msg = msg.replace("a valid array", "a list (TOML array)")
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
     given = err.get("input")
