@@ -29,15 +29,15 @@ def run_dir(tmp_path_factory):
 
 
 def test_gif_decodes_with_expected_frames(run_dir):
-    path = animate_run(run_dir, fmt="gif", progress=False, fps=10)
+    path = animate_run(run_dir, fmt="gif", progress=False, fps=15)
     assert path == run_dir / "animation.gif"
     t = SimulationResult.load(run_dir).t
-    expected = frame_indices(t, 10).size
-    assert expected == 11  # dt = 0.02 s, a frame every 5 steps over 51 steps
+    expected = frame_indices(t, 15).size
+    assert expected == 17  # dt = 0.02 s, a frame every 3 steps over 51 steps
     with Image.open(path) as gif:
         assert gif.n_frames == expected
         assert gif.size == DEFAULT_SIZE
-        assert gif.info["duration"] == pytest.approx(100, abs=10)
+        assert gif.info["duration"] == 60  # ms: 3 steps of 20 ms, in whole centiseconds
         gif.seek(0)
         first = np.asarray(gif.convert("RGB"), dtype=float)
         gif.seek(expected - 1)

@@ -8,8 +8,8 @@ opaque while some agent senses them; drawn where their centres are at that step)
 smallest separation so far.
 
 Frames are taken every ``stride`` control steps so that about ``fps`` frames cover one simulated
-second (:func:`frame_indices`); playback runs at ``fps * speed``. A 38 s, 3-agent run at 15 fps
-renders in about 20 s.
+second (:func:`frame_indices`); playback runs at ``fps * speed``. The axes are drawn once and only
+the moving artists per frame: Case 1 (38 s, 629 frames at the default 15 fps) renders in ~15 s.
 
 The helpers at the top (colours, frame choice, NED to display axes, obstacle visibility, the
 per-agent curves) are shared with :mod:`swarmpc.viz.viewer`.
@@ -46,11 +46,16 @@ def agent_colors(n: int) -> list[str]:
     return [to_hex(hsv_to_rgb((i / n, 0.75, 0.85))) for i in range(n)]
 
 
+def step_of(t: np.ndarray) -> float:
+    """The control step dt of recorded times t (1 s for a single sample)."""
+    return float(t[1] - t[0]) if t.size > 1 else 1.0
+
+
 def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
     """Steps k to show: every ``stride`` steps, stride = round(1 / (fps * dt)) (at least 1)."""
     if fps <= 0:
         raise ValueError(f"fps must be positive (got {fps})")
-    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    dt = step_of(t)
     stride = max(1, int(round(1.0 / (fps * dt))))
     return np.arange(0, t.size, stride)
 
@@ -153,10 +158,11 @@ class FrameRenderer:
         self.ref = to_display(result.reference)
         self.plans = to_display(result.plans)
         self.obstacles = to_display(result.obstacle_centers)
-        dt = float(result.t[1] - result.t[0]) if result.t.size > 1 else 1.0
+        dt = step_of(result.t)
         self.trail_steps = None if trail_seconds is None else max(1, int(round(trail_seconds / dt)))
         self.colors = agent_colors(self.n)
         self.rgb = np.array([to_rgb(c) for c in self.colors])
+        self.obstacle_rgb = np.array(to_rgb(OBSTACLE_COLOR))
         self.quads, self.shade = _unit_sphere()
         self.sep = agent_curves(result)[1].min(axis=1)
         self.min_sep = np.minimum.accumulate(self.sep)
@@ -174,7 +180,8 @@ class FrameRenderer:
         ax.view_init(elev=24, azim=-62)
         self.ground = lim[2, 0]
 
-        for i in distinct_references(result.reference):
+        self.refs = distinct_references(result.reference)
+        for i in self.refs:
             ax.plot(*self.ref[:, i].T, color=REFERENCE_COLOR, lw=1.0, ls=(0, (4, 3)), alpha=0.6)
         self.ref_now = ax.plot([], [], [], ls="", marker="P", ms=9, color=REFERENCE_COLOR, zorder=5)[0]
         self.shadows = ax.plot([], [], [], ls="", marker="o", ms=6, color="0.55", alpha=0.5)[0]
@@ -185,6 +192,13 @@ class FrameRenderer:
         self.clock = self.fig.text(0.02, 0.96, "", fontsize=16, weight="bold", family="monospace", va="center")
         self.status = self.fig.text(0.02, 0.915, "", fontsize=11, va="center")
         self._legend()
+        # The view never moves: draw axes, panes, legend and reference path once, then per frame
+        # only the moving artists over a copy of that background (about three times as fast).
+        self.moving = [self.shadows, *self.trails, self.spheres, *self.horizons, self.ref_now]
+        for artist in (*self.moving, self.clock, self.status):
+            artist.set_animated(True)
+        self.canvas.draw()
+        self.background = self.canvas.copy_from_bbox(self.fig.bbox)
 
     def _legend(self) -> None:
         from matplotlib.lines import Line2D
@@ -209,11 +223,10 @@ class FrameRenderer:
         for i in range(self.n):
             quads.append(self.pos[k, i] + self.radius * self.quads)
             colors.append(np.hstack([self.rgb[i] * self.shade[:, None], alpha_agent]))
-        grey = np.array([0.5, 0.5, 0.5])
         for m in np.flatnonzero(self.shown[k]):
             quads.append(self.obstacles[k, m] + self.result.obstacle_radii[m] * self.quads)
             alpha = 0.55 if self.sensing[k, m] else 0.3
-            colors.append(np.hstack([grey * self.shade[:, None], np.full((self.shade.size, 1), alpha)]))
+            colors.append(np.hstack([self.obstacle_rgb * self.shade[:, None], np.full((self.shade.size, 1), alpha)]))
         return np.concatenate(quads), np.concatenate(colors)
 
     def render(self, k: int) -> np.ndarray:
@@ -222,7 +235,7 @@ class FrameRenderer:
         for i in range(self.n):
             self.trails[i].set_data_3d(*self.pos[start : k + 1, i].T)
             self.horizons[i].set_data_3d(*self.plans[k, i].T)
-        self.ref_now.set_data_3d(*self.ref[k, distinct_references(self.result.reference)].T)
+        self.ref_now.set_data_3d(*self.ref[k, self.refs].T)
         self.shadows.set_data_3d(self.pos[k, :, 0], self.pos[k, :, 1], np.full(self.n, self.ground))
         quads, colors = self._sphere_faces(k)
         self.spheres.set_verts(quads)
@@ -234,7 +247,12 @@ class FrameRenderer:
             self.status.set_text(f"closest pair {self.sep[k]:.2f} m, smallest so far {self.min_sep[k]:.2f} m "
                                  f"(2 r_ag = {2 * self.radius:g} m)")
             self.status.set_color("#c00000" if self.sep[k] < 2 * self.radius else "black")
-        self.canvas.draw()
+        self.canvas.restore_region(self.background)
+        self.spheres.do_3d_projection()  # depth-sorts the faces (Axes3D.draw would do it)
+        for artist in self.moving:
+            self.ax.draw_artist(artist)
+        self.fig.draw_artist(self.clock)
+        self.fig.draw_artist(self.status)
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
 
     def close(self) -> None:
@@ -248,7 +266,8 @@ class _GifSink:
     def __init__(self, path: Path, fps: float, palette_frames: list[np.ndarray]):
         from PIL import Image
 
-        self.path, self.duration_ms = path, 1000.0 / fps
+        self.path = path
+        self.duration_ms = 10 * max(1, round(100.0 / fps))  # GIF delays are whole centiseconds
         mosaic = Image.fromarray(np.concatenate(palette_frames, axis=0))
         self.palette = mosaic.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
         self.frames: list = []
@@ -259,6 +278,8 @@ class _GifSink:
         self.frames.append(Image.fromarray(frame).quantize(palette=self.palette, dither=Image.Dither.NONE))
 
     def close(self) -> None:
+        if not self.frames:
+            return
         first, *rest = self.frames
         first.save(self.path, save_all=True, append_images=rest, duration=self.duration_ms, loop=0,
                    optimize=False, disposal=1)
@@ -302,8 +323,7 @@ def animate_run(run_dir: str | Path, fmt: str = "gif", out: str | Path | None = 
     path.parent.mkdir(parents=True, exist_ok=True)
     result = SimulationResult.load(run)
     frames = frame_indices(result.t, fps)
-    dt = float(result.t[1] - result.t[0]) if result.t.size > 1 else 1.0
-    play_fps = speed / (dt * (frames[1] - frames[0])) if frames.size > 1 else fps * speed
+    play_fps = speed / (step_of(result.t) * (frames[1] - frames[0])) if frames.size > 1 else fps * speed
 
     renderer = FrameRenderer(result, size=size, trail_seconds=trail_seconds)
     try:
