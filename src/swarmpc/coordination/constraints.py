@@ -9,7 +9,7 @@ inner (safe) approximation of the keep-out for every p, not only near the linear
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import IntEnum
 
 import numpy as np
@@ -20,8 +20,31 @@ class Kind(IntEnum):
     OBSTACLE = 1  #: obstacle avoidance, eq. (21)
 
 
+class _Rows:
+    """Shared behaviour of row sets: every field is an array with one entry (row) per constraint."""
+
+    @classmethod
+    def empty(cls):
+        shapes = {"center": (0, 3), "normal": (0, 3)}
+        ints = {"step", "kind"}
+        return cls(**{
+            f.name: np.zeros(shapes.get(f.name, (0,)), dtype=int if f.name in ints else float)
+            for f in fields(cls)
+        })
+
+    @classmethod
+    def concat(cls, parts: list):
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return cls.empty()
+        return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)})
+
+    def __len__(self) -> int:
+        return int(self.step.size)
+
+
 @dataclass(frozen=True)
-class KeepOuts:
+class KeepOuts(_Rows):
     """m keep-out rows. step: (m,) in 1..Hp; center: (m, 3) m; distance: (m,) m; kind: (m,) Kind."""
 
     step: np.ndarray
@@ -29,53 +52,15 @@ class KeepOuts:
     distance: np.ndarray
     kind: np.ndarray
 
-    @staticmethod
-    def empty() -> "KeepOuts":
-        return KeepOuts(np.zeros(0, dtype=int), np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=int))
-
-    @staticmethod
-    def concat(parts: list["KeepOuts"]) -> "KeepOuts":
-        parts = [p for p in parts if p.step.size]
-        if not parts:
-            return KeepOuts.empty()
-        return KeepOuts(
-            np.concatenate([p.step for p in parts]),
-            np.concatenate([p.center for p in parts]),
-            np.concatenate([p.distance for p in parts]),
-            np.concatenate([p.kind for p in parts]),
-        )
-
-    def __len__(self) -> int:
-        return int(self.step.size)
-
 
 @dataclass(frozen=True)
-class HalfSpaces:
+class HalfSpaces(_Rows):
     """m rows normal^T p(step) >= offset in 3D. step: (m,); normal: (m, 3) unit; offset: (m,) m."""
 
     step: np.ndarray
     normal: np.ndarray
     offset: np.ndarray
     kind: np.ndarray
-
-    @staticmethod
-    def empty() -> "HalfSpaces":
-        return HalfSpaces(np.zeros(0, dtype=int), np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=int))
-
-    @staticmethod
-    def concat(parts: list["HalfSpaces"]) -> "HalfSpaces":
-        parts = [p for p in parts if p.step.size]
-        if not parts:
-            return HalfSpaces.empty()
-        return HalfSpaces(
-            np.concatenate([p.step for p in parts]),
-            np.concatenate([p.normal for p in parts]),
-            np.concatenate([p.offset for p in parts]),
-            np.concatenate([p.kind for p in parts]),
-        )
-
-    def __len__(self) -> int:
-        return int(self.step.size)
 
 
 def unit_rows(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
