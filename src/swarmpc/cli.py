@@ -32,7 +32,7 @@ def _override(scenario, solver: str | None, integrator: str | None, formulation:
     if integrator:
         data["simulation"]["integrator"] = integrator
     if formulation:
-        data["avoidance"]["formulation"] = formulation
+        data["avoidance"] = scenario.avoidance.with_formulation(formulation)
     return parse_scenario(data, "command line")
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dynamics.state import STATE_NAMES
+from .dynamics.state import POS, STATE_NAMES
 from .scenario import Scenario, load_scenario, scenario_to_toml
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = (
@@ -91,7 +91,7 @@ class SimulationResult:
     @property
     def positions(self) -> np.ndarray:
         """(K+1, N, 3) m."""
-        return self.states[:, :, :3]
+        return self.states[:, :, POS]
 
     # -- writing ---------------------------------------------------------------------------
     def save(self, out_dir: str | Path) -> Path:

@@ -119,12 +119,28 @@ class AvoidanceConfig(Strict):
         SAFE_MARGIN / SAFE_MARGIN_GROWTH for "safe"."""
         if isinstance(data, dict):
             data = dict(data)
-            safe = str(data.get("formulation", Formulation.SAFE.value)) in ("safe", str(Formulation.SAFE))
+            margin, growth = tightening_defaults(data.get("formulation", Formulation.SAFE.value))
             if data.get("margin") is None:
-                data["margin"] = SAFE_MARGIN if safe else 0.0
+                data["margin"] = margin
             if data.get("margin_growth") is None:
-                data["margin_growth"] = SAFE_MARGIN_GROWTH if safe else 0.0
+                data["margin_growth"] = growth
         return data
+
+    def with_formulation(self, formulation: str) -> dict:
+        """This table as data with another formulation; tightening left at its old formulation's
+        defaults moves to the new one's (explicitly chosen values are kept)."""
+        data = self.model_dump(mode="json")
+        if (self.margin, self.margin_growth) == tightening_defaults(self.formulation.value):
+            data.pop("margin")
+            data.pop("margin_growth")
+        data["formulation"] = formulation
+        return data
+
+
+def tightening_defaults(formulation) -> tuple[float, float]:
+    """(margin, margin_growth) defaults: zero for "paper" (as published), SAFE_* for "safe"."""
+    safe = str(getattr(formulation, "value", formulation)) == Formulation.SAFE.value
+    return (SAFE_MARGIN, SAFE_MARGIN_GROWTH) if safe else (0.0, 0.0)
 
 
 class AltitudeMPCConfig(Strict):
