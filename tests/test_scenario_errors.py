@@ -217,6 +217,32 @@ def test_unknown_key_message_says_what_was_expected(tmp_path, capsys):
 
 
 # -- the paper's cases ------------------------------------------------------------------------
+def as_paper(sc: Scenario) -> Scenario:
+    """The scenario under preset "paper" (the paper as published)."""
+    from swarmpc.scenario import parse_scenario
+    from swarmpc.scenario.presets import change_preset
+
+    return parse_scenario(change_preset(sc.model_dump(mode="json"), "paper"))
+
+
+def test_safe_preset_changes_only_its_documented_keys():
+    safe, paper = load_scenario("case1"), as_paper(load_scenario("case1"))
+    assert safe.preset.value == "safe" and paper.preset.value == "paper"
+    assert (safe.planar_mpc.delta_bound, safe.planar_mpc.attitude_lag) == (0.017, 0.05)
+    assert safe.altitude_mpc.thrust_min == pytest.approx(0.5 * 9.81)
+    assert safe.avoidance.formulation.value == "safe" and paper.avoidance.formulation.value == "paper"
+    changed = {
+        (table, key)
+        for table in ("avoidance", "planar_mpc", "altitude_mpc", "attitude", "vehicle", "simulation")
+        for key, value in getattr(safe, table).model_dump().items()
+        if getattr(paper, table).model_dump()[key] != value
+    }
+    assert changed == {
+        ("avoidance", "formulation"), ("avoidance", "margin"), ("avoidance", "margin_growth"),
+        ("planar_mpc", "delta_bound"), ("planar_mpc", "attitude_lag"), ("altitude_mpc", "thrust_min"),
+    }
+
+
 def check_paper_tables(sc: Scenario) -> None:
     v = sc.vehicle  # Table I
     assert (v.mass, v.arm_length, v.radius, v.gravity) == (1.0, 0.24, 0.3, 9.81)
@@ -233,7 +259,7 @@ def check_paper_tables(sc: Scenario) -> None:
 
 
 def test_case1_is_the_papers_case_1():
-    sc = load_scenario("case1")
+    sc = as_paper(load_scenario("case1"))
     check_paper_tables(sc)
     assert [a.start for a in sc.agents] == [(-1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)]
     assert sc.obstacles == []
@@ -247,7 +273,7 @@ def test_case1_is_the_papers_case_1():
 
 
 def test_case2_is_the_papers_case_2():
-    sc = load_scenario("case2")
+    sc = as_paper(load_scenario("case2"))
     check_paper_tables(sc)
     assert [a.start for a in sc.agents] == [(2.0, 2.0, 0.0), (2.0, 3.0, 0.0), (2.0, 1.0, 0.0)]
     assert len(sc.obstacles) == 1

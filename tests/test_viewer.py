@@ -106,7 +106,15 @@ def test_viewer_plays_in_headless_chromium(run_dir):
             page.locator("#speed").select_option("2")
             page.locator("#play").click()
             page.wait_for_function("swarmpcViewer.frame() > 3", timeout=10000)
-            page.locator("#play").click()  # pause
+            # pause with the button; read the state before and after in one page task, since on a
+            # loaded machine the 1 s run may have played to its end (then a click restarts it)
+            was, now = page.evaluate(
+                "() => { const was = swarmpcViewer.playing();"
+                " document.querySelector('#play').click(); return [was, swarmpcViewer.playing()]; }"
+            )
+            assert now != was  # the button toggles
+            if now:
+                page.locator("#play").click()
             assert not page.evaluate("swarmpcViewer.playing()")
             shot = page.locator("#scene canvas").screenshot()
         finally:

@@ -73,6 +73,8 @@ def solver_figures(result: "SimulationResult") -> dict:
             "holds": int(np.sum(log.planar_fallback == 2)),
             "slack_used_steps": int(np.sum(log.planar_slack > 1e-6)),
             "max_slack_m": float(log.planar_slack.max()) if log.planar_slack.size else 0.0,
+            "near_slack_used_steps": int(np.sum(log.planar_near_slack > 1e-6)),
+            "max_near_slack_m": float(log.planar_near_slack.max()) if log.planar_near_slack.size else 0.0,
             **_timing(log.planar_time),
         },
     }

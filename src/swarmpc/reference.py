@@ -1,47 +1,128 @@
-"""Reference trajectories shared by all agents: position and velocity as functions of time."""
+"""Reference trajectories shared by all agents: position and velocity as functions of time.
+
+Types (``[reference] type = ...``, see ``scenario/schema.py`` for the exact formulas):
+``line``, ``spiral`` (the paper's two cases), ``hover`` (a fixed point), ``lemniscate`` (a
+figure eight of Gerono in the x-y plane) and ``waypoints`` (a C1 piecewise cubic through given
+points at given times, holding the first point before and the last point after).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
-from .scenario.schema import LineReference, SpiralReference
+from .scenario.schema import (
+    HoverReference,
+    LemniscateReference,
+    LineReference,
+    SpiralReference,
+    WaypointsReference,
+)
+
+ReferenceSpec = LineReference | SpiralReference | HoverReference | LemniscateReference | WaypointsReference
+
+
+def waypoint_spline(times: np.ndarray, points: np.ndarray) -> CubicHermiteSpline:
+    """Piecewise cubic Hermite interpolant of ``points`` (n, 3) at ``times`` (n,), per axis.
+
+    Slopes at inner points are PCHIP's (Fritsch-Carlson: shape-preserving, no overshoot between
+    two points); the slopes at the first and last point are zero, so holding the end points
+    outside [times[0], times[-1]] keeps the velocity continuous.
+    """
+    times = np.asarray(times, dtype=float)
+    points = np.asarray(points, dtype=float)
+    slopes = PchipInterpolator(times, points, axis=0).derivative()(times)
+    slopes[0] = 0.0
+    slopes[-1] = 0.0
+    return CubicHermiteSpline(times, points, slopes, axis=0)
 
 
 @dataclass(frozen=True)
 class Reference:
     """A reference p_d(t) with its velocity; both vectorised over t.
 
-    ``position(t)`` and ``velocity(t)`` take t of shape (T,) (s) and return (T, 3) (m, m/s).
+    ``position(t)`` and ``velocity(t)`` take t of shape (T,) (s; a scalar is read as (1,)) and
+    return (T, 3) (m, m/s). ``offset`` (3,) m is added to every position (an agent's
+    ``[[agents]] offset``); velocities are unchanged.
     """
 
-    config: LineReference | SpiralReference
+    config: ReferenceSpec
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    _spline: CubicHermiteSpline | None = field(init=False, repr=False, compare=False, default=None)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "offset", tuple(float(v) for v in self.offset))
+        if isinstance(self.config, WaypointsReference):
+            object.__setattr__(self, "_spline", waypoint_spline(self.config.times, self.config.points))
+
+    def with_offset(self, offset) -> "Reference":
+        """The same reference shifted by ``offset`` (3,) m."""
+        return Reference(self.config, tuple(offset))
 
     def position(self, t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        return self._position(t) + np.asarray(self.offset)
+
+    def _position(self, t: np.ndarray) -> np.ndarray:
         c = self.config
         if isinstance(c, LineReference):
             return np.asarray(c.start) + np.outer(t, c.velocity)
-        ang = c.omega * t + c.phase
-        return np.column_stack(
-            (
-                c.center[0] + c.radius * np.cos(ang),
-                c.center[1] + c.radius * np.sin(ang),
-                c.z0 + c.climb_rate * t,
+        if isinstance(c, SpiralReference):
+            ang = c.omega * t + c.phase
+            return np.column_stack(
+                (
+                    c.center[0] + c.radius * np.cos(ang),
+                    c.center[1] + c.radius * np.sin(ang),
+                    c.z0 + c.climb_rate * t,
+                )
             )
-        )
+        if isinstance(c, HoverReference):
+            return np.tile(np.asarray(c.position, dtype=float), (t.size, 1))
+        if isinstance(c, LemniscateReference):
+            ang = c.omega * t
+            return np.column_stack(
+                (
+                    c.center[0] + c.size * np.sin(ang),
+                    c.center[1] + 0.5 * c.size * np.sin(2.0 * ang),
+                    np.full(t.size, float(c.center[2])),
+                )
+            )
+        if isinstance(c, WaypointsReference):
+            tc = np.clip(t, c.times[0], c.times[-1])  # hold the end points outside the times
+            return self._spline(tc)
+        raise TypeError(f"unknown reference {type(c).__name__}")
 
     def velocity(self, t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         c = self.config
         if isinstance(c, LineReference):
             return np.tile(np.asarray(c.velocity, dtype=float), (t.size, 1))
-        ang = c.omega * t + c.phase
-        return np.column_stack(
-            (
-                -c.radius * c.omega * np.sin(ang),
-                c.radius * c.omega * np.cos(ang),
-                np.full(t.size, c.climb_rate),
+        if isinstance(c, SpiralReference):
+            ang = c.omega * t + c.phase
+            return np.column_stack(
+                (
+                    -c.radius * c.omega * np.sin(ang),
+                    c.radius * c.omega * np.cos(ang),
+                    np.full(t.size, c.climb_rate),
+                )
             )
-        )
+        if isinstance(c, HoverReference):
+            return np.zeros((t.size, 3))
+        if isinstance(c, LemniscateReference):
+            ang = c.omega * t
+            return np.column_stack(
+                (
+                    c.size * c.omega * np.cos(ang),
+                    c.size * c.omega * np.cos(2.0 * ang),
+                    np.zeros(t.size),
+                )
+            )
+        if isinstance(c, WaypointsReference):
+            inside = (t >= c.times[0]) & (t <= c.times[-1])
+            out = np.zeros((t.size, 3))
+            if inside.any():
+                out[inside] = self._spline(t[inside], 1)
+            return out
+        raise TypeError(f"unknown reference {type(c).__name__}")

@@ -33,7 +33,8 @@ class SolverLog:
     """Per-solve records, arrays of shape (K+1, N) (one solve of each MPC per agent and step).
 
     *_status: 0 optimal, 1 infeasible, 2 failed (first attempt). *_fallback: 0 none, 1 soft, 2 hold.
-    *_time: wall time of the solver calls, s. planar_slack: keep-out slack used, m.
+    *_time: wall time of the solver calls, s. planar_slack: keep-out slack used, m;
+    planar_near_slack: slack on the rows of the first prediction steps, m.
     """
 
     altitude_status: np.ndarray
@@ -43,6 +44,7 @@ class SolverLog:
     planar_fallback: np.ndarray
     planar_time: np.ndarray
     planar_slack: np.ndarray
+    planar_near_slack: np.ndarray
     agent_rows: np.ndarray
     obstacle_rows: np.ndarray
 
@@ -52,6 +54,7 @@ class SolverLog:
             *(np.zeros((steps, n), dtype=np.int8) for _ in range(2)),
             np.zeros((steps, n)),
             *(np.zeros((steps, n), dtype=np.int8) for _ in range(2)),
+            np.zeros((steps, n)),
             np.zeros((steps, n)),
             np.zeros((steps, n)),
             np.zeros((steps, n), dtype=np.int32),
@@ -142,7 +145,10 @@ class SimulationResult:
         extras = np.load(run / "extras.npz")
         metrics_path = run / "metrics.json"
         metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
-        solver = SolverLog(**{k[len("solver_"):]: extras[k] for k in extras.files if k.startswith("solver_")})
+        stored = {k[len("solver_"):]: extras[k] for k in extras.files if k.startswith("solver_")}
+        shape = stored["planar_slack"].shape
+        # run folders written before a record was added get it as zeros
+        solver = SolverLog(**{f: stored.get(f, np.zeros(shape)) for f in SolverLog.__dataclass_fields__})
         return SimulationResult(
             scenario=scenario,
             t=table[:, 0, col["t"]],

@@ -28,7 +28,7 @@ from .altitude import AltitudeMPC, MPCOutcome
 from .attitude import AttitudePID
 from .planar import PlanarMPC
 from .qp import make_solver
-from .setpoints import attitude_setpoint
+from .setpoints import attitude_setpoint, virtual_from_attitude
 
 
 @dataclass(frozen=True)
@@ -129,6 +129,7 @@ class AgentController:
             state[POS][:2], vel[:2], thrust, self.virtual,
             self.reference.position(t_xy)[:, :2], self.reference.velocity(t_xy)[:, :2],
             z_plan, keep, half, around,
+            np.array(virtual_from_attitude(state[S.PHI], state[S.THETA], state[S.PSI])),
         )
         phi_d, theta_d = attitude_setpoint(pl.u[0], pl.u[1], state[S.PSI])
         self.thrust, self.virtual = thrust, pl.u

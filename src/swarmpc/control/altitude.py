@@ -28,7 +28,8 @@ class MPCOutcome:
 
     u: applied input(s) at step k. moves: (Hc,) or (2 Hc,) optimal moves.
     positions: (Hp,) predicted positions per axis at h = 1..Hp (stacked (Hp, n_axes) for planar).
-    fallback: :class:`Fallback`. solve_time: s over all QP calls. slack: keep-out slack used (m).
+    fallback: :class:`Fallback`. solve_time: s over all QP calls. slack: keep-out slack used (m),
+    near_slack: the part of it on rows of the first prediction steps, which safety rests on.
     """
 
     u: np.ndarray
@@ -40,6 +41,7 @@ class MPCOutcome:
     solve_time: float
     iterations: int
     slack: float = 0.0
+    near_slack: float = 0.0
 
 
 class AltitudeMPC:

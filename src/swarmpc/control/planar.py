@@ -53,7 +53,8 @@ class PlanarMPC:
         hc = config.control_horizon
         self.hc = hc
         self.n = 2 * hc + N_SLACK
-        self.axis = CondensedAxis(ts, config.prediction_horizon, hc)
+        lag = float(np.exp(-ts / config.attitude_lag)) if config.attitude_lag > 0 else 0.0
+        self.axis = CondensedAxis(ts, config.prediction_horizon, hc, lag)
         cum = cumulative_rows(hc)
         self._input_rows = np.zeros((2 * hc, self.n))
         self._input_rows[:hc, :hc] = cum
@@ -67,17 +68,26 @@ class PlanarMPC:
         """Decision-vector column of each row's slack: near rows share one, far rows one per kind."""
         return np.where(step <= NEAR_STEPS, 2 * self.hc + 2, 2 * self.hc + kind)
 
-    def _cost(self, gain, free_p, free_v, ref_p, ref_v) -> tuple[np.ndarray, np.ndarray]:
+    def _cost(self, gain, free_p, free_v, ref_p, ref_v, previous) -> tuple[np.ndarray, np.ndarray]:
+        """Cost (17) in the decision vector, plus the plan-consistency term
+        q_c |P - P_prev|^2 (own previous plan, shifted) when ``plan_consistency`` > 0, plus the
+        slack penalties."""
         cfg, hc = self.cfg, self.hc
         hess = np.zeros((self.n, self.n))
         lin = np.zeros(self.n)
+        gp, gv = gain * self.axis.sp, gain * self.axis.sv
+        zeros = np.zeros(free_p.shape[0])
         for axis in range(2):
             sl = slice(axis * hc, (axis + 1) * hc)
             h_ax, f_ax = tracking_terms(
-                gain * self.axis.sp, gain * self.axis.sv,
-                free_p[:, axis] - ref_p[:, axis], free_v[:, axis] - ref_v[:, axis],
+                gp, gv, free_p[:, axis] - ref_p[:, axis], free_v[:, axis] - ref_v[:, axis],
                 cfg.q_position, cfg.q_velocity, cfg.r,
             )
+            if cfg.plan_consistency > 0.0:
+                h_c, f_c = tracking_terms(
+                    gp, gv, free_p[:, axis] - previous[:, axis], zeros, cfg.plan_consistency, 0.0, 0.0
+                )
+                h_ax, f_ax = h_ax + h_c, f_ax + f_c
             hess[sl, sl] = h_ax
             lin[sl] = f_ax
         w2, w1 = self.avoid.slack_weight, self.avoid.slack_linear_weight
@@ -121,6 +131,7 @@ class PlanarMPC:
         keepouts: KeepOuts,
         halfspaces: HalfSpaces,
         around: np.ndarray,
+        u_measured: np.ndarray | None = None,
     ) -> MPCOutcome:
         """Solve (16)-(18) with avoidance rows at step k.
 
@@ -133,13 +144,16 @@ class PlanarMPC:
             keepouts: spheres to avoid (linearised here, or exact in SLSQP mode).
             halfspaces: half-spaces already linear (e.g. the safe formulation's planes).
             around: (Hp, 3) linearisation points (own previous plan, shifted).
+            u_measured: (2,) [u_x, u_y] realised by the measured attitude (11a-b); used by the
+                attitude-lag model (defaults to u_prev).
         """
         cfg, hc = self.cfg, self.hc
         gain = -self.ts * thrust / self.vehicle.mass  # B_k of (14)-(15)
-        free = [self.axis.free_response(pos_xy[a], vel_xy[a], u_prev[a], gain) for a in range(2)]
+        u_meas = u_prev if u_measured is None else u_measured
+        free = [self.axis.free_response(pos_xy[a], vel_xy[a], u_prev[a], gain, 0.0, u_meas[a]) for a in range(2)]
         free_p = np.column_stack((free[0][0], free[1][0]))
         free_v = np.column_stack((free[0][1], free[1][1]))
-        hess, lin = self._cost(gain, free_p, free_v, ref_p, ref_v)
+        hess, lin = self._cost(gain, free_p, free_v, ref_p, ref_v, around[:, :2])
         bound = cfg.input_bound
         in_lower = np.concatenate((np.full(hc, -bound - u_prev[0]), np.full(hc, -bound - u_prev[1])))
         in_upper = np.concatenate((np.full(hc, bound - u_prev[0]), np.full(hc, bound - u_prev[1])))
@@ -184,6 +198,7 @@ class PlanarMPC:
             u=u, moves=sol_x[: 2 * hc], positions=positions, velocities=velocities,
             status=status, fallback=fallback, solve_time=elapsed, iterations=iterations,
             slack=float(max(sol_x[2 * hc :].max(), 0.0)),
+            near_slack=float(max(sol_x[2 * hc + 2], 0.0)),
         )
 
     def _solve_nonconvex(

@@ -5,6 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 
+def virtual_from_attitude(phi: float, theta: float, psi: float) -> tuple[float, float]:
+    """(u_x, u_y) of eqs. (11a)-(11b) realised by the attitude (phi, theta, psi)."""
+    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    return float(cf * cp * st + sf * sp), float(cf * sp * st - cp * sf)
+
+
 def attitude_setpoint(u_x: float, u_y: float, psi: float) -> tuple[float, float]:
     """(phi_d, theta_d) in rad such that (11a)-(11b) hold for the given yaw psi.
 

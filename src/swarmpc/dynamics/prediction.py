@@ -32,12 +32,21 @@ import numpy as np
 class CondensedAxis:
     """Condensed forward-Euler double integrator over Hp steps with Hc moves.
 
+    Optional input lag (not in the paper; ``lag`` = 0 gives the paper's model exactly): the
+    input acting on the axis follows the commanded one through a first-order lag,
+
+        u_act(k+i) = lag * u_act(k+i-1) + (1 - lag) * u_cmd(k+i),   lag = exp(-Ts / tau),
+
+    which models the closed attitude loop between a commanded tilt (12-13) and the tilt reached.
+    Then U_act = a u_meas + L_lag U_cmd with a_i = lag^(i+1), L_lag[i, j] = (1-lag) lag^(i-j).
+
     Attributes:
         ts: sampling time Ts, s.
         hp: prediction horizon Hp (steps).
         hc: control horizon Hc (moves).
+        lag: lag factor in [0, 1).
     Derived (constant) matrices:
-        move_to_input: M, (Hp, Hc): U = u_prev + M ΔU.
+        move_to_input: M, (Hp, Hc): U_cmd = u_prev + M ΔU.
         sp: (Hp, Hc), d p_h / d ΔU divided by beta.
         sv: (Hp, Hc), d v_h / d ΔU divided by beta.
     """
@@ -45,49 +54,73 @@ class CondensedAxis:
     ts: float
     hp: int
     hc: int
+    lag: float = 0.0
     move_to_input: np.ndarray = field(init=False, repr=False)
     sp: np.ndarray = field(init=False, repr=False)
     sv: np.ndarray = field(init=False, repr=False)
     _steps: np.ndarray = field(init=False, repr=False)  # (Hp,) h = 1..Hp
-    _lp_sum: np.ndarray = field(init=False, repr=False)  # (Hp,) sum_j (h-1-j)
+    _v_prev: np.ndarray = field(init=False, repr=False)  # (Hp,) d v_h / d u_prev, over beta
+    _p_prev: np.ndarray = field(init=False, repr=False)  # (Hp,) d p_h / d u_prev, over beta
+    _v_meas: np.ndarray = field(init=False, repr=False)  # (Hp,) d v_h / d u_meas, over beta
+    _p_meas: np.ndarray = field(init=False, repr=False)  # (Hp,) d p_h / d u_meas, over beta
     _gamma_p: np.ndarray = field(init=False, repr=False)  # (Hp,) h(h-1)/2
 
     def __post_init__(self) -> None:
-        hp, hc, ts = self.hp, self.hc, self.ts
+        hp, hc, ts, lag = self.hp, self.hc, self.ts, self.lag
+        if not 0.0 <= lag < 1.0:
+            raise ValueError("lag must lie in [0, 1)")
         idx = np.arange(hp)
         move = (idx[:, None] >= np.arange(hc)[None, :]).astype(float)  # (Hp, Hc)
         lv = (idx[:, None] >= idx[None, :]).astype(float)  # row h-1: inputs 0..h-1
         lp = np.maximum(idx[:, None] - idx[None, :], 0).astype(float)  # row h-1: (h-1-j)
+        diff = idx[:, None] - idx[None, :]
+        l_lag = np.where(diff >= 0, (1.0 - lag) * lag ** np.maximum(diff, 0), 0.0)  # (Hp, Hp)
+        a_meas = lag ** (idx + 1.0)
         steps = idx + 1.0
         object.__setattr__(self, "move_to_input", move)
-        object.__setattr__(self, "sv", lv @ move)
-        object.__setattr__(self, "sp", ts * (lp @ move))
+        object.__setattr__(self, "sv", lv @ l_lag @ move)
+        object.__setattr__(self, "sp", ts * (lp @ l_lag @ move))
         object.__setattr__(self, "_steps", steps)
-        object.__setattr__(self, "_lp_sum", lp.sum(axis=1))
+        object.__setattr__(self, "_v_prev", lv @ l_lag.sum(axis=1))
+        object.__setattr__(self, "_p_prev", ts * (lp @ l_lag.sum(axis=1)))
+        object.__setattr__(self, "_v_meas", lv @ a_meas)
+        object.__setattr__(self, "_p_meas", ts * (lp @ a_meas))
         object.__setattr__(self, "_gamma_p", steps * (steps - 1.0) / 2.0)
 
     def free_response(
-        self, p0: float, v0: float, u_prev: float, beta: float, gamma: float = 0.0
+        self,
+        p0: float,
+        v0: float,
+        u_prev: float,
+        beta: float,
+        gamma: float = 0.0,
+        u_measured: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Positions and velocities (Hp,) each at h = 1..Hp with all moves zero."""
+        """Positions and velocities (Hp,) each at h = 1..Hp with all moves zero.
+
+        u_measured: the input acting now (with a lag; defaults to u_prev)."""
         ts = self.ts
-        v = v0 + beta * u_prev * self._steps + gamma * self._steps
-        p = p0 + ts * v0 * self._steps + ts * beta * u_prev * self._lp_sum + ts * gamma * self._gamma_p
+        u_meas = u_prev if u_measured is None else u_measured
+        v = v0 + beta * (u_prev * self._v_prev + u_meas * self._v_meas) + gamma * self._steps
+        p = (p0 + ts * v0 * self._steps + beta * (u_prev * self._p_prev + u_meas * self._p_meas)
+             + ts * gamma * self._gamma_p)
         return p, v
 
     def inputs(self, u_prev: float, moves: np.ndarray) -> np.ndarray:
-        """Applied inputs (Hp,) u(k..k+Hp-1) for moves (Hc,)."""
+        """Commanded inputs (Hp,) u(k..k+Hp-1) for moves (Hc,)."""
         return u_prev + self.move_to_input @ moves
 
 
 def simulate_axis(
-    ts: float, p0: float, v0: float, inputs: np.ndarray, beta: float, gamma: float = 0.0
+    ts: float, p0: float, v0: float, inputs: np.ndarray, beta: float, gamma: float = 0.0,
+    lag: float = 0.0, u_measured: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Reference recursion of the model, step by step (for tests): positions, velocities (Hp,)."""
-    p, v = p0, v0
+    p, v, u_act = p0, v0, u_measured
     ps, vs = [], []
     for u in inputs:
-        p, v = p + ts * v, v + beta * u + gamma
+        u_act = lag * u_act + (1.0 - lag) * u
+        p, v = p + ts * v, v + beta * u_act + gamma
         ps.append(p)
         vs.append(v)
     return np.array(ps), np.array(vs)

@@ -10,7 +10,8 @@ from pathlib import Path
 import tomli_w
 from pydantic import ValidationError
 
-from .schema import Scenario
+from .presets import apply_preset
+from .schema import REFERENCE_TYPES, Scenario
 
 CASES_PACKAGE = "swarmpc.scenario.cases"
 
@@ -34,7 +35,7 @@ def _format_loc(loc: tuple) -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in ("line", "spiral"):  # discriminated-union tag, not a key
+        elif part in REFERENCE_TYPES:  # discriminated-union tag, not a key
             continue
         else:
             out += ("." if out else "") + str(part)
@@ -49,10 +50,8 @@ def _allowed_keys(loc: tuple) -> list[str]:
     for part in loc[:-1]:
         if isinstance(part, int):
             continue
-        if part in ("line", "spiral"):
-            from .schema import LineReference, SpiralReference
-
-            model = LineReference if part == "line" else SpiralReference
+        if part in REFERENCE_TYPES:
+            model = REFERENCE_TYPES[part]
             continue
         field = model.model_fields.get(str(part))
         if field is None:
@@ -87,7 +86,7 @@ def parse_scenario(data: dict, origin: str = "scenario") -> Scenario:
     try:
         # Strict JSON-mode validation: TOML arrays become tuples, but a string is never read as a
         # number or a bool, and NaN/inf are rejected.
-        return Scenario.model_validate_json(json.dumps(data, default=str), strict=True)
+        return Scenario.model_validate_json(json.dumps(apply_preset(data), default=str), strict=True)
     except ValidationError as exc:
         errors = exc.errors()
         first = _describe(errors[0])

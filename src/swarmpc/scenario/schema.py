@@ -1,7 +1,8 @@
 """The scenario file schema (TOML), validated with pydantic.
 
 This schema is a public contract: it is documented in the README. Every table rejects
-unknown keys; every number has a range. Defaults are the paper's values (Tables I-IV).
+unknown keys; every number has a range. Defaults are the paper's values (Tables I-IV), except
+the few keys that the top-level ``preset`` sets (see presets.py).
 """
 
 from __future__ import annotations
@@ -9,7 +10,9 @@ from __future__ import annotations
 from enum import Enum
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+
+from .presets import Preset
 
 Vec3 = tuple[float, float, float]
 Vec2 = tuple[float, float]
@@ -72,20 +75,134 @@ class SpiralReference(Strict):
     climb_rate: float
 
 
-ReferenceConfig = Annotated[Union[LineReference, SpiralReference], Field(discriminator="type")]
+class HoverReference(Strict):
+    """p(t) = position (constant), v(t) = 0."""
+
+    type: Literal["hover"]
+    position: Vec3
+
+
+class LemniscateReference(Strict):
+    """A figure eight in the x-y plane at constant z: the lemniscate of Gerono,
+
+    x = cx + size sin(omega t), y = cy + (size / 2) sin(2 omega t), z = cz,
+
+    so it passes through the centre at t = 0 heading +x, spans +-size along x and +-size/2 along
+    y, and repeats every 2 pi / omega. The velocity is the exact derivative:
+    x' = size omega cos(omega t), y' = size omega cos(2 omega t), z' = 0.
+    """
+
+    type: Literal["lemniscate"]
+    center: Vec3
+    size: PosFloat = Field(description="half-width along x, m")
+    omega: float = Field(description="rad/s")
+
+
+class WaypointsReference(Strict):
+    """Pass through points[i] at times[i] (s): a piecewise cubic Hermite curve per axis with
+    shape-preserving (PCHIP, Fritsch-Carlson) slopes at the inner points and zero velocity at
+    the first and last point, so position and velocity are continuous everywhere, no axis
+    overshoots between two points, and the reference holds points[0] before times[0] and
+    points[-1] after times[-1].
+    """
+
+    type: Literal["waypoints"]
+    points: Annotated[list[Vec3], Field(min_length=2, max_length=10000)]
+    times: Annotated[list[float], Field(min_length=2, max_length=10000)]
+
+    @field_validator("times")
+    @classmethod
+    def _increasing(cls, times: list[float], info: ValidationInfo) -> list[float]:
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise ValueError("must be strictly increasing")
+        points = info.data.get("points")
+        if points is not None and len(points) != len(times):
+            raise ValueError(f"expected one time per point ({len(points)} points, {len(times)} times)")
+        return times
+
+
+#: The reference types by their ``type`` tag (the discriminated union below, in this order).
+REFERENCE_TYPES: dict[str, type[Strict]] = {
+    "line": LineReference,
+    "spiral": SpiralReference,
+    "hover": HoverReference,
+    "lemniscate": LemniscateReference,
+    "waypoints": WaypointsReference,
+}
+
+ReferenceConfig = Annotated[
+    Union[LineReference, SpiralReference, HoverReference, LemniscateReference, WaypointsReference],
+    Field(discriminator="type"),
+]
 
 
 class AgentConfig(Strict):
-    """One quadcopter: its start position [x, y, z] in m (NED)."""
+    """One quadcopter: its start position [x, y, z] in m (NED), and an optional offset (m):
+    this agent tracks the shared reference plus ``offset`` (position p_d(t) + offset, velocity
+    unchanged), e.g. to fly in formation. Default [0, 0, 0]: every agent tracks the same point."""
 
     start: Vec3
+    offset: Vec3 = (0.0, 0.0, 0.0)
 
 
 class ObstacleConfig(Strict):
-    """A spherical obstacle of radius r_obs (m), unknown to the agents until sensed."""
+    """A spherical obstacle of radius r_obs (m), unknown to the agents until sensed.
+
+    ``center`` is its position at t = 0; it moves with the constant inertial ``velocity``
+    (m/s, default [0, 0, 0]: static), centre(t) = center + velocity * t. Agents are not told the
+    velocity: they predict the motion from what they sense.
+    """
 
     center: Vec3
     radius: PosFloat
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+
+
+class Turbulence(str, Enum):
+    """Dryden turbulence intensity (MIL-F-8785C low altitude): sigma_w = 0.1 W20 with the wind
+    speed at 20 ft W20 = 15 / 30 / 45 knots for light / moderate / severe."""
+
+    NONE = "none"
+    LIGHT = "light"
+    MODERATE = "moderate"
+    SEVERE = "severe"
+
+
+class WindConfig(Strict):
+    """Wind acting on the plant only; the controllers do not know it (``dynamics/wind.py``).
+
+    mean: steady wind, m/s, inertial (NED) frame. turbulence: Dryden gusts added to the mean,
+    independent per agent. drag: linear drag coefficient, N s/m; the plant adds the force
+    drag * (wind - v_I). seed: seeds the turbulence noise (same seed, same gusts).
+    """
+
+    mean: Vec3 = (0.0, 0.0, 0.0)
+    turbulence: Turbulence = Turbulence.NONE
+    drag: NonNeg = 0.1
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
+class CommunicationConfig(Strict):
+    """Imperfect links between agents (``coordination/transport.py``, LinkModelTransport).
+
+    range: m, agents farther apart than this (at publish time) do not hear each other.
+    delay_steps: a plan published at step k arrives at step k + 1 + delay_steps.
+    loss: probability that a message is lost, independently per (message, receiver).
+    seed: seeds the losses (same seed, same losses).
+    """
+
+    range: PosFloat = 1e9
+    delay_steps: Annotated[int, Field(ge=0, le=1000)] = 0
+    loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
+class FailureConfig(Strict):
+    """Agent ``agent`` (0-based index into [[agents]]) fails at ``time`` (s): from then on it is
+    silent (publishes no plan) and holds its position; the others must treat it as an obstacle."""
+
+    agent: Annotated[int, Field(ge=0)]
+    time: NonNeg
 
 
 SAFE_MARGIN = 0.01  # m, eps(1) of the safe formulation's tightening
@@ -178,8 +295,10 @@ class PlanarMPCConfig(Strict):
     q_position: PosFloat = 1.5
     q_velocity: PosFloat = 0.5
     r: PosFloat = 0.01
-    delta_bound: PosFloat = 0.05  # |Δu_x|, |Δu_y|
+    delta_bound: PosFloat = 0.05  # |Δu_x|, |Δu_y| (Table IV; the "safe" preset sets 0.017)
     input_bound: Annotated[float, Field(gt=0, lt=1)] = 0.2  # |u_x|, |u_y|
+    plan_consistency: NonNeg = 0.0  # q_c: weight on |P - own previous plan|^2 (not in the paper)
+    attitude_lag: Annotated[float, Field(ge=0, le=1.0)] = 0.0  # tau, s: tilt lag in the model (preset)
 
     @model_validator(mode="after")
     def _horizons(self) -> "PlanarMPCConfig":
@@ -214,6 +333,7 @@ class Scenario(Strict):
 
     name: str
     description: str = ""
+    preset: Preset = Preset.SAFE  # defaults of several tables; applied by loader.parse_scenario
     duration: Annotated[float, Field(gt=0, le=3600)]
     dt: Annotated[float, Field(gt=0, le=1.0)] = 0.02
     vehicle: VehicleConfig = VehicleConfig()
@@ -225,6 +345,26 @@ class Scenario(Strict):
     planar_mpc: PlanarMPCConfig = PlanarMPCConfig()
     attitude: AttitudeConfig = AttitudeConfig()
     simulation: SimulationConfig = SimulationConfig()
+    wind: WindConfig | None = None  # None: still air
+    communication: CommunicationConfig | None = None  # None: ideal links (InProcessTransport)
+    failures: list[FailureConfig] = []
+
+    @model_validator(mode="after")
+    def _failures(self) -> "Scenario":
+        n = len(self.agents)
+        first: dict[int, int] = {}
+        for f, failure in enumerate(self.failures):
+            if failure.agent >= n:
+                raise ValueError(
+                    f"failures[{f}].agent: {failure.agent} is not an agent of this scenario; "
+                    f"expected an index in 0..{n - 1}"
+                )
+            if failure.agent in first:
+                raise ValueError(
+                    f"failures[{f}].agent: agent {failure.agent} already fails in failures[{first[failure.agent]}]"
+                )
+            first[failure.agent] = f
+        return self
 
     @model_validator(mode="after")
     def _geometry(self) -> "Scenario":
