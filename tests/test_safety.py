@@ -1,0 +1,72 @@
+"""The safe formulation's guarantee, on the real plant (RK45), in the situations that break the
+paper's rows: agents driven head-on, agents starting just outside contact, an obstacle sensed late.
+Every check is on recorded plant states at every control step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmpc import Simulation
+from swarmpc.metrics import min_separation_per_step, obstacle_clearance_per_step
+from swarmpc.scenario import loads_scenario
+
+
+def scenario(agents, reference, extra="", duration=5.0):
+    text = f'name = "safety"\nduration = {duration}\n{reference}\n'
+    text += "".join(f"[[agents]]\nstart = {list(a)}\n" for a in agents) + extra
+    return loads_scenario(text)
+
+
+HOVER = '[reference]\ntype = "line"\nstart = [0.0, 0.0, -1.0]\nvelocity = [0.0, 0.0, 0.0]'
+
+
+def run(sc):
+    res = Simulation(sc).run()
+    return res, 2 * sc.vehicle.radius
+
+
+@pytest.mark.parametrize("formulation_extra", ["", '[avoidance]\nformulation = "safe"\n'])
+def test_head_on_pair_never_touches(formulation_extra):
+    sc = scenario([(-2.0, 0.0, -1.0), (2.0, 0.0, -1.0)], HOVER, formulation_extra)
+    res, diameter = run(sc)
+    sep = min_separation_per_step(res.positions)
+    assert sep.min() >= diameter
+    assert sep[-1] < 1.0  # they did come together at the shared point
+
+
+def test_head_on_paper_rows_are_not_safe():
+    """The paper's formulation on the same encounter (documents why "safe" exists)."""
+    sc = scenario([(-2.0, 0.0, -1.0), (2.0, 0.0, -1.0)], HOVER, '[avoidance]\nformulation = "paper"\n')
+    res, diameter = run(sc)
+    assert min_separation_per_step(res.positions).min() < diameter
+
+
+def test_agents_starting_one_centimetre_apart_stay_apart():
+    ref = '[reference]\ntype = "line"\nstart = [0.3, 0.0, -1.0]\nvelocity = [0.5, 0.2, 0.0]'
+    sc = scenario([(0.0, 0.0, -1.0), (0.61, 0.0, -1.0), (0.3, 0.61, -1.0)], ref)
+    res, diameter = run(sc)
+    assert min_separation_per_step(res.positions).min() >= diameter
+
+
+def test_four_agents_converging_on_one_point():
+    starts = [(-1.5, 0.0, -1.0), (1.5, 0.0, -1.0), (0.0, -1.5, -1.0), (0.0, 1.5, -1.0)]
+    res, diameter = run(scenario(starts, HOVER, duration=6.0))
+    assert min_separation_per_step(res.positions).min() >= diameter
+
+
+def test_obstacle_sensed_late_is_still_avoided():
+    """Sensed 1.5 m from its centre (0.7 m from contact) at 1 m/s: enough to brake and swerve."""
+    ref = '[reference]\ntype = "line"\nstart = [0.0, 0.0, -1.0]\nvelocity = [1.0, 0.0, 0.0]'
+    extra = '[[obstacles]]\ncenter = [3.0, 0.05, -1.0]\nradius = 0.5\n[avoidance]\ndetection_range = 1.5\n'
+    sc = scenario([(0.0, 0.0, -1.0)], ref, extra, duration=6.0)
+    res = Simulation(sc).run()
+    clearance = obstacle_clearance_per_step(
+        res.positions, res.obstacle_centers, res.obstacle_radii, sc.vehicle.radius
+    )
+    assert res.sensed.any()
+    first = int(np.flatnonzero(res.sensed[:, 0, 0])[0])
+    dist_at_sensing = np.linalg.norm(res.positions[first, 0] - res.obstacle_centers[first, 0])
+    assert dist_at_sensing < 1.5
+    assert clearance.min() >= 0.0
+    assert res.positions[-1, 0, 0] > 4.0  # it got past
