@@ -3,13 +3,24 @@
 Agents talk only through a :class:`Transport`: ``publish`` at the end of their step,
 ``receive`` at the start of the next. The in-process implementation delivers everything
 published during step k at step k+1, which is the paper's "previous time-step" exchange.
-A networked transport implements the same two calls.
+:class:`LinkModelTransport` adds range, delay and loss (``[communication]``); a networked
+transport implements the same three calls.
+
+Clock: a transport counts its ``end_step`` calls. Messages published between the r-th and
+the (r+1)-th call belong to publish round r (the simulator's handshake is round 0, control step
+k is round k+1); with a delay of d steps they become readable after end_step call r+1+d, i.e. a
+plan published at control step k is received at control step k+1+d.
 """
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from typing import Protocol
 
+import numpy as np
+
+from ..scenario.schema import CommunicationConfig
 from .messages import PlanMessage
 
 
@@ -24,13 +35,45 @@ class Transport(Protocol):
         """Called once per control step after every agent has published."""
 
 
-class InProcessTransport:
-    """All agents in one process; messages published at step k are readable from step k+1."""
+class LinkModelTransport:
+    """All agents in one process, over imperfect links.
 
-    def __init__(self, n_agents: int) -> None:
+    A message published at step k by agent j reaches agent i != j at step k+1+delay_steps,
+    unless it is lost (probability ``loss``, independently per (message, receiver)) or i was
+    farther than ``range`` from j when it was sent. Distances use what the messages say, never
+    the agents' internals: the sender's ``positions[0]`` against the receiver's latest published
+    ``positions[0]`` at the end of the publish round (its message of the same round if it sent
+    one, else an older one; a receiver that has never published is taken to be in range). So in
+    a round where both publish, range is symmetric.
+
+    ``receive(i)`` returns, per sender, the newest message (by ``step``) that has reached i;
+    older ones stay until replaced, so a silent or out-of-range neighbour's last plan remains.
+
+    Loss draws come from ``numpy.random.default_rng((seed, round, sender))``: one uniform number
+    per receiver, independent of publish order, range and delay, so a seed gives the same
+    losses whatever else changes.
+
+    Args:
+        n_agents: N.
+        config: the ``[communication]`` table; None means ideal links (range infinite, no delay,
+            no loss), which is :class:`InProcessTransport`.
+    """
+
+    def __init__(self, n_agents: int, config: CommunicationConfig | None = None) -> None:
         self.n_agents = n_agents
+        self.config = config
+        self.range = math.inf if config is None else float(config.range)
+        self.delay_steps = 0 if config is None else int(config.delay_steps)
+        self.loss = 0.0 if config is None else float(config.loss)
+        self.seed = 0 if config is None else int(config.seed)
+        self.round = 0  # publish round: number of end_step calls so far
         self._pending: list[PlanMessage] = []
+        self._in_flight: deque[tuple[int, list[tuple[int, PlanMessage]]]] = deque()  # (due round, [(receiver, msg)])
         self._inbox: list[dict[int, PlanMessage]] = [{} for _ in range(n_agents)]
+        self._last_position: list[np.ndarray | None] = [None] * n_agents
+        self.sent = 0  # (message, receiver) pairs attempted
+        self.dropped_range = 0
+        self.dropped_loss = 0
 
     def publish(self, message: PlanMessage) -> None:
         self._pending.append(message)
@@ -39,8 +82,43 @@ class InProcessTransport:
         return self._inbox[agent]
 
     def end_step(self) -> None:
-        for msg in self._pending:
-            for agent in range(self.n_agents):
-                if agent != msg.sender:
-                    self._inbox[agent][msg.sender] = msg
+        for msg in self._pending:  # positions at the end of this publish round
+            self._last_position[msg.sender] = np.asarray(msg.positions[0], dtype=float)
+        deliveries = [(i, msg) for msg in self._pending for i in self._receivers(msg)]
         self._pending = []
+        self._in_flight.append((self.round + self.delay_steps, deliveries))
+        while self._in_flight and self._in_flight[0][0] <= self.round:
+            for i, msg in self._in_flight.popleft()[1]:
+                old = self._inbox[i].get(msg.sender)
+                if old is None or msg.step >= old.step:
+                    self._inbox[i][msg.sender] = msg
+        self.round += 1
+
+    def _receivers(self, msg: PlanMessage) -> list[int]:
+        """Agents that will get ``msg``: all others, minus those out of range or lost."""
+        j = msg.sender
+        others = [i for i in range(self.n_agents) if i != j]
+        self.sent += len(others)
+        if self.loss > 0.0:
+            draws = np.random.default_rng((self.seed, self.round, j)).random(self.n_agents)
+            kept = [i for i in others if draws[i] >= self.loss]
+            self.dropped_loss += len(others) - len(kept)
+            others = kept
+        if math.isfinite(self.range):
+            here = np.asarray(msg.positions[0], dtype=float)
+            kept = [i for i in others if self._in_range(here, i)]
+            self.dropped_range += len(others) - len(kept)
+            others = kept
+        return others
+
+    def _in_range(self, here: np.ndarray, receiver: int) -> bool:
+        there = self._last_position[receiver]
+        return there is None or float(np.linalg.norm(here - there)) <= self.range
+
+
+class InProcessTransport(LinkModelTransport):
+    """All agents in one process over ideal links; messages published at step k are readable
+    from step k+1 (a :class:`LinkModelTransport` with no delay, no loss, infinite range)."""
+
+    def __init__(self, n_agents: int) -> None:
+        super().__init__(n_agents, None)
