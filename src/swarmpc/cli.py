@@ -11,6 +11,7 @@ import shutil
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from .scenario import ScenarioError, builtin_names, load_scenario
@@ -89,6 +90,38 @@ def cmd_list(_args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    import json
+
+    from .bench import BenchConfig, format_report, run_bench
+
+    target = Path(args.json) if args.json else None
+    if target is not None and target.is_dir():
+        raise UsageError(f"--json {target}: is a folder; expected a file path")
+    cfg = BenchConfig.quick_config() if args.quick else BenchConfig()
+    if args.repeats is not None:
+        cfg = replace(cfg, repeats=args.repeats)
+    if args.slsqp_steps is not None:
+        cfg = replace(cfg, slsqp_steps=args.slsqp_steps)
+    report = run_bench(cfg)
+    print(format_report(report))
+    if target is not None:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        print(f"\njson: {target}")
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
+    return value
+
+
 def _run_dir(path: str) -> Path:
     run = Path(path)
     if not (run / "trajectory.csv").is_file() or not (run / "scenario.toml").is_file():
@@ -129,6 +162,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("list", help="list the built-in scenarios")
     p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("bench", help="measure speed here: Case 1 end to end, controller split, plant, scaling")
+    p.add_argument("--json", metavar="FILE", help="also write the full report as JSON")
+    p.add_argument("--quick", action="store_true", help="a few seconds: short runs, N = 3 and 10 only")
+    p.add_argument("--repeats", type=_positive_int, help="Case 1 runs per plant (default 3; 1 with --quick)")
+    p.add_argument("--slsqp-steps", type=_positive_int,
+                   help="steps of the slsqp run, extrapolated to the whole run (default 250; 1886 = all)")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("animate", help="render a run folder as GIF or MP4")
     p.add_argument("run_dir")

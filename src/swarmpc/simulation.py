@@ -22,9 +22,11 @@ from .control.agent import AgentController, Observation
 from .control.qp import QPStatus
 from .coordination.avoidance import SensedObstacle
 from .coordination.transport import InProcessTransport, Transport
+from .dynamics.compiled import plant_arrays
 from .dynamics.integrators import Integrator, PlantInputs, plant_step
 from .dynamics.state import POS, STATE_DIM, S
 from .dynamics.vehicle import Vehicle
+from .inner_loop import pid_rk4_substeps, pid_step
 from .metrics import compute_metrics
 from .reference import Reference
 from .result import SimulationResult, SolverLog
@@ -32,6 +34,7 @@ from .scenario import Scenario
 
 _STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
 _FALLBACK = {"none": 0, "soft": 1, "hold": 2}
+_NO_WIND = np.zeros((0, 3))
 
 
 def vehicle_of(scenario: Scenario) -> Vehicle:
@@ -139,13 +142,42 @@ class Simulation:
         self.transport.end_step()
         self.k += 1
 
-    def _advance_plant(self) -> None:
+    def _pid_arrays(self) -> tuple:
+        """The agents' PID gains stacked (N, 3) and the shared dt, limits (computed once)."""
+        cached = getattr(self, "_pid_cache", None)
+        if cached is None:
+            pids = [a.pid for a in self.agents]
+            gains = tuple(np.array([getattr(p, g) for p in pids], dtype=float) for g in ("kp", "ki", "kd"))
+            first = pids[0]
+            cached = self._pid_cache = (*gains, float(first.dt), float(first.integral_limit), float(first.torque_limit))
+        return cached
+
+    def _advance_plant(self, wind: np.ndarray | None = None) -> None:
+        """The inner loop (see :mod:`.inner_loop`): every agent's PID and the plant, ``rate_multiple``
+        times with inputs held (and ``wind`` (N, 3) m/s, if given, held over the control step).
+        The arithmetic is batched over agents; each agent's PID integral is read from its
+        controller and written back, so it stays that agent's state."""
         sub = self.scenario.attitude.rate_multiple
         dt_in = self.scenario.dt / sub
-        thrust = np.array([a.thrust for a in self.agents])
-        for _ in range(sub):
-            torque = np.array([a.attitude_torque(self.states[i]) for i, a in enumerate(self.agents)])
-            self.states = plant_step(self.states, PlantInputs(thrust, torque), dt_in, self.vehicle, self.integrator)
+        agents = self.agents
+        thrust = np.array([a.thrust for a in agents], dtype=float)
+        setpoints = np.array([a.setpoint for a in agents], dtype=float)
+        integral = np.array([a.pid.integral for a in agents], dtype=float)
+        kp, ki, kd, dt_pid, i_lim, t_lim = self._pid_arrays()
+        states = np.array(self.states, dtype=float, order="C")
+        if wind is not None:
+            wind = np.ascontiguousarray(wind, dtype=float).reshape(self.n, 3)
+        if self.integrator is Integrator.RK4:  # one compiled call: PID + RK4, all sub-steps, all agents
+            pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim, sub,
+                             *plant_arrays(self.vehicle), _NO_WIND if wind is None else wind, wind is not None)
+        else:
+            for _ in range(sub):
+                torque = pid_step(states, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim)
+                states = np.ascontiguousarray(
+                    plant_step(states, PlantInputs(thrust, torque, wind), dt_in, self.vehicle, self.integrator))
+        self.states = states
+        for agent, row in zip(agents, integral):
+            agent.pid.integral[:] = row
         if not np.all(np.isfinite(self.states)):
             raise FloatingPointError(f"plant state became non-finite at step {self.k}")
 

@@ -1,0 +1,90 @@
+"""``swarmpc bench --quick``: the report is complete and every figure is a positive number.
+
+No timing is asserted (the machine may be busy); only that each part ran and reported.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from swarmpc.bench import RangeTransport, grid_scenario
+from swarmpc.cli import main
+from swarmpc.coordination.messages import PlanMessage
+
+
+def _positive(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+
+
+def _stats_ok(entry: dict) -> bool:
+    return all(_positive(entry[key]) for key in ("median", "p99"))
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "bench.json"
+    assert main(["bench", "--quick", "--json", str(out)]) == 0
+    return json.loads(out.read_text())
+
+
+def test_case1_end_to_end(report):
+    c1 = report["case1"]
+    assert c1["agents"] == 3 and c1["steps_full"] == 1885 and c1["extrapolated"]
+    for key in ("rk45", "rk4", "slsqp"):
+        assert _positive(c1[key]["wall_s"]) and _positive(c1[key]["real_time_factor"]), key
+        assert _stats_ok(c1[key]["step_ms"]), key
+    assert "extrapolated" in c1["slsqp"]["note"]
+    for key in ("rk45_over_rk4", "slsqp_over_rk45", "slsqp_over_rk4", "slsqp_over_daqp_same_window"):
+        assert _positive(c1["ratios"][key]), key
+    assert c1["rk4_vs_rk45_max_relative_difference"] < 0.02
+
+
+def test_controller_split(report):
+    split = report["controller"]["rk45"]
+    for part in ("controller_total", "qp_assembly", "solve", "pid", "messaging"):
+        assert _stats_ok(split[part]), part
+    for part in ("avoidance_rows", "solve_in_daqp", "plant"):
+        assert _stats_ok(split["of_which"][part]), part
+    fused = report["controller"]["rk4"]
+    assert _stats_ok(fused["of_which"]["inner_loop"]) and "pid" not in fused
+
+
+def test_plant_and_scaling(report):
+    plant = report["plant"]["N=3"]
+    for key in ("legacy_python_numpy_rk4", "rk45_solve_ivp", "rk4_compiled"):
+        assert _positive(plant[key]), key
+    scaling = report["scaling"]
+    assert "grid" in scaling["scenario"] and _positive(scaling["communication_range_m"])
+    for n in (3, 10):
+        row = scaling[f"N={n}"]
+        assert row["agents"] == n
+        assert _stats_ok(row["step_ms"]) and _positive(row["real_time_factor"])
+        assert _positive(row["peak_traced_memory_mb"]) and _positive(row["per_agent_step_us"])
+        assert _stats_ok(row["controller"]["controller_total"])
+    for key in ("cpu", "cores", "numba", "load_average_at_start", "load_average_at_end"):
+        assert key in report["machine"]
+    assert _positive(report["bench_wall_s"]) and _positive(report["peak_rss_mb"])
+
+
+def test_grid_scenario_and_range_transport():
+    sc = grid_scenario(10, 5)
+    starts = np.array([a.start for a in sc.agents])
+    assert len(starts) == 10 and sc.steps == 5 and sc.reference.type == "line"
+    gaps = np.linalg.norm(starts[:, None] - starts[None], axis=2) + np.eye(10) * 99
+    assert gaps.min() == pytest.approx(1.0)  # a 1 m grid
+    tr = RangeTransport(3, comm_range=1.5)
+    for i, x in enumerate((0.0, 1.0, 3.0)):  # 0-1 in range, 1-2 and 0-2 not
+        tr.publish(PlanMessage(i, 0, 0.0, np.array([[x, 0.0, 0.0]]), np.zeros(3), 0.3))
+    tr.end_step()
+    assert set(tr.receive(0)) == {1} and set(tr.receive(1)) == {0} and tr.receive(2) == {}
+    tr.end_step()  # nothing published: nobody hears anybody
+    assert tr.receive(0) == {}
+
+
+def test_bench_rejects_a_folder_as_json(tmp_path, capsys):
+    assert main(["bench", "--quick", "--json", str(tmp_path)]) == 2
+    assert "expected a file path" in capsys.readouterr().err
