@@ -14,23 +14,22 @@ afterwards. Per control step k:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from .control.agent import AgentController, Observation
 from .control.qp import QPStatus
-from .coordination.avoidance import SensedObstacle
-from .coordination.transport import InProcessTransport, Transport
+from .coordination.transport import LinkModelTransport, Transport
 from .dynamics.compiled import plant_arrays
 from .dynamics.integrators import Integrator, PlantInputs, plant_step
-from .dynamics.state import POS, STATE_DIM, S
+from .dynamics.rigid_body import inertial_velocities
+from .dynamics.state import POS, STATE_DIM
 from .dynamics.vehicle import Vehicle
 from .inner_loop import pid_rk4_substeps, pid_step
 from .metrics import compute_metrics
-from .reference import Reference
 from .result import SimulationResult, SolverLog
 from .scenario import Scenario
+from .world import World
 
 _STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
 _FALLBACK = {"none": 0, "soft": 1, "hold": 2}
@@ -38,26 +37,11 @@ _NO_WIND = np.zeros((0, 3))
 
 
 def vehicle_of(scenario: Scenario) -> Vehicle:
+    """The plant's parameters (Table I, plus the wind table's drag when there is wind)."""
     v = scenario.vehicle
-    return Vehicle(mass=v.mass, arm_length=v.arm_length, radius=v.radius, inertia=v.inertia, gravity=v.gravity)
-
-
-@dataclass(frozen=True)
-class World:
-    """Static obstacles: centres (M, 3) m, radii (M,) m."""
-
-    centers: np.ndarray
-    radii: np.ndarray
-
-    def sense(self, position: np.ndarray, detection_range: float) -> tuple[tuple[SensedObstacle, ...], np.ndarray]:
-        """Obstacles whose centre is closer than d_thres (eq. 21's activation), and the mask (M,)."""
-        if not self.radii.size:
-            return (), np.zeros(0, dtype=bool)
-        mask = np.linalg.norm(self.centers - position, axis=1) < detection_range
-        sensed = tuple(
-            SensedObstacle(self.centers[m].copy(), float(self.radii[m]), np.zeros(3)) for m in np.flatnonzero(mask)
-        )
-        return sensed, mask
+    drag = scenario.wind.drag if scenario.wind is not None else 0.0
+    return Vehicle(mass=v.mass, arm_length=v.arm_length, radius=v.radius, inertia=v.inertia, gravity=v.gravity,
+                   drag=drag)
 
 
 class Simulation:
@@ -77,13 +61,10 @@ class Simulation:
         self.solver = solver or scenario.simulation.solver.value
         n = len(scenario.agents)
         self.n = n
-        self.transport = transport or InProcessTransport(n)
+        self.transport = transport or LinkModelTransport(n, scenario.communication)
         self.agents = [AgentController(i, scenario, self.vehicle, self.solver) for i in range(n)]
-        self.reference = Reference(scenario.reference)
-        self.world = World(
-            np.array([o.center for o in scenario.obstacles], dtype=float).reshape(-1, 3),
-            np.array([o.radius for o in scenario.obstacles], dtype=float),
-        )
+        self.world = World(scenario)
+        self._failures = {f.agent: f.time for f in scenario.failures}
         self.states = np.zeros((n, STATE_DIM))
         self.states[:, POS] = np.array([a.start for a in scenario.agents], dtype=float)
         self.k = 0
@@ -97,6 +78,7 @@ class Simulation:
         hp = self.scenario.planar_mpc.prediction_horizon
         self._rec = {
             "states": np.zeros((steps, n, STATE_DIM)),
+            "reference": np.zeros((steps, n, 3)),
             "thrust": np.zeros((steps, n)),
             "virtual": np.zeros((steps, n, 2)),
             "setpoint": np.zeros((steps, n, 3)),
@@ -115,32 +97,44 @@ class Simulation:
 
     def step(self) -> None:
         """One control step k: observe, solve, publish, record, then advance the plant (k < K)."""
-        k, t, rec, log = self.k, self.time, self._rec, self._log
+        k, t = self.k, self.time
         detection = self.scenario.avoidance.detection_range
-        rec["states"][k] = self.states
+        self._rec["states"][k] = self.states
+        positions = self.states[:, POS]
+        velocities = inertial_velocities(self.states)
         for i, agent in enumerate(self.agents):
-            sensed, mask = self.world.sense(self.states[i, POS], detection)
-            obs = Observation(k, t, self.states[i].copy(), sensed)
+            if not agent.failed and self._failures.get(i, np.inf) <= t + 1e-9:
+                agent.fail(self.states[i])
+            sensed, mask = self.world.sense_obstacles(positions[i], t, detection)
+            neighbours = self.world.sense_agents(i, positions, velocities, detection)
+            obs = Observation(k, t, self.states[i].copy(), sensed, neighbours)
             cmd = agent.update(obs, self.transport.receive(i))
-            self.transport.publish(agent.message(obs))
-            rec["thrust"][k, i] = cmd.thrust
-            rec["virtual"][k, i] = cmd.virtual
-            rec["setpoint"][k, i] = cmd.setpoint
-            rec["plans"][k, i] = cmd.plan
-            rec["sensed"][k, i] = mask
-            log.altitude_status[k, i] = _STATUS[cmd.altitude.status]
-            log.altitude_fallback[k, i] = _FALLBACK[cmd.altitude.fallback.value]
-            log.altitude_time[k, i] = cmd.altitude.solve_time
-            log.planar_status[k, i] = _STATUS[cmd.planar.status]
-            log.planar_fallback[k, i] = _FALLBACK[cmd.planar.fallback.value]
-            log.planar_time[k, i] = cmd.planar.solve_time
-            log.planar_slack[k, i] = cmd.planar.slack
-            log.agent_rows[k, i] = cmd.n_agent_rows
-            log.obstacle_rows[k, i] = cmd.n_obstacle_rows
+            if not agent.failed:  # a failed agent is silent
+                self.transport.publish(agent.message(obs))
+            self._rec["reference"][k, i] = agent.reference.position(t)[0]  # offsets; a failed agent's hold
+            self._record(k, i, cmd, mask)
         if k < self.scenario.steps:
-            self._advance_plant()
+            self._advance_plant(self.world.wind_at(k, positions, velocities))
         self.transport.end_step()
         self.k += 1
+
+    def _record(self, k: int, i: int, cmd, mask: np.ndarray) -> None:
+        rec, log = self._rec, self._log
+        rec["thrust"][k, i] = cmd.thrust
+        rec["virtual"][k, i] = cmd.virtual
+        rec["setpoint"][k, i] = cmd.setpoint
+        rec["plans"][k, i] = cmd.plan
+        rec["sensed"][k, i] = mask
+        log.altitude_status[k, i] = _STATUS[cmd.altitude.status]
+        log.altitude_fallback[k, i] = _FALLBACK[cmd.altitude.fallback.value]
+        log.altitude_time[k, i] = cmd.altitude.solve_time
+        log.planar_status[k, i] = _STATUS[cmd.planar.status]
+        log.planar_fallback[k, i] = _FALLBACK[cmd.planar.fallback.value]
+        log.planar_time[k, i] = cmd.planar.solve_time
+        log.planar_slack[k, i] = cmd.planar.slack
+        log.planar_near_slack[k, i] = cmd.planar.near_slack
+        log.agent_rows[k, i] = cmd.n_agent_rows
+        log.obstacle_rows[k, i] = cmd.n_obstacle_rows
 
     def _pid_arrays(self) -> tuple:
         """The agents' PID gains stacked (N, 3) and the shared dt, limits (computed once)."""
@@ -202,12 +196,12 @@ class Simulation:
         steps = self.k
         rec = {key: val[:steps] for key, val in self._rec.items()}
         t = np.arange(steps) * self.scenario.dt
-        ref = np.repeat(self.reference.position(t)[:, None, :], self.n, axis=1)
         log = SolverLog(*(getattr(self._log, f)[:steps] for f in self._log.__dataclass_fields__))
         res = SimulationResult(
-            scenario=self.scenario, t=t, states=rec["states"], reference=ref, thrust=rec["thrust"],
+            scenario=self.scenario, t=t, states=rec["states"], reference=rec["reference"], thrust=rec["thrust"],
             virtual=rec["virtual"], setpoint=rec["setpoint"], plans=rec["plans"],
-            obstacle_centers=np.repeat(self.world.centers[None], steps, axis=0), obstacle_radii=self.world.radii,
+            obstacle_centers=np.stack([self.world.centers(tk) for tk in t]).reshape(steps, -1, 3),
+            obstacle_radii=self.world.radii,
             sensed=rec["sensed"], solver=log, wall_time_s=wall_time_s,
         )
         res.metrics.update(compute_metrics(res))

@@ -11,19 +11,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..coordination.avoidance import (
+    MAX_PLAN_AGE,
+    DeviationBound,
+    SensedAgent,
     SensedObstacle,
+    Tightening,
     neighbour_keepouts,
     obstacle_keepouts,
     obstacle_planes,
+    sensed_agent_keepouts,
     separating_planes,
 )
-from ..coordination.constraints import HalfSpaces, KeepOuts
+from ..coordination.constraints import HalfSpaces, KeepOuts, linearize
 from ..coordination.messages import PlanMessage
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
 from ..dynamics.vehicle import Vehicle
 from ..reference import Reference
-from ..scenario.schema import Formulation, Scenario
+from ..scenario.schema import Formulation, HoverReference, Scenario
 from .altitude import AltitudeMPC, MPCOutcome
 from .attitude import AttitudePID
 from .planar import PlanarMPC
@@ -33,12 +38,14 @@ from .setpoints import attitude_setpoint, virtual_from_attitude
 
 @dataclass(frozen=True)
 class Observation:
-    """What an agent measures at step k: its state (12,) and the obstacles its sensor reports."""
+    """What an agent measures at step k: its state (12,), and the obstacles and other vehicles its
+    sensor reports within the detection range."""
 
     step: int
     time: float
     state: np.ndarray
     obstacles: tuple[SensedObstacle, ...] = ()
+    neighbours: tuple[SensedAgent, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -72,7 +79,7 @@ class AgentController:
         self.altitude = AltitudeMPC(scenario.altitude_mpc, self.ts, vehicle, qp_solver)
         self.planar = PlanarMPC(scenario.planar_mpc, scenario.avoidance, self.ts, vehicle, qp_solver)
         self.pid = AttitudePID(scenario.attitude, self.ts / scenario.attitude.rate_multiple)
-        self.reference = Reference(scenario.reference)
+        self.reference = Reference(scenario.reference, offset=scenario.agents[agent_id].offset)
         self.hp_z = scenario.altitude_mpc.prediction_horizon
         self.hp = scenario.planar_mpc.prediction_horizon
         self.thrust = vehicle.hover_thrust  # f_t(k-1): start at hover thrust
@@ -80,6 +87,12 @@ class AgentController:
         self.setpoint = np.zeros(3)
         self.plan: np.ndarray | None = None  # own previous plan (Hp+1, 3)
         self.last_message: PlanMessage | None = None  # what this agent broadcast last
+        self.history: dict[int, PlanMessage] = {}  # own recent broadcasts, by step
+        self.failed = False
+        av, pl = scenario.avoidance, scenario.planar_mpc
+        self.tightening = Tightening(av.margin, av.margin_growth, av.margin_growth_steps)
+        a_max = pl.input_bound * scenario.altitude_mpc.thrust_bound / vehicle.mass
+        self.deviation = DeviationBound(a_max, self.ts)
 
     def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Own previous plan shifted to steps k+1..k+Hp (last point held); at k=0 a straight line."""
@@ -93,21 +106,30 @@ class AgentController:
         self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray
     ) -> tuple[KeepOuts, HalfSpaces]:
         """Avoidance rows for this step: keep-out spheres (paper, eqs. 20-21, linearised by the
-        planar MPC) or separating and tangent planes (safe formulation)."""
+        planar MPC) or separating and tangent planes (safe formulation). Neighbours without a usable
+        plan (lost, delayed, failed) but within sensing range are kept out as moving spheres."""
         av, r = self.scenario.avoidance, self.vehicle.radius
         if av.formulation is Formulation.PAPER:
+            unheard = tuple(n for n in obs.neighbours if n.agent not in inbox)
             keep = KeepOuts.concat(
                 [
                     neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin),
                     obstacle_keepouts(obs.obstacles, self.hp, self.ts, r, av.margin),
+                    sensed_agent_keepouts(unheard, self.hp, self.ts, r, self.tightening, self.deviation),
                 ]
             )
             return keep, HalfSpaces.empty()
-        tight = (av.margin, av.margin_growth, av.margin_growth_steps)
-        planes = [obstacle_planes(obs.obstacles, around, self.ts, r, *tight)]
-        if self.last_message is not None:
-            planes.append(separating_planes(obs.step, self.last_message, inbox, self.hp, *tight))
-        return KeepOuts.empty(), HalfSpaces.concat(planes)
+        planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
+        unplanned = tuple(n for n in obs.neighbours if n.agent not in covered)
+        sensed = sensed_agent_keepouts(unplanned, self.hp, self.ts, r, self.tightening, self.deviation)
+        return KeepOuts.empty(), HalfSpaces.concat(
+            [planes, obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening), linearize(sensed, around)]
+        )
+
+    def fail(self, state: np.ndarray) -> None:
+        """From now on: silent, and holding the position it has (a hover at it), avoiding nothing."""
+        self.failed = True
+        self.reference = Reference(HoverReference(type="hover", position=tuple(float(v) for v in state[POS])))
 
     def update(self, obs: Observation, inbox: dict[int, PlanMessage]) -> AgentCommand:
         """One MPC step: altitude first, then x-y with this step's thrust (Sec. III-D)."""
@@ -124,7 +146,10 @@ class AgentController:
         t_xy = obs.time + ts * np.arange(1, self.hp + 1)
         around = self._linearization_points(state[POS], vel)
         around[:, 2] = z_plan
-        keep, half = self.constraints(obs, inbox, around)
+        if self.failed:
+            keep, half = KeepOuts.empty(), HalfSpaces.empty()
+        else:
+            keep, half = self.constraints(obs, inbox, around)
         pl = self.planar.update(
             state[POS][:2], vel[:2], thrust, self.virtual,
             self.reference.position(t_xy)[:, :2], self.reference.velocity(t_xy)[:, :2],
@@ -145,8 +170,14 @@ class AgentController:
     def message(self, obs: Observation) -> PlanMessage:
         """The plan to broadcast after :meth:`update`."""
         vel = inertial_velocities(obs.state[None, :])[0]
-        self.last_message = PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius)
-        return self.last_message
+        return self._remember(PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius))
+
+    def _remember(self, message: PlanMessage) -> PlanMessage:
+        """Keep the broadcast (and the last few) for planes built from delayed neighbour plans."""
+        self.last_message = message
+        self.history[message.step] = message
+        self.history.pop(message.step - MAX_PLAN_AGE - 2, None)
+        return message
 
     def initial_message(self, state: np.ndarray) -> PlanMessage:
         """Handshake before step 0: a plan that holds the start position (made at step -1).
@@ -155,8 +186,7 @@ class AgentController:
         first separating planes are feasible.
         """
         self.plan = np.tile(state[POS], (self.hp + 1, 1))
-        self.last_message = PlanMessage(self.id, -1, -self.ts, self.plan, np.zeros(3), self.vehicle.radius)
-        return self.last_message
+        return self._remember(PlanMessage(self.id, -1, -self.ts, self.plan, np.zeros(3), self.vehicle.radius))
 
     def attitude_torque(self, state: np.ndarray) -> np.ndarray:
         """Inner loop: torques (3,) for the current set-point."""

@@ -17,6 +17,17 @@ from .messages import PlanMessage
 
 
 @dataclass(frozen=True)
+class SensedAgent:
+    """Another vehicle as a range sensor reports it: index, position (3,) m, velocity (3,) m/s,
+    radius r_ag m. Used when no usable plan from it has arrived (loss, delay, failure)."""
+
+    agent: int
+    position: np.ndarray
+    velocity: np.ndarray
+    radius: float
+
+
+@dataclass(frozen=True)
 class SensedObstacle:
     """An obstacle as an agent's sensor reports it: centre (3,) m, radius r_obs m, velocity (3,) m/s."""
 
@@ -63,30 +74,40 @@ def obstacle_keepouts(
     return KeepOuts.concat(parts)
 
 
-def margin_schedule(steps: np.ndarray, margin: float, growth: float, growth_steps: int) -> np.ndarray:
-    """Constraint tightening per prediction step h: margin + growth * min(h, growth_steps) (m).
+#: Plans older than this (control steps) are not used for planes; the neighbour is sensed instead.
+MAX_PLAN_AGE = 5
+
+
+@dataclass(frozen=True)
+class Tightening:
+    """Constraint tightening eps(h) = margin + growth * min(h, growth_steps), m.
 
     Growing with h leaves the shifted previous plan feasible when the plant deviates a little
     from the prediction model between two steps (robust-MPC-style tightening); capping it keeps
     the far rows from pushing agents further apart than needed.
     """
-    return margin + growth * np.minimum(steps, growth_steps)
+
+    margin: float
+    growth: float
+    growth_steps: int
+
+    def at(self, steps: np.ndarray) -> np.ndarray:
+        return self.margin + self.growth * np.minimum(steps, self.growth_steps)
 
 
 def separating_planes(
     step: int,
-    own: PlanMessage,
+    own_history: dict[int, PlanMessage],
     inbox: dict[int, PlanMessage],
     horizon: int,
-    margin: float,
-    growth: float,
-    growth_steps: int,
+    tight: Tightening,
+    deviation: "DeviationBound",
     first_step: int = 2,
-) -> HalfSpaces:
+) -> tuple[HalfSpaces, set[int]]:
     """Safe formulation: one plane per neighbour and prediction step that both agents agree on.
 
-    For agents i, j and step h, both take the plans they broadcast at the same earlier step
-    (here: k-1, the newest), P_i and P_j, at time t_{k+h}; the plane has the unit normal
+    For agents i, j and step h, both take the plans they broadcast at the same earlier step s
+    (with ideal links s = k-1), P_i and P_j, at time t_{k+h}; the plane has the unit normal
     n = (P_i - P_j) / |P_i - P_j| and passes through the point that splits the segment in the
     ratio of their radii. Agent i keeps n^T p_i(h) >= n^T m + r_i + eps(h) and agent j, which
     computes the same plane with the opposite normal, keeps -n^T p_j(h) >= -n^T m + r_j + eps(h).
@@ -96,38 +117,72 @@ def separating_planes(
     Park & Kim (RA-L 2022, "Online distributed trajectory planning for quadrotor swarm with
     feasibility guarantee using linear safe corridor") and Zhou et al. (RA-L 2017, "Fast,
     on-line collision avoidance for dynamic vehicles using buffered Voronoi cells").
-    Rows start at ``first_step``: p(1) is fixed by the measured state (forward Euler), so a row
-    there cannot be met by any decision.
+
+    With delayed messages (s < k-1) the agent uses its own plan of the same step s from
+    ``own_history`` and adds the distance either agent may have moved away from those plans since,
+    ``deviation.since(k-1-s)``; plans older than MAX_PLAN_AGE are not used (the neighbour is
+    sensed instead). Rows start at ``first_step``: p(1) is fixed by the measured state (forward
+    Euler), so a row there cannot be met by any decision.
+
+    Returns the planes and the set of neighbours they cover.
     """
     parts = []
+    covered: set[int] = set()
     steps = np.arange(first_step, horizon + 1)
-    own_pos, _ = own.positions_at(step, horizon)
-    own_pos = own_pos[steps - 1]
-    eps = margin_schedule(steps, margin, growth, growth_steps)
+    eps = tight.at(steps)
     for msg in inbox.values():
-        if msg.step != own.step:
-            continue  # only plans made at the same step give planes both agents agree on
-        other, _ = msg.positions_at(step, horizon)
-        other = other[steps - 1]
+        own = own_history.get(msg.step)
+        age = step - 1 - msg.step
+        if own is None or age > MAX_PLAN_AGE:
+            continue
+        own_pos = own.positions_at(step, horizon)[0][steps - 1]
+        other = msg.positions_at(step, horizon)[0][steps - 1]
         # coincident plans: a deterministic normal both agents derive (by index order)
         sign = 1.0 if own.sender < msg.sender else -1.0
         fallback = np.tile([sign, 0.0, 0.0], (steps.size, 1))
         normal = unit_rows(own_pos - other, fallback)
         gap = np.einsum("ij,ij->i", normal, own_pos - other)
         split = other + normal * (gap * msg.radius / (own.radius + msg.radius))[:, None]
-        offset = np.einsum("ij,ij->i", normal, split) + own.radius + eps
+        offset = np.einsum("ij,ij->i", normal, split) + own.radius + eps + deviation.since(age)
         parts.append(HalfSpaces(steps, normal, offset, np.full(steps.size, Kind.AGENT, dtype=int)))
-    return HalfSpaces.concat(parts)
+        covered.add(msg.sender)
+    return HalfSpaces.concat(parts), covered
+
+
+@dataclass(frozen=True)
+class DeviationBound:
+    """How far a vehicle can drift from a constant-velocity (or planned) path: 0.5 a_max t^2, m.
+
+    a_max: bound on horizontal acceleration, |u| f_t,max / m (eqs. 14-15 with Table IV bounds).
+    cap: the bound is capped (far rows only steer; the near rows carry safety).
+    """
+
+    a_max: float
+    ts: float
+    cap: float = 0.3
+
+    def since(self, steps) -> np.ndarray:
+        t = np.asarray(steps, dtype=float) * self.ts
+        return np.minimum(0.5 * self.a_max * t * t, self.cap)
+
+
+def sensed_agent_keepouts(
+    sensed: tuple[SensedAgent, ...], horizon: int, ts: float, radius: float, tight: Tightening,
+    deviation: DeviationBound,
+) -> KeepOuts:
+    """Neighbours known only from sensing: keep-out spheres around their constant-velocity
+    prediction, grown by the distance they can deviate from it (``deviation``) and tightened."""
+    parts = []
+    steps = np.arange(1, horizon + 1)
+    for other in sensed:
+        centers = other.position + np.outer(steps * ts, other.velocity)
+        dist = radius + other.radius + tight.at(steps) + deviation.since(steps)
+        parts.append(KeepOuts(steps, centers, dist, np.full(horizon, Kind.AGENT, dtype=int)))
+    return KeepOuts.concat(parts)
 
 
 def obstacle_planes(
-    sensed: tuple[SensedObstacle, ...],
-    around: np.ndarray,
-    ts: float,
-    radius: float,
-    margin: float,
-    growth: float,
-    growth_steps: int,
+    sensed: tuple[SensedObstacle, ...], around: np.ndarray, ts: float, radius: float, tight: Tightening
 ) -> HalfSpaces:
     """Safe formulation for obstacles: tangent planes of the (tightened) keep-out spheres seen from
     the own previous plan ``around`` (Hp, 3); each plane excludes the whole sphere."""
@@ -135,5 +190,5 @@ def obstacle_planes(
     keep = obstacle_keepouts(sensed, horizon, ts, radius, 0.0)
     if not len(keep):
         return HalfSpaces.empty()
-    keep = KeepOuts(keep.step, keep.center, keep.distance + margin_schedule(keep.step, margin, growth, growth_steps), keep.kind)
+    keep = KeepOuts(keep.step, keep.center, keep.distance + tight.at(keep.step), keep.kind)
     return linearize(keep, around)

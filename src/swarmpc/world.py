@@ -1,0 +1,62 @@
+"""The environment the agents fly in: obstacles (possibly moving), wind, and what sensors see.
+
+The simulator owns the world; agents only get what their sensors report (obstacles and other
+vehicles within the detection range d_thres), through :class:`~swarmpc.control.agent.Observation`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .coordination.avoidance import SensedAgent, SensedObstacle
+from .dynamics.wind import WindField
+from .scenario import Scenario
+
+
+class World:
+    """Spherical obstacles moving at constant velocity, and the wind field (if any).
+
+    Obstacle m is at centers0[m] + velocities[m] t (m); radii (M,) m.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        obs = scenario.obstacles
+        self.centers0 = np.array([o.center for o in obs], dtype=float).reshape(-1, 3)
+        self.velocities = np.array([o.velocity for o in obs], dtype=float).reshape(-1, 3)
+        self.radii = np.array([o.radius for o in obs], dtype=float)
+        self.agent_radius = scenario.vehicle.radius
+        n = len(scenario.agents)
+        self.wind = WindField(scenario.wind, n, scenario.dt) if scenario.wind is not None else None
+
+    def centers(self, t: float) -> np.ndarray:
+        """(M, 3) obstacle centres at time t, m."""
+        return self.centers0 + t * self.velocities
+
+    def sense_obstacles(
+        self, position: np.ndarray, t: float, detection_range: float
+    ) -> tuple[tuple[SensedObstacle, ...], np.ndarray]:
+        """Obstacles whose centre is closer than d_thres (eq. 21's activation), and the mask (M,)."""
+        if not self.radii.size:
+            return (), np.zeros(0, dtype=bool)
+        centers = self.centers(t)
+        mask = np.linalg.norm(centers - position, axis=1) < detection_range
+        sensed = tuple(
+            SensedObstacle(centers[m].copy(), float(self.radii[m]), self.velocities[m].copy())
+            for m in np.flatnonzero(mask)
+        )
+        return sensed, mask
+
+    def sense_agents(
+        self, agent: int, positions: np.ndarray, velocities: np.ndarray, detection_range: float
+    ) -> tuple[SensedAgent, ...]:
+        """Other vehicles closer than d_thres, as a range sensor would report them."""
+        dist = np.linalg.norm(positions - positions[agent], axis=1)
+        return tuple(
+            SensedAgent(int(j), positions[j].copy(), velocities[j].copy(), self.agent_radius)
+            for j in np.flatnonzero(dist < detection_range)
+            if j != agent
+        )
+
+    def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
+        """(N, 3) inertial wind at each agent for this control step, or None in still air."""
+        return None if self.wind is None else self.wind.sample(step, positions, velocities)
