@@ -126,27 +126,33 @@ def separating_planes(
 
     Returns the planes and the set of neighbours they cover.
     """
-    parts = []
-    covered: set[int] = set()
     steps = np.arange(first_step, horizon + 1)
-    eps = tight.at(steps)
+    mine, theirs, signs, share, extra, covered = [], [], [], [], [], set()
     for msg in inbox.values():
         own = own_history.get(msg.step)
         age = step - 1 - msg.step
         if own is None or age > MAX_PLAN_AGE:
             continue
-        own_pos = own.positions_at(step, horizon)[0][steps - 1]
-        other = msg.positions_at(step, horizon)[0][steps - 1]
-        # coincident plans: a deterministic normal both agents derive (by index order)
-        sign = 1.0 if own.sender < msg.sender else -1.0
-        fallback = np.tile([sign, 0.0, 0.0], (steps.size, 1))
-        normal = unit_rows(own_pos - other, fallback)
-        gap = np.einsum("ij,ij->i", normal, own_pos - other)
-        split = other + normal * (gap * msg.radius / (own.radius + msg.radius))[:, None]
-        offset = np.einsum("ij,ij->i", normal, split) + own.radius + eps + deviation.since(age)
-        parts.append(HalfSpaces(steps, normal, offset, np.full(steps.size, Kind.AGENT, dtype=int)))
+        mine.append(own.positions_at(step, horizon)[0][steps - 1])
+        theirs.append(msg.positions_at(step, horizon)[0][steps - 1])
+        signs.append(1.0 if own.sender < msg.sender else -1.0)
+        share.append(msg.radius / (own.radius + msg.radius))
+        extra.append(own.radius + float(deviation.since(age)))
         covered.add(msg.sender)
-    return HalfSpaces.concat(parts), covered
+    if not mine:
+        return HalfSpaces.empty(), covered
+    m = steps.size
+    own_pos, other = np.concatenate(mine), np.concatenate(theirs)  # (pairs * m, 3)
+    # coincident plans: a deterministic normal both agents derive (by index order)
+    fallback = np.zeros_like(own_pos)
+    fallback[:, 0] = np.repeat(signs, m)
+    normal = unit_rows(own_pos - other, fallback)
+    gap = np.einsum("ij,ij->i", normal, own_pos - other)
+    # n.split + r_i + eps + deviation, split = other + n * gap * r_j / (r_i + r_j)
+    offset = (np.einsum("ij,ij->i", normal, other) + gap * np.repeat(share, m)
+              + np.repeat(extra, m) + np.tile(tight.at(steps), len(mine)))
+    kind = np.full(offset.size, Kind.AGENT, dtype=int)
+    return HalfSpaces(np.tile(steps, len(mine)), normal, offset, kind), covered
 
 
 @dataclass(frozen=True)

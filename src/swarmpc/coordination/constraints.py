@@ -23,20 +23,26 @@ class Kind(IntEnum):
 class _Rows:
     """Shared behaviour of row sets: every field is an array with one entry (row) per constraint."""
 
+    _EMPTY: dict = {}  # one shared empty instance per class (row sets are immutable)
+
     @classmethod
     def empty(cls):
-        shapes = {"center": (0, 3), "normal": (0, 3)}
-        ints = {"step", "kind"}
-        return cls(**{
-            f.name: np.zeros(shapes.get(f.name, (0,)), dtype=int if f.name in ints else float)
-            for f in fields(cls)
-        })
+        if cls not in _Rows._EMPTY:
+            shapes = {"center": (0, 3), "normal": (0, 3)}
+            ints = {"step", "kind"}
+            _Rows._EMPTY[cls] = cls(**{
+                f.name: np.zeros(shapes.get(f.name, (0,)), dtype=int if f.name in ints else float)
+                for f in fields(cls)
+            })
+        return _Rows._EMPTY[cls]
 
     @classmethod
     def concat(cls, parts: list):
         parts = [p for p in parts if len(p)]
         if not parts:
             return cls.empty()
+        if len(parts) == 1:
+            return parts[0]
         return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)})
 
     def __len__(self) -> int:
