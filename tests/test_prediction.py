@@ -115,3 +115,18 @@ def test_prediction_is_affine_in_the_moves():
 
     m1, m2 = rng.normal(size=4), rng.normal(size=4)
     np.testing.assert_allclose(predict(m1 + m2), predict(m1) + predict(m2) - predict(np.zeros(4)), atol=1e-12)
+
+
+def test_axis_tracking_terms_equal_the_general_form():
+    """The Gram-matrix fast path of the cost equals building it from the gains each step."""
+    from swarmpc.control.tracking import axis_tracking_terms, tracking_terms
+
+    rng = np.random.default_rng(7)
+    for lag in (0.0, 0.67):
+        axis = CondensedAxis(0.02, 40, 6, lag)
+        beta = rng.uniform(-0.3, -0.1)
+        ep, ev = rng.normal(size=40), rng.normal(size=40)
+        h1, f1 = tracking_terms(beta * axis.sp, beta * axis.sv, ep, ev, 1.5, 0.5, 0.01)
+        h2, f2 = axis_tracking_terms(axis, beta, ep, ev, 1.5, 0.5, 0.01)
+        np.testing.assert_allclose(h1, h2, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(f1, f2, rtol=1e-12, atol=1e-14)

@@ -11,7 +11,7 @@ from ..dynamics.prediction import CondensedAxis
 from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AltitudeMPCConfig
 from .qp import QPSolution, QPStatus, QuadraticProgram
-from .tracking import cumulative_rows, tracking_terms
+from .tracking import axis_tracking_terms, cumulative_rows
 
 
 class Fallback(str, Enum):
@@ -89,7 +89,7 @@ class AltitudeMPC:
         p_free, v_free = self.axis.free_response(z, z_rate, thrust_prev, beta, gamma)
         gain_p, gain_v = beta * self.axis.sp, beta * self.axis.sv
         err_p, err_v = p_free - z_ref, v_free - z_rate_ref
-        hess, lin = tracking_terms(gain_p, gain_v, err_p, err_v, cfg.q_position, cfg.q_velocity, cfg.r)
+        hess, lin = axis_tracking_terms(self.axis, beta, err_p, err_v, cfg.q_position, cfg.q_velocity, cfg.r)
         bound = cfg.thrust_bound
         rows = self._cum
         lower = np.full(rows.shape[0], cfg.thrust_lower - thrust_prev)

@@ -30,7 +30,7 @@ from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AvoidanceConfig, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
-from .tracking import cumulative_rows, tracking_terms
+from .tracking import axis_tracking_terms, cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
 N_SLACK = 3
@@ -75,17 +75,16 @@ class PlanarMPC:
         cfg, hc = self.cfg, self.hc
         hess = np.zeros((self.n, self.n))
         lin = np.zeros(self.n)
-        gp, gv = gain * self.axis.sp, gain * self.axis.sv
         zeros = np.zeros(free_p.shape[0])
         for axis in range(2):
             sl = slice(axis * hc, (axis + 1) * hc)
-            h_ax, f_ax = tracking_terms(
-                gp, gv, free_p[:, axis] - ref_p[:, axis], free_v[:, axis] - ref_v[:, axis],
+            h_ax, f_ax = axis_tracking_terms(
+                self.axis, gain, free_p[:, axis] - ref_p[:, axis], free_v[:, axis] - ref_v[:, axis],
                 cfg.q_position, cfg.q_velocity, cfg.r,
             )
             if cfg.plan_consistency > 0.0:
-                h_c, f_c = tracking_terms(
-                    gp, gv, free_p[:, axis] - previous[:, axis], zeros, cfg.plan_consistency, 0.0, 0.0
+                h_c, f_c = axis_tracking_terms(
+                    self.axis, gain, free_p[:, axis] - previous[:, axis], zeros, cfg.plan_consistency, 0.0, 0.0
                 )
                 h_ax, f_ax = h_ax + h_c, f_ax + f_c
             hess[sl, sl] = h_ax

@@ -29,6 +29,17 @@ def tracking_terms(
     return hess, lin
 
 
+def axis_tracking_terms(
+    axis, beta: float, err_p: np.ndarray, err_v: np.ndarray, q_position: float, q_velocity: float, r: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`tracking_terms` for gains beta * axis.sp, beta * axis.sv, using the axis' constant
+    Gram matrices (only the scalar beta_k changes from step to step)."""
+    hess = (2.0 * beta * beta) * (q_position * axis.gram_p + q_velocity * axis.gram_v)
+    hess[np.diag_indices_from(hess)] += 2.0 * r
+    lin = (2.0 * beta) * (q_position * (axis.sp.T @ err_p) + q_velocity * (axis.sv.T @ err_v))
+    return hess, lin
+
+
 def cumulative_rows(hc: int) -> np.ndarray:
     """(Hc, Hc) lower-triangular ones: row i gives sum_{j<=i} Δu_j = u(k+i) - u(k-1)."""
     return np.tril(np.ones((hc, hc)))

@@ -64,6 +64,8 @@ class CondensedAxis:
     _v_meas: np.ndarray = field(init=False, repr=False)  # (Hp,) d v_h / d u_meas, over beta
     _p_meas: np.ndarray = field(init=False, repr=False)  # (Hp,) d p_h / d u_meas, over beta
     _gamma_p: np.ndarray = field(init=False, repr=False)  # (Hp,) h(h-1)/2
+    gram_p: np.ndarray = field(init=False, repr=False)  # (Hc, Hc) sp^T sp
+    gram_v: np.ndarray = field(init=False, repr=False)  # (Hc, Hc) sv^T sv
 
     def __post_init__(self) -> None:
         hp, hc, ts, lag = self.hp, self.hc, self.ts, self.lag
@@ -86,6 +88,8 @@ class CondensedAxis:
         object.__setattr__(self, "_v_meas", lv @ a_meas)
         object.__setattr__(self, "_p_meas", ts * (lp @ a_meas))
         object.__setattr__(self, "_gamma_p", steps * (steps - 1.0) / 2.0)
+        object.__setattr__(self, "gram_p", self.sp.T @ self.sp)
+        object.__setattr__(self, "gram_v", self.sv.T @ self.sv)
 
     def free_response(
         self,
