@@ -23,11 +23,17 @@ class UsageError(Exception):
     """Bad input from the user: exit code 2, message only."""
 
 
-def _override(scenario, solver: str | None, integrator: str | None, formulation: str | None):
+def _override(
+    scenario, solver: str | None, integrator: str | None, formulation: str | None, preset: str | None = None
+):
     """The scenario with command-line overrides applied (validated like the file)."""
     from .scenario import parse_scenario
+    from .scenario.presets import change_preset
 
     data = scenario.model_dump(mode="json")
+    if preset:
+        data = change_preset(data, preset)
+        scenario = parse_scenario(data, "command line")
     if solver:
         data["simulation"]["solver"] = solver
     if integrator:
@@ -61,7 +67,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .report import format_report
     from .simulation import Simulation
 
-    scenario = _override(load_scenario(args.scenario), args.solver, args.integrator, args.formulation)
+    scenario = _override(
+        load_scenario(args.scenario), args.solver, args.integrator, args.formulation, args.preset
+    )
     out = Path(args.out) if args.out else _default_out(scenario.name)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder; expected a folder path")
@@ -145,6 +153,58 @@ def cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _int_list(text: str, option: str, low: int, high: int) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        values = []
+    if not values or any(not low <= v <= high for v in values):
+        raise UsageError(f"{option} {text!r}: expected comma-separated integers in [{low}, {high}], e.g. 3,5,10,20")
+    return list(dict.fromkeys(values))
+
+
+def _number(text: str | None, option: str, kind, low, default):
+    """A number option parsed here (not by argparse) so that a bad value is one UsageError line."""
+    if text is None:
+        return default
+    try:
+        value = kind(text)
+    except ValueError:
+        value = None
+    if value is None or not value >= low or value != value:
+        raise UsageError(f"{option} {text!r}: expected {'an integer' if kind is int else 'a number'} >= {low}")
+    return value
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    import os
+
+    from .campaign import DEFAULT_DURATION, FORMULATIONS, format_table, run_campaign
+
+    agents = _int_list(args.agents, "--agents", 1, 1000)
+    trials = _number(args.trials, "--trials", int, 1, 50)
+    seed = _number(args.seed, "--seed", int, 0, 0)
+    forms = list(dict.fromkeys(f.strip() for f in args.formulation.split(",") if f.strip()))
+    if not forms or any(f not in FORMULATIONS for f in forms):
+        raise UsageError(f"--formulation {args.formulation!r}: expected a comma-separated subset of "
+                         f"{', '.join(FORMULATIONS)}")
+    duration = _number(args.duration, "--duration", float, 0.0, DEFAULT_DURATION)
+    if not 0.0 < duration <= 3600.0:
+        raise UsageError(f"--duration {args.duration}: expected seconds in (0, 3600]")
+    workers = _number(args.workers, "--workers", int, 1, os.cpu_count() or 1)
+    out = Path(args.out) if args.out else _default_out("campaign")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder; expected a folder path")
+    summary = run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
+                           progress=not args.quiet)
+    print(format_table(summary))
+    failures = out / "failures"
+    if failures.is_dir():
+        print(f"failed trials' scenarios (re-run with 'swarmpc run FILE'): {failures}")
+    print(f"\noutputs: {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarmpc", description="Distributed MPC for quadcopter swarms")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -154,7 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
     p.add_argument("--solver", choices=["daqp", "slsqp"])
     p.add_argument("--integrator", choices=["rk45", "rk4"])
-    p.add_argument("--formulation", choices=["paper", "safe"])
+    p.add_argument("--formulation", choices=["paper", "safe"], help="avoidance constraints only")
+    p.add_argument("--preset", choices=["paper", "safe"],
+                   help="paper: the paper as published; safe: swarmpc's defaults (see README)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -182,6 +244,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir")
     p.add_argument("--out", help="output file (default: RUN_DIR/viewer.html)")
     p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser(
+        "campaign", help="fly many random reproducible scenarios per formulation and N; trials.csv, summary",
+        description="Random but reproducible trials (seeded from SEED, N, trial; both formulations fly the "
+        "same trials), run in parallel worker processes. A trial succeeds if no two centres come closer "
+        "than 2 r_ag, no agent comes closer than r_ag + r_obs to an obstacle centre, at any step, and the "
+        "mean distance to the reference over the last third of the run is below 1 m + 1.4 r_ag sqrt(N) "
+        "(1.73 / 1.94 / 2.33 / 2.88 m for N = 3 / 5 / 10 / 20). Writes trials.csv, summary.csv, "
+        "summary.png, campaign.json, and failures/*.toml (re-run with 'swarmpc run').")
+    p.add_argument("--agents", default="3,5,10,20", help="swarm sizes N, comma-separated (default 3,5,10,20)")
+    p.add_argument("--trials", default=None, help="trials per N (default 50)")
+    p.add_argument("--seed", default=None, help="campaign seed (default 0)")
+    p.add_argument("--formulation", default="paper,safe", help="comma-separated: paper, safe (default both)")
+    p.add_argument("--duration", default=None, help="simulated seconds per trial (default 12)")
+    p.add_argument("--workers", default=None, help="worker processes (default: os.cpu_count())")
+    p.add_argument("--out", help="output folder (default: a new folder under runs/)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_campaign)
     return parser
 
 
