@@ -92,9 +92,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_list(_args: argparse.Namespace) -> int:
-    for name in builtin_names():
-        sc = load_scenario(name)
-        print(f"{name:<14} {sc.description}")
+    names = builtin_names()
+    width = max(len(n) for n in names)
+    for name in names:
+        print(f"{name:<{width}}  {load_scenario(name).description}")
     return 0
 
 
