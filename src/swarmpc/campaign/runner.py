@@ -1,0 +1,135 @@
+"""Run campaign trials, serially or in worker processes, and turn each result into one CSV row.
+
+A trial's figures depend only on its :class:`~swarmpc.campaign.generator.TrialSpec`, so a parallel
+run gives the same rows as a serial one (timing columns excepted) and :func:`run_trial` re-runs any
+single trial alone. Workers are forked from the parent after the simulator is imported, so every
+trial of a campaign runs the same code.
+
+Success of a trial: no step with two centres closer than 2 r_ag, no step with an agent closer than
+r_ag + r_obs to an obstacle centre, and the mean distance to the reference over the last third of
+the run (averaged over agents) below ``tail_bound(N) = 1 m + 1.4 r_ag sqrt(N)``. The second term is
+twice the mean distance of the tightest possible cluster, N discs of radius r_ag packed hexagonally
+around the reference point ((2/3) r_ag sqrt(N / 0.9069) ~ 0.70 r_ag sqrt(N)): all agents track one
+reference, so they cannot all sit on it; the 1 m allows for lag behind a moving reference. With
+r_ag = 0.3 m it is 1.73, 1.94, 2.33 and 2.88 m for N = 3, 5, 10 and 20 (a swarm that lost the
+reference, e.g. stuck behind an obstacle, is several metres off within seconds).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+import numpy as np
+
+from .generator import TrialSpec, make_scenario
+
+#: trials.csv columns, in order.
+TRIAL_COLUMNS: tuple[str, ...] = (
+    "formulation", "agents", "trial", "seed", "reference", "n_obstacles", "duration_s", "success",
+    "min_separation", "min_obstacle_clearance", "separation_violation_steps", "obstacle_violation_steps",
+    "chatter_mean_deg", "chatter_p99_deg", "mean_distance", "tail_distance", "tail_bound", "final_distance",
+    "planar_median_ms", "planar_p99_ms", "slack_used_solves", "planar_holds", "error", "wall_time_s",
+)
+#: columns that measure time on the machine, so differ between otherwise identical runs.
+TIMING_COLUMNS: tuple[str, ...] = ("planar_median_ms", "planar_p99_ms", "wall_time_s")
+TAIL_FRACTION = 1.0 / 3.0
+
+
+def tail_bound(agents: int, radius: float) -> float:
+    """Success bound on the mean distance to the reference over the last third, m (module docstring)."""
+    return 1.0 + 1.4 * radius * math.sqrt(agents)
+
+
+def trial_row(spec: TrialSpec, result) -> dict:
+    """The trials.csv row of a finished simulation."""
+    m = result.metrics
+    sc = result.scenario
+    dist = np.linalg.norm(result.positions - result.reference, axis=2)  # (K+1, N)
+    tail = dist[dist.shape[0] - max(1, int(dist.shape[0] * TAIL_FRACTION)):]
+    bound = tail_bound(spec.agents, sc.vehicle.radius)
+    tail_distance = float(tail.mean())
+    planar = m["solver"]["planar"]
+    sep_steps, obs_steps = int(m["collisions"]), int(m["obstacle_violations"])
+    success = sep_steps == 0 and obs_steps == 0 and tail_distance < bound
+    return {
+        "formulation": spec.formulation, "agents": spec.agents, "trial": spec.trial, "seed": spec.seed,
+        "reference": sc.reference.type, "n_obstacles": len(sc.obstacles), "duration_s": sc.duration,
+        "success": bool(success),
+        "min_separation": m["min_separation"], "min_obstacle_clearance": m["min_obstacle_clearance"],
+        "separation_violation_steps": sep_steps, "obstacle_violation_steps": obs_steps,
+        "chatter_mean_deg": m["chatter_deg_per_step"]["mean"], "chatter_p99_deg": m["chatter_deg_per_step"]["p99"],
+        "mean_distance": float(dist.mean()), "tail_distance": tail_distance, "tail_bound": bound,
+        "final_distance": float(dist[-1].mean()),
+        "planar_median_ms": planar["median_ms"], "planar_p99_ms": planar["p99_ms"],
+        "slack_used_solves": int(planar["slack_used_steps"]), "planar_holds": int(planar["holds"]),
+        "error": "", "wall_time_s": float(result.wall_time_s),
+    }
+
+
+def run_trial(spec: TrialSpec) -> dict:
+    """Generate, fly and score one trial; a crash becomes a failed row naming the exception."""
+    from ..simulation import Simulation
+
+    scenario = make_scenario(spec)
+    t0 = time.perf_counter()
+    try:
+        return trial_row(spec, Simulation(scenario).run())
+    except Exception as exc:  # a trial that crashes is a failure to report, not a reason to stop
+        row = {col: None for col in TRIAL_COLUMNS}
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        row.update(formulation=spec.formulation, agents=spec.agents, trial=spec.trial, seed=spec.seed,
+                   reference=scenario.reference.type, n_obstacles=len(scenario.obstacles),
+                   duration_s=scenario.duration, success=False,
+                   error=f"{type(exc).__name__}: {exc} ({os.path.basename(last.filename)}:{last.lineno})",
+                   wall_time_s=time.perf_counter() - t0)
+        return row
+
+
+def _cost(spec: TrialSpec) -> float:
+    """Rough relative run time, to start the longest trials first."""
+    return spec.agents ** 1.3 * spec.duration
+
+
+def run_trials(specs: Sequence[TrialSpec], workers: int = 1,
+               on_row: Callable[[TrialSpec, dict], None] | None = None) -> list[dict]:
+    """Rows for ``specs``, in the order of ``specs``. ``workers`` > 1: a process pool (fork), longest
+    trials first; ``on_row`` is called in the parent as each trial finishes."""
+    rows: list[dict | None] = [None] * len(specs)
+    if workers <= 1 or len(specs) <= 1:
+        for i, spec in enumerate(specs):
+            rows[i] = run_trial(spec)
+            if on_row:
+                on_row(spec, rows[i])
+        return rows  # type: ignore[return-value]
+
+    import multiprocessing
+
+    from .. import simulation  # noqa: F401  (imported before forking: every worker runs this code)
+
+    order = sorted(range(len(specs)), key=lambda i: -_cost(specs[i]))
+    ctx = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx) as pool:
+        pending = {pool.submit(run_trial, specs[i]): i for i in order}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    i = pending.pop(fut)
+                    rows[i] = fut.result()
+                    if on_row:
+                        on_row(specs[i], rows[i])
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+    return rows  # type: ignore[return-value]
+
+
+def campaign_specs(agents: Iterable[int], trials: int, seed: int, formulations: Iterable[str],
+                   duration: float) -> list[TrialSpec]:
+    """Every (formulation, N, trial) of a campaign, formulation-major."""
+    return [TrialSpec(f, n, t, seed, duration) for f in formulations for n in agents for t in range(trials)]

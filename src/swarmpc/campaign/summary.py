@@ -1,0 +1,151 @@
+"""Campaign outputs: trials.csv (one row per trial), summary.csv and its printed table, summary.png.
+
+Summary per formulation and N (over that group's trials): success rate; trials with a separation
+or obstacle violation; the worst (smallest) min separation and min obstacle clearance (clearance
+over trials with obstacles); the worst (largest) per-trial chatter p99 and the mean chatter; the
+mean over trials of the mean and last-third distances to the reference; the median over trials of
+the per-trial planar solve median and p99 (ms); mean wall time per trial.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .runner import TRIAL_COLUMNS
+
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    "formulation", "agents", "trials", "successes", "success_rate", "separation_violation_trials",
+    "obstacle_violation_trials", "trials_with_obstacles", "errors", "min_separation", "min_obstacle_clearance",
+    "chatter_p99_deg_max", "chatter_mean_deg", "mean_distance", "tail_distance", "tail_bound",
+    "planar_median_ms", "planar_p99_ms", "wall_time_s_mean",
+)
+
+
+def format_cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.10g}"
+    return str(value)
+
+
+def write_csv(path: Path, columns: tuple[str, ...], rows: list[dict]) -> None:
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow([format_cell(row.get(c)) for c in columns])
+
+
+def read_csv(path: Path) -> list[dict]:
+    """Rows as dicts of strings (as written)."""
+    with path.open(newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _values(rows: list[dict], key: str) -> np.ndarray:
+    vals = [float(r[key]) for r in rows if r.get(key) not in (None, "")]
+    return np.array(vals, dtype=float)
+
+
+def _agg(vals: np.ndarray, how) -> float | None:
+    return float(how(vals)) if vals.size else None
+
+
+def summarize(rows: list[dict]) -> list[dict]:
+    """One summary row per (formulation, N), in first-seen order of formulations and ascending N."""
+    groups: dict[tuple[str, int], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["formulation"], int(r["agents"])), []).append(r)
+    forms = list(dict.fromkeys(r["formulation"] for r in rows))
+    out = []
+    for key in sorted(groups, key=lambda k: (forms.index(k[0]), k[1])):
+        g = groups[key]
+        ok = [r for r in g if not r["error"]]
+        successes = sum(1 for r in g if r["success"] is True)
+        out.append({
+            "formulation": key[0], "agents": key[1], "trials": len(g), "successes": successes,
+            "success_rate": successes / len(g),
+            "separation_violation_trials": sum(1 for r in ok if r["separation_violation_steps"] > 0),
+            "obstacle_violation_trials": sum(1 for r in ok if r["obstacle_violation_steps"] > 0),
+            "trials_with_obstacles": sum(1 for r in g if r["n_obstacles"] > 0),
+            "errors": len(g) - len(ok),
+            "min_separation": _agg(_values(ok, "min_separation"), np.min),
+            "min_obstacle_clearance": _agg(_values(ok, "min_obstacle_clearance"), np.min),
+            "chatter_p99_deg_max": _agg(_values(ok, "chatter_p99_deg"), np.max),
+            "chatter_mean_deg": _agg(_values(ok, "chatter_mean_deg"), np.mean),
+            "mean_distance": _agg(_values(ok, "mean_distance"), np.mean),
+            "tail_distance": _agg(_values(ok, "tail_distance"), np.mean),
+            "tail_bound": ok[0]["tail_bound"] if ok else None,
+            "planar_median_ms": _agg(_values(ok, "planar_median_ms"), np.median),
+            "planar_p99_ms": _agg(_values(ok, "planar_p99_ms"), np.median),
+            "wall_time_s_mean": _agg(_values(g, "wall_time_s"), np.mean),
+        })
+    return out
+
+
+def _f(value, digits=3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+TABLE_HEAD = ("formulation", "N", "trials", "success", "sep. viol.", "obst. viol.", "min sep. m",
+              "min clear. m", "chatter p99 max", "mean dist. m", "last-third dist. m (bound)",
+              "planar solve ms med/p99", "wall s/trial")
+
+
+def table_rows(summary: list[dict]) -> list[tuple[str, ...]]:
+    rows = []
+    for s in summary:
+        bound = "" if s["tail_bound"] is None else f" (< {s['tail_bound']:.2f})"
+        rows.append((
+            s["formulation"], str(s["agents"]), str(s["trials"]), f"{100 * s['success_rate']:.0f} %",
+            str(s["separation_violation_trials"]), f"{s['obstacle_violation_trials']}/{s['trials_with_obstacles']}",
+            _f(s["min_separation"]), _f(s["min_obstacle_clearance"]), _f(s["chatter_p99_deg_max"], 2),
+            _f(s["mean_distance"], 2), _f(s["tail_distance"], 2) + bound,
+            f"{_f(s['planar_median_ms'], 2)}/{_f(s['planar_p99_ms'], 2)}", _f(s["wall_time_s_mean"], 1),
+        ))
+    return rows
+
+
+def format_table(summary: list[dict]) -> str:
+    """The summary as aligned text (what the CLI prints)."""
+    rows = [TABLE_HEAD] + table_rows(summary)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(TABLE_HEAD))]
+    return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows)
+
+
+def format_markdown(summary: list[dict]) -> str:
+    """The summary as a Markdown table (for the README)."""
+    lines = ["| " + " | ".join(TABLE_HEAD) + " |", "|" + "---|" * len(TABLE_HEAD)]
+    lines += ["| " + " | ".join(r) + " |" for r in table_rows(summary)]
+    return "\n".join(lines)
+
+
+def plot_summary(summary: list[dict], path: Path, diameter: float) -> Path:
+    """summary.png: success rate and worst min separation vs N, one line per formulation."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4), dpi=120)
+    FigureCanvasAgg(fig)
+    ax_s, ax_d = fig.subplots(1, 2)
+    for form in dict.fromkeys(s["formulation"] for s in summary):
+        g = [s for s in summary if s["formulation"] == form]
+        n = [s["agents"] for s in g]
+        ax_s.plot(n, [100 * s["success_rate"] for s in g], "o-", label=form)
+        ax_d.plot(n, [np.nan if s["min_separation"] is None else s["min_separation"] for s in g], "o-", label=form)
+    ax_d.axhline(diameter, color="tab:red", ls=":", lw=1.2, label=f"2 r_ag = {diameter:.2f} m")
+    ax_s.set(xlabel="agents N", ylabel="success rate, %", ylim=(-5, 105), title="success rate")
+    ax_d.set(xlabel="agents N", ylabel="m", title="worst min separation over trials")
+    for ax in (ax_s, ax_d):
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
