@@ -11,9 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from swarmpc.bench import RangeTransport, grid_scenario
+from swarmpc.bench import grid_scenario
 from swarmpc.cli import main
-from swarmpc.coordination.messages import PlanMessage
 
 
 def _positive(value) -> bool:
@@ -34,11 +33,13 @@ def report(tmp_path_factory):
 def test_case1_end_to_end(report):
     c1 = report["case1"]
     assert c1["agents"] == 3 and c1["steps_full"] == 1885 and c1["extrapolated"]
-    for key in ("rk45", "rk4", "slsqp"):
+    for key in ("rk45", "rk4", "slsqp", "slsqp_default_blas_threads"):
         assert _positive(c1[key]["wall_s"]) and _positive(c1[key]["real_time_factor"]), key
         assert _stats_ok(c1[key]["step_ms"]), key
     assert "extrapolated" in c1["slsqp"]["note"]
-    for key in ("rk45_over_rk4", "slsqp_over_rk45", "slsqp_over_rk4", "slsqp_over_daqp_same_window"):
+    assert c1["slsqp"]["openblas_threads"] == "1"
+    for key in ("rk45_over_rk4", "slsqp_over_rk45", "slsqp_over_rk4", "slsqp_over_daqp_same_steps",
+                "slsqp_default_blas_over_rk4"):
         assert _positive(c1["ratios"][key]), key
     assert c1["rk4_vs_rk45_max_relative_difference"] < 0.02
 
@@ -70,19 +71,13 @@ def test_plant_and_scaling(report):
     assert _positive(report["bench_wall_s"]) and _positive(report["peak_rss_mb"])
 
 
-def test_grid_scenario_and_range_transport():
-    sc = grid_scenario(10, 5)
+def test_grid_scenario():
+    sc = grid_scenario(10, 5, comm_range=3.0)
     starts = np.array([a.start for a in sc.agents])
     assert len(starts) == 10 and sc.steps == 5 and sc.reference.type == "line"
+    assert sc.communication.range == 3.0
     gaps = np.linalg.norm(starts[:, None] - starts[None], axis=2) + np.eye(10) * 99
     assert gaps.min() == pytest.approx(1.0)  # a 1 m grid
-    tr = RangeTransport(3, comm_range=1.5)
-    for i, x in enumerate((0.0, 1.0, 3.0)):  # 0-1 in range, 1-2 and 0-2 not
-        tr.publish(PlanMessage(i, 0, 0.0, np.array([[x, 0.0, 0.0]]), np.zeros(3), 0.3))
-    tr.end_step()
-    assert set(tr.receive(0)) == {1} and set(tr.receive(1)) == {0} and tr.receive(2) == {}
-    tr.end_step()  # nothing published: nobody hears anybody
-    assert tr.receive(0) == {}
 
 
 def test_bench_rejects_a_folder_as_json(tmp_path, capsys):

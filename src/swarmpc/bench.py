@@ -6,9 +6,9 @@ runs do not compete for the cores):
 1. **Case 1 end to end** (3 agents, 1885 steps): wall time of construct + step to the end +
    metrics, with the RK45 plant (the faithful default) and the compiled RK4 plant, repeated and
    interleaved, medians reported; the ``slsqp`` mode (nonconvex OCP, the paper's SQP family) on the
-   same scenario with the RK45 plant over its first ``slsqp_steps`` steps, extrapolated to the whole
-   run (and compared like for like with DAQP over the same window). Ratios are against baselines
-   measured in the same run.
+   same scenario with the RK45 plant, whole run, with OpenBLAS limited to one thread
+   (:func:`blas_threads`), and over its first steps with OpenBLAS's default threads (extrapolated,
+   labelled so). Ratios are against baselines measured in the same run.
 2. **Controller time per agent-step** (median, p99), split into QP assembly (everything in the
    agent's MPC update that is not the solver, of which: avoidance rows), solve (the solver call,
    of which: inside ``daqp.solve``), PID and messaging. Measured by wrapping the controllers'
@@ -17,7 +17,8 @@ runs do not compete for the cores):
 3. **Plant kernels**: one control interval's inner loop (5 PID updates + 5 plant steps for every
    agent) as it was (a Python call per agent, NumPy RK4), with RK45 today, and compiled RK4.
 4. **Scaling**: N = 3, 10, 30, 100 agents on one generated scenario (:func:`grid_scenario`),
-   neighbours pruned by a communication range (:class:`RangeTransport`), RK4 plant: median and p99
+   neighbours pruned by a communication range (the project's ``LinkModelTransport`` with
+   ``[communication] range``), RK4 plant: median and p99
    swarm step, controller split, peak traced memory, real-time factor.
 
 Nothing here asserts a time; the tests only check that the report is complete and positive.
@@ -25,6 +26,7 @@ Nothing here asserts a time; the tests only check that the report is complete an
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 import platform
@@ -41,7 +43,7 @@ import numpy as np
 
 from . import simulation as simulation_module
 from .control import qp as qp_module
-from .coordination.messages import PlanMessage
+from .coordination.transport import LinkModelTransport
 from .scenario import Scenario, load_scenario, parse_scenario
 from .simulation import Simulation
 
@@ -53,10 +55,12 @@ DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "plant", "inner_loop", "simul
 
 
 # -- scenarios and transport ---------------------------------------------------------------------
-def grid_scenario(n: int, steps: int, *, spacing: float = 1.0, dt: float = 0.02) -> Scenario:
+def grid_scenario(n: int, steps: int, *, spacing: float = 1.0, dt: float = 0.02,
+                  comm_range: float | None = None) -> Scenario:
     """N agents on a square grid ``spacing`` m apart on the ground (z = 0), ceil(sqrt N) per row,
     centred on the origin, all following one line reference that starts 2 m above the grid centre
-    and moves at (1.0, 0.5, -0.1) m/s (NED: climbing). Default controller settings otherwise."""
+    and moves at (1.0, 0.5, -0.1) m/s (NED: climbing); links limited to ``comm_range`` m
+    (``[communication] range``) if given. Default controller settings otherwise."""
     cols = math.ceil(math.sqrt(n))
     starts = []
     for idx in range(n):
@@ -70,6 +74,8 @@ def grid_scenario(n: int, steps: int, *, spacing: float = 1.0, dt: float = 0.02)
         "reference": {"type": "line", "start": [0.0, 0.0, -2.0], "velocity": [1.0, 0.5, -0.1]},
         "agents": [{"start": s} for s in starts],
     }
+    if comm_range is not None:
+        data["communication"] = {"range": comm_range}
     return parse_scenario(data, f"grid scenario N={n}")
 
 
@@ -80,41 +86,44 @@ def truncated(scenario: Scenario, steps: int) -> Scenario:
     return parse_scenario(data, f"{scenario.name} (first {steps} steps)")
 
 
-class RangeTransport:
-    """In-process transport that delivers a plan only to agents within ``comm_range`` m of its sender.
+@contextmanager
+def blas_threads(n: int) -> Iterator[dict[str, int]]:
+    """Limit every OpenBLAS loaded in this process (NumPy's and SciPy's) to ``n`` threads, restoring
+    the previous counts after; yields {library: previous count}. Found through /proc/self/maps and
+    called through ctypes (what threadpoolctl does); a no-op where that is not available.
 
-    Distances are between the measured positions the plans start from (row 0), so the relation is
-    symmetric: i hears j exactly when j hears i (the safe formulation's planes need both). Each
-    step's inbox holds only this step's in-range plans; out-of-range neighbours drop out, which is
-    what prunes the QPs' rows for large swarms. Plans published at step k are read at k+1, as in
-    :class:`~swarmpc.coordination.transport.InProcessTransport`.
-    """
-
-    def __init__(self, n_agents: int, comm_range: float) -> None:
-        self.n_agents = n_agents
-        self.comm_range = comm_range
-        self._pending: list[PlanMessage] = []
-        self._inbox: list[dict[int, PlanMessage]] = [{} for _ in range(n_agents)]
-        self.links = 0  #: number of (ordered) deliveries at the last end_step
-
-    def publish(self, message: PlanMessage) -> None:
-        self._pending.append(message)
-
-    def receive(self, agent: int) -> dict[int, PlanMessage]:
-        return self._inbox[agent]
-
-    def end_step(self) -> None:
-        msgs, self._pending = self._pending, []
-        inbox: list[dict[int, PlanMessage]] = [{} for _ in range(self.n_agents)]
-        if msgs:
-            pos = np.array([m.positions[0] for m in msgs])
-            d2 = np.sum((pos[:, None, :] - pos[None, :, :]) ** 2, axis=2)
-            for a, b in zip(*np.nonzero(np.triu(d2 < self.comm_range**2, 1))):
-                ma, mb = msgs[a], msgs[b]
-                inbox[ma.sender][mb.sender] = mb
-                inbox[mb.sender][ma.sender] = ma
-        self._inbox = inbox
-        self.links = sum(len(box) for box in inbox)
+    Why: SciPy's SLSQP calls BLAS on small matrices, and OpenBLAS's default of one thread per core
+    then spins waiting for a core that another process is using: measured here 10x slower for the
+    ``slsqp`` mode when the other core was busy (no effect on the DAQP path)."""
+    found: list[tuple[str, Callable, Callable]] = []
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as fh:
+            paths = sorted({ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
+    except OSError:
+        paths = []
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in ("scipy_openblas", "openblas"):
+            for suffix in ("", "64_"):
+                get = getattr(lib, f"{name}_get_num_threads{suffix}", None)
+                put = getattr(lib, f"{name}_set_num_threads{suffix}", None)
+                if get is not None and put is not None:
+                    found.append((path, get, put))
+                    break
+            else:
+                continue
+            break
+    previous = {path: int(get()) for path, get, _ in found}
+    try:
+        for _, _, put in found:
+            put(n)
+        yield previous
+    finally:
+        for path, _, put in found:
+            put(previous[path])
 
 
 # -- instrumentation ---------------------------------------------------------------------------
@@ -282,8 +291,9 @@ def _median(values) -> float:
     return float(statistics.median(values))
 
 
-def bench_case1(repeats: int, steps: int | None, slsqp_steps: int, log) -> dict:
-    """Case 1 with rk45, rk4 (interleaved, ``repeats`` each) and slsqp over ``slsqp_steps``."""
+def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_default_steps: int, log) -> dict:
+    """Case 1 with rk45, rk4 (interleaved, ``repeats`` each) and slsqp: whole (or ``slsqp_steps``
+    step() calls) with OpenBLAS at 1 thread, and ``slsqp_default_steps`` with its default threads."""
     sc = load_scenario("case1")
     full = sc.steps + 1  # step() calls: k = 0..K, the plant advanced K times
     if steps is not None and steps < full:
@@ -310,26 +320,38 @@ def bench_case1(repeats: int, steps: int | None, slsqp_steps: int, log) -> dict:
             "step_ms": _stats(steps_med[1:], 1e3) if steps_med.size > 1 else _stats(steps_med, 1e3),
             "real_time_factor": sim_time / wall, "metrics": rts[0].metrics,
         }
-    # slsqp: the paper's SQP family, RK45 plant; its first slsqp_steps steps, extrapolated.
-    window = min(slsqp_steps, run_steps)
-    rt = timed_run(sc, integrator="rk45", solver="slsqp", steps=window, with_result=False)
-    log(f"case1 slsqp, first {window} steps: {rt.wall_s:.2f} s")
-    slsqp_per_step = float(np.mean(rt.step_times))
-    slsqp_full = rt.construct_s + slsqp_per_step * full
-    daqp_window = _median([r.construct_s + float(np.sum(r.step_times[:window])) for r in runs["rk45"]])
-    out["slsqp"] = {
-        "integrator": "rk45", "steps_run": window, "extrapolated": window < full,
-        "steps_full": full - 1,
-        "wall_s": slsqp_full, "wall_run_s": rt.wall_s, "step_ms": _stats(rt.step_times, 1e3),
-        "real_time_factor": sim_time / slsqp_full,
-        "note": (f"first {window} of {full} steps run, wall extrapolated linearly to all {full}"
-                 if window < full else "whole run"),
-    }
+    # slsqp: the paper's SQP family, RK45 plant. Headline: OpenBLAS at 1 thread (its best case
+    # here), the whole run unless slsqp_steps is given; then a window with the default threads.
+    def slsqp(window: int, threads: int | None) -> dict:
+        window = min(window, run_steps)
+        if threads is None:
+            rt = timed_run(sc, integrator="rk45", solver="slsqp", steps=window, with_result=window == run_steps)
+        else:
+            with blas_threads(threads):
+                rt = timed_run(sc, integrator="rk45", solver="slsqp", steps=window, with_result=window == run_steps)
+        label = "default" if threads is None else str(threads)
+        log(f"case1 slsqp (OpenBLAS threads: {label}), {window} steps: {rt.wall_s:.2f} s")
+        wall = rt.wall_s * scale if window == run_steps else rt.construct_s + float(np.mean(rt.step_times)) * full
+        daqp = _median([r.construct_s + float(np.sum(r.step_times[:window])) for r in runs["rk45"]])
+        return {
+            "integrator": "rk45", "openblas_threads": label, "steps_run": window - 1, "steps_full": full - 1,
+            "extrapolated": window < full, "wall_s": wall, "wall_run_s": rt.wall_s,
+            "step_ms": _stats(rt.step_times, 1e3), "real_time_factor": sim_time / wall,
+            "over_daqp_rk45_same_steps": (rt.construct_s + float(np.sum(rt.step_times))) / daqp,
+            "note": (f"first {window} of {full} steps run, wall extrapolated linearly to all {full}"
+                     if window < full else "whole run"),
+            "metrics": rt.metrics,
+        }
+
+    out["slsqp"] = slsqp(run_steps if slsqp_steps is None else slsqp_steps, 1)
+    out["slsqp_default_blas_threads"] = slsqp(slsqp_default_steps, None)
+    slsqp_full = out["slsqp"]["wall_s"]
     out["ratios"] = {
         "rk45_over_rk4": out["rk45"]["wall_s"] / out["rk4"]["wall_s"],
         "slsqp_over_rk45": slsqp_full / out["rk45"]["wall_s"],
         "slsqp_over_rk4": slsqp_full / out["rk4"]["wall_s"],
-        "slsqp_over_daqp_same_window": (rt.construct_s + float(np.sum(rt.step_times))) / daqp_window,
+        "slsqp_over_daqp_same_steps": out["slsqp"]["over_daqp_rk45_same_steps"],
+        "slsqp_default_blas_over_rk4": out["slsqp_default_blas_threads"]["wall_s"] / out["rk4"]["wall_s"],
     }
     m45, m4 = out["rk45"]["metrics"], out["rk4"]["metrics"]
     if m45 and m4:
@@ -424,22 +446,25 @@ def bench_plant(ns: tuple[int, ...], repeats: int) -> dict:
 def bench_scaling(ns: tuple[int, ...], steps: int, comm_range: float, trace_steps: int, log) -> dict:
     """Median/p99 swarm step, controller split and memory for N agents on :func:`grid_scenario`."""
     out: dict = {
-        "scenario": (f"N agents on a square grid 1 m apart at z = 0, ceil(sqrt N) per row, one line reference "
-                     "from (0, 0, -2) m at (1.0, 0.5, -0.1) m/s; safe formulation, DAQP, RK4 plant"),
+        "scenario": ("N agents on a square grid 1 m apart at z = 0, ceil(sqrt N) per row, one line reference "
+                     "from (0, 0, -2) m at (1.0, 0.5, -0.1) m/s; safe formulation, DAQP, RK4 plant; "
+                     "LinkModelTransport with [communication] range"),
         "communication_range_m": comm_range, "steps": steps,
         "memory": "tracemalloc peak (Python + NumPy allocations) over construction and the first "
                   f"{trace_steps} steps of a second run of the same scenario (buffers for all steps included)",
     }
     for n in ns:
-        sc = grid_scenario(n, steps - 1)
-        sim = Simulation(sc, integrator="rk4", transport=RangeTransport(n, comm_range))
+        sc = grid_scenario(n, steps - 1, comm_range=comm_range)
+        sim = Simulation(sc, integrator="rk4", transport=LinkModelTransport(n, sc.communication))
         t0 = perf()
         probe = profile_run(sim, steps)
         wall = perf() - t0
         step = probe.step_time[1:]
-        links = sim.transport.links
+        pos = sim.states[:, :3]
+        dist = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+        links = int(np.sum(dist <= comm_range) - n)  # ordered pairs in range at the end
         tracemalloc.start()
-        traced = Simulation(sc, integrator="rk4", transport=RangeTransport(n, comm_range))
+        traced = Simulation(sc, integrator="rk4", transport=LinkModelTransport(n, sc.communication))
         for _ in range(min(trace_steps, steps)):
             traced.step()
         _, peak = tracemalloc.get_traced_memory()
@@ -488,7 +513,8 @@ class BenchConfig:
     quick: bool = False
     repeats: int = 3
     case1_steps: int | None = None  #: None: the whole run
-    slsqp_steps: int = 250
+    slsqp_steps: int | None = None  #: None: the whole run
+    slsqp_default_steps: int = 250
     controller_steps: int | None = None
     plant_ns: tuple[int, ...] = (3, 100)
     plant_repeats: int = 200
@@ -499,7 +525,7 @@ class BenchConfig:
 
     @classmethod
     def quick_config(cls) -> "BenchConfig":
-        return cls(quick=True, repeats=1, case1_steps=40, slsqp_steps=4, controller_steps=30, plant_ns=(3,),
+        return cls(quick=True, repeats=1, case1_steps=40, slsqp_steps=4, slsqp_default_steps=4, controller_steps=30, plant_ns=(3,),
                    plant_repeats=20, scaling_ns=(3, 10), scaling_steps=12, trace_steps=3)
 
 
@@ -520,7 +546,7 @@ def run_bench(config: BenchConfig | None = None, log: Callable[[str], None] | No
     report: dict = {"machine": machine_info(), "quick": cfg.quick}
     report["warm_up_s"] = warm_up()
     log(f"warm-up (imports, numba kernels): {report['warm_up_s']:.2f} s")
-    report["case1"] = bench_case1(cfg.repeats, cfg.case1_steps, cfg.slsqp_steps, log)
+    report["case1"] = bench_case1(cfg.repeats, cfg.case1_steps, cfg.slsqp_steps, cfg.slsqp_default_steps, log)
     report["controller"] = bench_controller(cfg.controller_steps, log)
     report["plant"] = bench_plant(cfg.plant_ns, cfg.plant_repeats)
     report["scaling"] = bench_scaling(cfg.scaling_ns, cfg.scaling_steps, cfg.comm_range, cfg.trace_steps, log)
@@ -539,13 +565,15 @@ def format_report(rep: dict) -> str:
     lines.append(f"\nCase 1 end to end, {c1['agents']} agents, {c1['steps_full']} steps{ext}, "
                  f"median of {c1['repeats']}:")
     for key, label in (("rk45", "DAQP + RK45 plant (default)"), ("rk4", "DAQP + compiled RK4 plant"),
-                       ("slsqp", "SLSQP + RK45 plant")):
+                       ("slsqp", "SLSQP + RK45, 1 BLAS thread"),
+                       ("slsqp_default_blas_threads", "SLSQP + RK45, default threads")):
         r = c1[key]
-        note = f"  [{r['note']}]" if key == "slsqp" else ""
+        note = f"  [{r['note']}]" if key.startswith("slsqp") else ""
         lines.append(f"  {label:<30} {r['wall_s']:8.2f} s   real-time x{r['real_time_factor']:7.1f}{note}")
     rt = c1["ratios"]
     lines.append(f"  ratios: rk45/rk4 {rt['rk45_over_rk4']:.2f}, slsqp/rk45 {rt['slsqp_over_rk45']:.1f}, "
-                 f"slsqp/rk4 {rt['slsqp_over_rk4']:.1f}, slsqp/daqp same window {rt['slsqp_over_daqp_same_window']:.1f}")
+                 f"slsqp/rk4 {rt['slsqp_over_rk4']:.1f}, slsqp/daqp over the same steps {rt['slsqp_over_daqp_same_steps']:.1f}, "
+                 f"slsqp (default BLAS threads)/rk4 {rt['slsqp_default_blas_over_rk4']:.1f}")
     if "rk4_vs_rk45_max_relative_difference" in c1:
         lines.append(f"  rk4 vs rk45 Table V figures: max relative difference "
                      f"{c1['rk4_vs_rk45_max_relative_difference']:.1e}")

@@ -231,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="a few seconds: short runs, N = 3 and 10 only")
     p.add_argument("--repeats", type=_positive_int, help="Case 1 runs per plant (default 3; 1 with --quick)")
     p.add_argument("--slsqp-steps", type=_positive_int,
-                   help="steps of the slsqp run, extrapolated to the whole run (default 250; 1886 = all)")
+                   help="stop the slsqp run after this many steps and extrapolate (default: the whole run)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("animate", help="render a run folder as GIF or MP4")
