@@ -84,6 +84,7 @@ class AgentController:
         self.hp = scenario.planar_mpc.prediction_horizon
         self.thrust = vehicle.hover_thrust  # f_t(k-1): start at hover thrust
         self.virtual = np.zeros(2)  # [u_x, u_y](k-1)
+        self.virtual_nominal = np.zeros(2)  # the same in hover-thrust units (thrust compensation)
         self.setpoint = np.zeros(3)
         self.plan: np.ndarray | None = None  # own previous plan (Hp+1, 3)
         self.last_message: PlanMessage | None = None  # what this agent broadcast last
@@ -150,18 +151,34 @@ class AgentController:
             keep, half = KeepOuts.empty(), HalfSpaces.empty()
         else:
             keep, half = self.constraints(obs, inbox, around)
-        pl = self.planar.update(
-            state[POS][:2], vel[:2], thrust, self.virtual,
-            self.reference.position(t_xy)[:, :2], self.reference.velocity(t_xy)[:, :2],
-            z_plan, keep, half, around,
-            np.array(virtual_from_attitude(state[S.PHI], state[S.THETA], state[S.PSI])),
-        )
-        phi_d, theta_d = attitude_setpoint(pl.u[0], pl.u[1], state[S.PSI])
-        self.thrust, self.virtual = thrust, pl.u
+        realised = np.array(virtual_from_attitude(state[S.PHI], state[S.THETA], state[S.PSI]))
+        if self.scenario.planar_mpc.thrust_compensation:
+            # Decide in hover-thrust units (u_n = u f_t / (m g)), so the x-y model's gain
+            # -Ts f_t/m is the constant -Ts g and plans stay valid when the thrust changes;
+            # apply u = u_n m g / f_t(k), within |u| <= input_bound.
+            hover = self.vehicle.hover_thrust
+            pl = self.planar.update(
+                state[POS][:2], vel[:2], hover, self.virtual_nominal,
+                self.reference.position(t_xy)[:, :2], self.reference.velocity(t_xy)[:, :2],
+                z_plan, keep, half, around, realised * (self.thrust / hover),
+                input_bound=self.scenario.planar_mpc.input_bound * thrust / hover,
+            )
+            self.virtual_nominal = pl.u
+            bound = self.scenario.planar_mpc.input_bound
+            applied = np.clip(pl.u * (hover / thrust), -bound, bound)
+        else:
+            pl = self.planar.update(
+                state[POS][:2], vel[:2], thrust, self.virtual,
+                self.reference.position(t_xy)[:, :2], self.reference.velocity(t_xy)[:, :2],
+                z_plan, keep, half, around, realised,
+            )
+            applied = pl.u
+        phi_d, theta_d = attitude_setpoint(applied[0], applied[1], state[S.PSI])
+        self.thrust, self.virtual = thrust, applied
         self.setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
         self.plan = np.vstack((state[POS], pl.positions))
         return AgentCommand(
-            thrust=thrust, virtual=pl.u.copy(), setpoint=self.setpoint.copy(), plan=self.plan,
+            thrust=thrust, virtual=applied.copy(), setpoint=self.setpoint.copy(), plan=self.plan,
             altitude=alt, planar=pl,
             n_agent_rows=int(np.sum(keep.kind == 0) + np.sum(half.kind == 0)),
             n_obstacle_rows=int(np.sum(keep.kind == 1) + np.sum(half.kind == 1)),

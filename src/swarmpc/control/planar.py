@@ -131,6 +131,7 @@ class PlanarMPC:
         halfspaces: HalfSpaces,
         around: np.ndarray,
         u_measured: np.ndarray | None = None,
+        input_bound: float | None = None,
     ) -> MPCOutcome:
         """Solve (16)-(18) with avoidance rows at step k.
 
@@ -145,6 +146,8 @@ class PlanarMPC:
             around: (Hp, 3) linearisation points (own previous plan, shifted).
             u_measured: (2,) [u_x, u_y] realised by the measured attitude (11a-b); used by the
                 attitude-lag model (defaults to u_prev).
+            input_bound: |u| bound for this step (default: the configured one). When u_prev lies
+                outside it (the bound shrank), the rows let u return at the fastest rate allowed.
         """
         cfg, hc = self.cfg, self.hc
         gain = -self.ts * thrust / self.vehicle.mass  # B_k of (14)-(15)
@@ -153,9 +156,10 @@ class PlanarMPC:
         free_p = np.column_stack((free[0][0], free[1][0]))
         free_v = np.column_stack((free[0][1], free[1][1]))
         hess, lin = self._cost(gain, free_p, free_v, ref_p, ref_v, around[:, :2])
-        bound = cfg.input_bound
-        in_lower = np.concatenate((np.full(hc, -bound - u_prev[0]), np.full(hc, -bound - u_prev[1])))
-        in_upper = np.concatenate((np.full(hc, bound - u_prev[0]), np.full(hc, bound - u_prev[1])))
+        bound = cfg.input_bound if input_bound is None else input_bound
+        reach = cfg.delta_bound * np.arange(1, hc + 1)  # fastest return after i+1 moves
+        in_lower = np.concatenate([np.minimum(-bound, u + reach) - u for u in u_prev])
+        in_upper = np.concatenate([np.maximum(bound, u - reach) - u for u in u_prev])
 
         def make_qp(hs: HalfSpaces) -> QuadraticProgram:
             rows, lower = self._halfspace_rows(hs, gain, free_p, z_plan)
@@ -192,7 +196,8 @@ class PlanarMPC:
             fallback, sol_x = Fallback.HOLD, np.zeros(self.n)
         self._prev_x = sol_x
         positions, velocities = self._plan(sol_x, gain, free_p, free_v, z_plan)
-        u = np.clip(u_prev + np.array([sol_x[0], sol_x[hc]]), -bound, bound)
+        lim = max(bound, float(np.abs(u_prev).max()))
+        u = np.clip(u_prev + np.array([sol_x[0], sol_x[hc]]), -lim, lim)
         return MPCOutcome(
             u=u, moves=sol_x[: 2 * hc], positions=positions, velocities=velocities,
             status=status, fallback=fallback, solve_time=elapsed, iterations=iterations,

@@ -298,6 +298,7 @@ class PlanarMPCConfig(Strict):
     delta_bound: PosFloat = 0.05  # |Δu_x|, |Δu_y| (Table IV; the "safe" preset sets 0.017)
     input_bound: Annotated[float, Field(gt=0, lt=1)] = 0.2  # |u_x|, |u_y|
     plan_consistency: NonNeg = 0.0  # q_c: weight on |P - own previous plan|^2 (not in the paper)
+    thrust_compensation: bool = False  # decide u in hover-thrust units, apply u m g / f_t (preset)
     attitude_lag: Annotated[float, Field(ge=0, le=1.0)] = 0.0  # tau, s: tilt lag in the model (preset)
 
     @model_validator(mode="after")
