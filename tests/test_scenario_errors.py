@@ -228,7 +228,7 @@ def as_paper(sc: Scenario) -> Scenario:
 def test_safe_preset_changes_only_its_documented_keys():
     safe, paper = load_scenario("case1"), as_paper(load_scenario("case1"))
     assert safe.preset.value == "safe" and paper.preset.value == "paper"
-    assert (safe.planar_mpc.delta_bound, safe.planar_mpc.attitude_lag) == (0.017, 0.05)
+    assert (safe.planar_mpc.delta_bound, safe.planar_mpc.attitude_lag) == (0.016, 0.05)
     assert safe.altitude_mpc.thrust_min == pytest.approx(0.5 * 9.81)
     assert safe.avoidance.formulation.value == "safe" and paper.avoidance.formulation.value == "paper"
     changed = {

@@ -25,6 +25,9 @@ Geometry (NED, m; the vehicle radius r_ag is the schema default, 0.3 m):
   breaks a rule is redrawn, and after ``PLACEMENT_TRIES`` sets, or if M obstacles do not fit the
   window at this speed, M is lowered by one: trials.csv records the actual count.
 
+- **sensing**: ``[avoidance] detection_range`` from :func:`sensing_range` (a braking condition on
+  the reference speed: 3.2-6.7 m for speeds 1.0-1.8 m/s), not the paper's 3 m, which is too short
+  to stop at the speeds agents reach while catching up with the reference.
 Everything else is the schema's defaults (default preset), except ``[avoidance] formulation``;
 the tightening (margin, margin_growth) is left out so each formulation gets its own defaults.
 """
@@ -196,8 +199,27 @@ def scenario_data(seed: int, agents: int, trial: int, duration: float = DEFAULT_
         "reference": reference,
         "agents": [{"start": [float(x) for x in s]} for s in starts],
         "obstacles": obstacles,
-        "avoidance": {"formulation": formulation},
+        "avoidance": {"formulation": formulation, "detection_range": sensing_range(reference)},
     }
+
+
+#: Braking model behind the campaign's sensing range (see :func:`sensing_range`).
+CATCH_UP_FACTOR = 2.0  # agents start behind the reference and close in at up to ~2x its speed
+BRAKING = 1.5  # m/s^2, horizontal deceleration the bounds allow (0.2 g at hover thrust, less at the floor)
+REACTION = 0.3  # s, before the commanded tilt builds up (|Δu| per step, attitude lag)
+
+
+def sensing_range(reference: dict, radius: float = AGENT_RADIUS) -> float:
+    """d_thres for a trial: far enough to stop before the largest obstacle at the fastest approach,
+    r_obs,max + r_ag + v^2 / (2 a) + v t_r with v = CATCH_UP_FACTOR x the reference speed.
+
+    No controller can avoid an obstacle it senses later than that (README, "Where the guarantee
+    ends"); with the paper's 3 m the campaign measured obstacle violations that were exactly
+    such cases (agents at 3.4 m/s sensing a sphere 1.9 m from contact).
+    """
+    speed = float(np.hypot(*_reference_of(reference).velocity(np.array([0.0]))[0, :2]))
+    v = CATCH_UP_FACTOR * speed
+    return float(OBSTACLE_RADIUS_RANGE[1] + radius + v * v / (2.0 * BRAKING) + v * REACTION)
 
 
 def make_scenario(spec: TrialSpec) -> Scenario:

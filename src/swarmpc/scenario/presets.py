@@ -3,7 +3,8 @@
 ``preset = "paper"`` is the paper as published (Table IV bounds, its prediction model, the
 avoidance rows of eqs. 20-21). ``preset = "safe"`` (the default) is what swarmpc recommends: the
 safe avoidance formulation, a prediction model that knows the attitude loop's lag, a tighter
-bound on the virtual-input moves (smooth commanded angles: |Δu| <= 0.017 is about 1 deg per step)
+bound on the virtual-input moves (smooth commanded angles: |Δu| <= 0.016 keeps the commanded tilt
+within ~0.96 deg per step at |u| = 0.2)
 and a thrust floor of half the hover thrust (so that the x-y model's gain -Ts f_t/m, i.e. the
 lateral authority, never collapses). Any key set in the file wins over its preset's default.
 """
@@ -31,7 +32,7 @@ PRESET_DEFAULTS: dict[Preset, dict[tuple[str, str], object]] = {
     },
     Preset.SAFE: {
         ("avoidance", "formulation"): "safe",
-        ("planar_mpc", "delta_bound"): 0.017,
+        ("planar_mpc", "delta_bound"): 0.016,
         ("planar_mpc", "attitude_lag"): 0.05,
         ("altitude_mpc", "thrust_min"): "floor",
     },
