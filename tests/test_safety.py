@@ -75,14 +75,15 @@ def test_obstacle_sensed_late_is_still_avoided():
 def test_thrust_compensation_keeps_plans_valid_through_a_thrust_drop():
     """Campaign trial (seed 0, N = 5, trial 2): while braking its climb one agent sits at the
     thrust floor, halving its lateral authority, and the plans made at higher thrust cannot be
-    flown; two agents come 0.56 m close. Deciding u in hover-thrust units (the x-y model's gain
+    flown; two agents come 0.56 m close (at |du| <= 0.017). Deciding u in hover-thrust units (the x-y model's gain
     then does not depend on f_t) keeps every pair apart. Off by default: see README."""
     from swarmpc.campaign.generator import scenario_data
     from swarmpc.scenario import parse_scenario
 
     data = scenario_data(0, 5, 2, 12.0, "safe")
+    data["planar_mpc"] = {"delta_bound": 0.017}  # where the campaign found it (0.016 happens to pass)
     plain = Simulation(parse_scenario(data)).run()
-    data["planar_mpc"] = {"thrust_compensation": True}
+    data["planar_mpc"] = {"delta_bound": 0.017, "thrust_compensation": True}
     compensated = Simulation(parse_scenario(data)).run()
     assert min_separation_per_step(plain.positions).min() < 0.6
     assert min_separation_per_step(compensated.positions).min() >= 0.6
