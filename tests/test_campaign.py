@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from swarmpc.campaign import (
-    SUMMARY_COLUMNS, TIMING_COLUMNS, TRIAL_COLUMNS, TrialSpec, format_cell, make_scenario, read_csv, run_trial,
-    scenario_data,
+    SUMMARY_COLUMNS, TIMING_COLUMNS, TRIAL_COLUMNS, TrialSpec, format_cell, make_scenario, read_csv, read_trials,
+    run_trial, scenario_data, summarize,
 )
 from swarmpc.campaign import generator as gen
 from swarmpc.cli import main
@@ -64,6 +64,14 @@ def test_outputs(parallel_run, capsys):
     expected = {f"{r['formulation']}-n{int(r['agents']):02d}-t{int(r['trial']):03d}" for r in rows
                 if r["success"] != "true"}
     assert failures == expected
+    again = summarize(read_trials(out / "trials.csv"))  # the summary can be recomputed from trials.csv alone
+    assert len(again) == len(summary)
+    for new, old in zip(again, summary):
+        for key, value in new.items():
+            if isinstance(value, float):
+                assert math.isclose(value, float(old[key]), rel_tol=1e-8), key
+            else:
+                assert format_cell(value) == old[key], key
     meta = json.loads((out / "campaign.json").read_text())
     assert meta["seed"] == 7 and meta["agents"] == [2, 3] and meta["workers"] == 2
 

@@ -26,13 +26,14 @@ from ..scenario import scenario_to_toml
 from .generator import DEFAULT_DURATION, FORMULATIONS, TrialSpec, make_scenario, scenario_data
 from .runner import TIMING_COLUMNS, TRIAL_COLUMNS, campaign_specs, run_trial, run_trials, tail_bound
 from .summary import (
-    SUMMARY_COLUMNS, format_cell, format_markdown, format_table, plot_summary, read_csv, summarize, write_csv,
+    SUMMARY_COLUMNS, format_cell, format_markdown, format_table, plot_summary, read_csv, read_trials, summarize,
+    write_csv,
 )
 
 __all__ = [
     "DEFAULT_DURATION", "FORMULATIONS", "SUMMARY_COLUMNS", "TIMING_COLUMNS", "TRIAL_COLUMNS", "TrialSpec",
-    "campaign_specs", "format_cell", "format_markdown", "format_table", "make_scenario", "read_csv", "run_campaign",
-    "run_trial", "run_trials", "scenario_data", "summarize", "tail_bound",
+    "campaign_specs", "format_cell", "format_markdown", "format_table", "make_scenario", "read_csv", "read_trials",
+    "run_campaign", "run_trial", "run_trials", "scenario_data", "summarize", "tail_bound",
 ]
 
 

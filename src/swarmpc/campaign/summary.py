@@ -49,6 +49,29 @@ def read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+_INT_COLUMNS = ("agents", "trial", "seed", "n_obstacles", "separation_violation_steps", "obstacle_violation_steps",
+                "slack_used_solves", "planar_holds")
+_TEXT_COLUMNS = ("formulation", "reference", "error")
+
+
+def read_trials(path: Path) -> list[dict]:
+    """trials.csv back as typed rows (what :func:`summarize` takes): ints, floats, bools, None for blanks."""
+    rows = []
+    for raw in read_csv(path):
+        row: dict = {}
+        for key, text in raw.items():
+            if key in _TEXT_COLUMNS:
+                row[key] = text
+            elif key == "success":
+                row[key] = text == "true"
+            elif text == "":
+                row[key] = None
+            else:
+                row[key] = int(text) if key in _INT_COLUMNS else float(text)
+        rows.append(row)
+    return rows
+
+
 def _values(rows: list[dict], key: str) -> np.ndarray:
     vals = [float(r[key]) for r in rows if r.get(key) not in (None, "")]
     return np.array(vals, dtype=float)
