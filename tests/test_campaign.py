@@ -182,3 +182,30 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, args, needle):
     assert captured.err.startswith("swarmpc: error: ") and captured.err.count("\n") == 1
     assert needle in captured.err and "Traceback" not in captured.err
     assert captured.out == "" and not out.exists()
+
+
+def test_conditions_add_wind_and_imperfect_links_without_changing_geometry(tmp_path):
+    from swarmpc.campaign import Conditions, scenario_data
+
+    calm = scenario_data(0, 3, 1)
+    rough = scenario_data(0, 3, 1, conditions=Conditions("moderate", 2.0, 0.1, 1, 0.2))
+    assert "wind" not in calm and "communication" not in calm
+    assert rough["agents"] == calm["agents"] and rough["obstacles"] == calm["obstacles"]
+    assert rough["wind"]["turbulence"] == "moderate"
+    assert abs(np.hypot(*rough["wind"]["mean"][:2]) - 2.0) < 1e-12
+    assert rough["communication"]["delay_steps"] == 1 and rough["communication"]["loss"] == 0.2
+    out = tmp_path / "rough"
+    rc = main(["campaign", "--agents", "2", "--trials", "1", "--duration", "2", "--formulation", "safe",
+               "--turbulence", "moderate", "--wind-speed", "2", "--delay", "1", "--loss", "0.2",
+               "--workers", "1", "--quiet", "--out", str(out)])
+    assert rc == 0
+    meta = json.loads((out / "campaign.json").read_text())
+    assert meta["conditions"] == {"turbulence": "moderate", "wind_speed": 2.0, "drag": 0.1,
+                                  "delay_steps": 1, "loss": 0.2}
+
+
+@pytest.mark.parametrize("flag,value", [("--turbulence", "gale"), ("--loss", "1.0"), ("--delay", "-1")])
+def test_bad_conditions_exit_2(tmp_path, capsys, flag, value):
+    rc = main(["campaign", "--agents", "2", "--trials", "1", flag, value, "--out", str(tmp_path / "x")])
+    assert rc == 2
+    assert flag in capsys.readouterr().err

@@ -180,7 +180,7 @@ def _number(text: str | None, option: str, kind, low, default):
 def cmd_campaign(args: argparse.Namespace) -> int:
     import os
 
-    from .campaign import DEFAULT_DURATION, FORMULATIONS, format_table, run_campaign
+    from .campaign import DEFAULT_DURATION, FORMULATIONS, Conditions, format_table, run_campaign
 
     agents = _int_list(args.agents, "--agents", 1, 1000)
     trials = _number(args.trials, "--trials", int, 1, 50)
@@ -196,8 +196,19 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else _default_out("campaign")
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder; expected a folder path")
+    levels = ("none", "light", "moderate", "severe")
+    if args.turbulence not in levels:
+        raise UsageError(f"--turbulence {args.turbulence!r}: expected one of {', '.join(levels)}")
+    conditions = Conditions(
+        turbulence=args.turbulence,
+        wind_speed=_number(args.wind_speed, "--wind-speed", float, 0.0, 0.0),
+        delay_steps=_number(args.delay, "--delay", int, 0, 0),
+        loss=_number(args.loss, "--loss", float, 0.0, 0.0),
+    )
+    if not conditions.loss < 1.0 or conditions.wind_speed > 30.0:
+        raise UsageError("--loss must be in [0, 1) and --wind-speed in [0, 30] m/s")
     summary = run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
-                           progress=not args.quiet)
+                           progress=not args.quiet, conditions=conditions)
     print(format_table(summary))
     failures = out / "failures"
     if failures.is_dir():
@@ -261,6 +272,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", default=None, help="simulated seconds per trial (default 12)")
     p.add_argument("--workers", default=None, help="worker processes (default: os.cpu_count())")
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
+    p.add_argument("--turbulence", default="none", help="Dryden turbulence in every trial: none (default), "
+                   "light, moderate, severe")
+    p.add_argument("--wind-speed", default=None, help="mean horizontal wind, m/s, direction drawn per trial")
+    p.add_argument("--delay", default=None, help="plans arrive this many control steps late (default 0)")
+    p.add_argument("--loss", default=None, help="probability a plan message is lost (default 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_campaign)
     return parser

@@ -13,6 +13,7 @@ scenario of every failed trial, re-runnable with ``swarmpc run``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -23,7 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..scenario import scenario_to_toml
-from .generator import DEFAULT_DURATION, FORMULATIONS, TrialSpec, make_scenario, scenario_data
+from .generator import DEFAULT_DURATION, FORMULATIONS, Conditions, TrialSpec, make_scenario, scenario_data
 from .runner import TIMING_COLUMNS, TRIAL_COLUMNS, campaign_specs, run_trial, run_trials, tail_bound
 from .summary import (
     SUMMARY_COLUMNS, format_cell, format_markdown, format_table, plot_summary, read_csv, read_trials, summarize,
@@ -31,7 +32,7 @@ from .summary import (
 )
 
 __all__ = [
-    "DEFAULT_DURATION", "FORMULATIONS", "SUMMARY_COLUMNS", "TIMING_COLUMNS", "TRIAL_COLUMNS", "TrialSpec",
+    "Conditions", "DEFAULT_DURATION", "FORMULATIONS", "SUMMARY_COLUMNS", "TIMING_COLUMNS", "TRIAL_COLUMNS", "TrialSpec",
     "campaign_specs", "format_cell", "format_markdown", "format_table", "make_scenario", "read_csv", "read_trials",
     "run_campaign", "run_trial", "run_trials", "scenario_data", "summarize", "tail_bound",
 ]
@@ -50,9 +51,10 @@ def _code_version() -> dict:
 
 
 def run_campaign(out: Path, agents: Sequence[int], trials: int, seed: int, formulations: Sequence[str],
-                 duration: float = DEFAULT_DURATION, workers: int = 1, progress: bool = True) -> list[dict]:
+                 duration: float = DEFAULT_DURATION, workers: int = 1, progress: bool = True,
+                 conditions: Conditions = Conditions()) -> list[dict]:
     """Fly every trial, write the output folder, return the summary rows."""
-    specs = campaign_specs(agents, trials, seed, formulations, duration)
+    specs = campaign_specs(agents, trials, seed, formulations, duration, conditions)
     code = _code_version()  # before the run: the code the workers (forked below) execute
     out.mkdir(parents=True, exist_ok=True)
     failures = out / "failures"
@@ -99,7 +101,7 @@ def run_campaign(out: Path, agents: Sequence[int], trials: int, seed: int, formu
     plot_summary(summary, out / "summary.png", 2.0 * make_scenario(specs[0]).vehicle.radius)
     meta = {
         "agents": list(agents), "trials": trials, "seed": seed, "formulations": list(formulations),
-        "duration_s": duration, "workers": workers, "elapsed_s": elapsed, "failed_trials": len(failed),
+        "duration_s": duration, "conditions": dataclasses.asdict(conditions), "workers": workers, "elapsed_s": elapsed, "failed_trials": len(failed),
         "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                     "python": platform.python_version()},
         "code": code,

@@ -64,6 +64,42 @@ AGENT_RADIUS = VehicleConfig().radius
 
 
 @dataclass(frozen=True)
+class Conditions:
+    """Optional disturbances added to every trial (issue 5): Dryden turbulence with a mean wind of
+    ``wind_speed`` m/s in a direction drawn per trial, and imperfect links. Drawn from a random
+    stream separate from the geometry, so a trial's geometry does not depend on them."""
+
+    turbulence: str = "none"  # "none" | "light" | "moderate" | "severe"
+    wind_speed: float = 0.0  # m/s, horizontal mean wind
+    drag: float = 0.1  # N s/m
+    delay_steps: int = 0
+    loss: float = 0.0
+
+    @property
+    def windy(self) -> bool:
+        return self.turbulence != "none" or self.wind_speed > 0.0
+
+    @property
+    def lossy(self) -> bool:
+        return self.delay_steps > 0 or self.loss > 0.0
+
+    def tables(self, seed: int, agents: int, trial: int) -> dict:
+        """The [wind] and [communication] tables of a trial (empty without disturbances)."""
+        out: dict = {}
+        rng = np.random.default_rng(np.random.SeedSequence([seed, agents, trial, 1]))
+        if self.windy:
+            heading = float(rng.uniform(0.0, 2.0 * np.pi))
+            out["wind"] = {
+                "mean": [self.wind_speed * np.cos(heading), self.wind_speed * np.sin(heading), 0.0],
+                "turbulence": self.turbulence, "drag": self.drag, "seed": int(rng.integers(2**31)),
+            }
+        if self.lossy:
+            out["communication"] = {"range": 1e9, "delay_steps": self.delay_steps, "loss": self.loss,
+                                    "seed": int(rng.integers(2**31))}
+        return out
+
+
+@dataclass(frozen=True)
 class TrialSpec:
     """One trial: which formulation flies scenario (seed, agents, trial) for duration seconds."""
 
@@ -72,6 +108,7 @@ class TrialSpec:
     trial: int
     seed: int
     duration: float = DEFAULT_DURATION
+    conditions: Conditions = Conditions()
 
     @property
     def label(self) -> str:
@@ -185,7 +222,7 @@ def draw_obstacles(rng: np.random.Generator, reference: dict, starts: np.ndarray
 
 
 def scenario_data(seed: int, agents: int, trial: int, duration: float = DEFAULT_DURATION,
-                  formulation: str = "safe") -> dict:
+                  formulation: str = "safe", conditions: Conditions = Conditions()) -> dict:
     """The scenario of trial (seed, N, trial) as a TOML-ready dict (tightening left to the defaults)."""
     rng = trial_rng(seed, agents, trial)
     reference = draw_reference(rng)
@@ -200,6 +237,7 @@ def scenario_data(seed: int, agents: int, trial: int, duration: float = DEFAULT_
         "agents": [{"start": [float(x) for x in s]} for s in starts],
         "obstacles": obstacles,
         "avoidance": {"formulation": formulation, "detection_range": sensing_range(reference)},
+        **conditions.tables(seed, agents, trial),
     }
 
 
@@ -224,5 +262,5 @@ def sensing_range(reference: dict, radius: float = AGENT_RADIUS) -> float:
 
 def make_scenario(spec: TrialSpec) -> Scenario:
     """The validated scenario of a trial (raises ScenarioError if the generator broke the schema)."""
-    data = scenario_data(spec.seed, spec.agents, spec.trial, spec.duration, spec.formulation)
+    data = scenario_data(spec.seed, spec.agents, spec.trial, spec.duration, spec.formulation, spec.conditions)
     return parse_scenario(data, f"campaign trial {spec.label}")

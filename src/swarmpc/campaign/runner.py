@@ -26,7 +26,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 import numpy as np
 
-from .generator import TrialSpec, make_scenario
+from .generator import Conditions, TrialSpec, make_scenario
 
 #: trials.csv columns, in order.
 TRIAL_COLUMNS: tuple[str, ...] = (
@@ -130,6 +130,7 @@ def run_trials(specs: Sequence[TrialSpec], workers: int = 1,
 
 
 def campaign_specs(agents: Iterable[int], trials: int, seed: int, formulations: Iterable[str],
-                   duration: float) -> list[TrialSpec]:
+                   duration: float, conditions: Conditions = Conditions()) -> list[TrialSpec]:
     """Every (formulation, N, trial) of a campaign, formulation-major."""
-    return [TrialSpec(f, n, t, seed, duration) for f in formulations for n in agents for t in range(trials)]
+    return [TrialSpec(f, n, t, seed, duration, conditions)
+            for f in formulations for n in agents for t in range(trials)]
