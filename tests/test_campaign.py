@@ -209,3 +209,20 @@ def test_bad_conditions_exit_2(tmp_path, capsys, flag, value):
     rc = main(["campaign", "--agents", "2", "--trials", "1", flag, value, "--out", str(tmp_path / "x")])
     assert rc == 2
     assert flag in capsys.readouterr().err
+
+
+def test_set_overrides_a_key_in_every_trial(tmp_path):
+    out = tmp_path / "set"
+    rc = main(["campaign", "--agents", "2", "--trials", "1", "--duration", "1", "--formulation", "safe",
+               "--set", "planar_mpc.thrust_compensation=true", "--workers", "1", "--quiet", "--out", str(out)])
+    assert rc == 0
+    assert json.loads((out / "campaign.json").read_text())["overrides"] == [
+        ["planar_mpc", "thrust_compensation", True]
+    ]
+    spec = gen.TrialSpec("safe", 2, 0, 0, 1.0, overrides=(("planar_mpc", "thrust_compensation", True),))
+    assert gen.make_scenario(spec).planar_mpc.thrust_compensation
+
+
+def test_bad_set_exits_2(tmp_path, capsys):
+    rc = main(["campaign", "--agents", "2", "--trials", "1", "--set", "nokey", "--out", str(tmp_path / "x")])
+    assert rc == 2 and "--set" in capsys.readouterr().err

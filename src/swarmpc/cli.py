@@ -177,6 +177,21 @@ def _number(text: str | None, option: str, kind, low, default):
     return value
 
 
+def _override_item(item: str) -> tuple[str, str, object]:
+    """'table.key=value' (value in TOML syntax) -> (table, key, value)."""
+    import tomllib
+
+    head, sep, value = item.partition("=")
+    table, dot, key = head.strip().partition(".")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"] if sep and dot and key else None
+    except tomllib.TOMLDecodeError:
+        parsed = None
+    if parsed is None:
+        raise UsageError(f"--set {item!r}: expected TABLE.KEY=VALUE with a TOML value, e.g. planar_mpc.r=1.0")
+    return table, key, parsed
+
+
 def cmd_campaign(args: argparse.Namespace) -> int:
     import os
 
@@ -207,8 +222,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     )
     if not conditions.loss < 1.0 or conditions.wind_speed > 30.0:
         raise UsageError("--loss must be in [0, 1) and --wind-speed in [0, 30] m/s")
+    overrides = tuple(_override_item(item) for item in args.set)
     summary = run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
-                           progress=not args.quiet, conditions=conditions)
+                           progress=not args.quiet, conditions=conditions, overrides=overrides)
     print(format_table(summary))
     failures = out / "failures"
     if failures.is_dir():
@@ -277,6 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wind-speed", default=None, help="mean horizontal wind, m/s, direction drawn per trial")
     p.add_argument("--delay", default=None, help="plans arrive this many control steps late (default 0)")
     p.add_argument("--loss", default=None, help="probability a plan message is lost (default 0)")
+    p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                   help="set a scenario key in every trial (repeatable), e.g. planar_mpc.thrust_compensation=true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_campaign)
     return parser

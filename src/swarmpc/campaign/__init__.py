@@ -52,9 +52,9 @@ def _code_version() -> dict:
 
 def run_campaign(out: Path, agents: Sequence[int], trials: int, seed: int, formulations: Sequence[str],
                  duration: float = DEFAULT_DURATION, workers: int = 1, progress: bool = True,
-                 conditions: Conditions = Conditions()) -> list[dict]:
+                 conditions: Conditions = Conditions(), overrides: tuple = ()) -> list[dict]:
     """Fly every trial, write the output folder, return the summary rows."""
-    specs = campaign_specs(agents, trials, seed, formulations, duration, conditions)
+    specs = campaign_specs(agents, trials, seed, formulations, duration, conditions, overrides)
     code = _code_version()  # before the run: the code the workers (forked below) execute
     out.mkdir(parents=True, exist_ok=True)
     failures = out / "failures"
@@ -101,7 +101,8 @@ def run_campaign(out: Path, agents: Sequence[int], trials: int, seed: int, formu
     plot_summary(summary, out / "summary.png", 2.0 * make_scenario(specs[0]).vehicle.radius)
     meta = {
         "agents": list(agents), "trials": trials, "seed": seed, "formulations": list(formulations),
-        "duration_s": duration, "conditions": dataclasses.asdict(conditions), "workers": workers, "elapsed_s": elapsed, "failed_trials": len(failed),
+        "duration_s": duration, "conditions": dataclasses.asdict(conditions),
+        "overrides": [list(o) for o in overrides], "workers": workers, "elapsed_s": elapsed, "failed_trials": len(failed),
         "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                     "python": platform.python_version()},
         "code": code,

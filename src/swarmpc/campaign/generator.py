@@ -109,6 +109,7 @@ class TrialSpec:
     seed: int
     duration: float = DEFAULT_DURATION
     conditions: Conditions = Conditions()
+    overrides: tuple[tuple[str, str, object], ...] = ()  # (table, key, value) set in every trial
 
     @property
     def label(self) -> str:
@@ -263,4 +264,6 @@ def sensing_range(reference: dict, radius: float = AGENT_RADIUS) -> float:
 def make_scenario(spec: TrialSpec) -> Scenario:
     """The validated scenario of a trial (raises ScenarioError if the generator broke the schema)."""
     data = scenario_data(spec.seed, spec.agents, spec.trial, spec.duration, spec.formulation, spec.conditions)
+    for table, key, value in spec.overrides:
+        data.setdefault(table, {})[key] = value
     return parse_scenario(data, f"campaign trial {spec.label}")

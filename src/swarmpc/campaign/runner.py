@@ -130,7 +130,8 @@ def run_trials(specs: Sequence[TrialSpec], workers: int = 1,
 
 
 def campaign_specs(agents: Iterable[int], trials: int, seed: int, formulations: Iterable[str],
-                   duration: float, conditions: Conditions = Conditions()) -> list[TrialSpec]:
+                   duration: float, conditions: Conditions = Conditions(),
+                   overrides: tuple = ()) -> list[TrialSpec]:
     """Every (formulation, N, trial) of a campaign, formulation-major."""
-    return [TrialSpec(f, n, t, seed, duration, conditions)
+    return [TrialSpec(f, n, t, seed, duration, conditions, tuple(overrides))
             for f in formulations for n in agents for t in range(trials)]
