@@ -229,7 +229,8 @@ def _stats(values: np.ndarray, scale: float = 1e6) -> dict[str, float]:
 
 def controller_split(probe: Probe, skip: int = 1) -> dict:
     """Per agent-step parts in µs (median, p99, mean), from step ``skip`` on (step 0 is the first,
-    cold solve)."""
+    cold solve). ``simulator`` is the rest of each step (sensing, recording, bookkeeping) divided
+    by N: a per-step figure, not per agent."""
     t = {name: arr[skip:] for name, arr in probe.t.items()}
     parts = {
         "qp_assembly": t["update"] - t["solve"],
@@ -241,14 +242,14 @@ def controller_split(probe: Probe, skip: int = 1) -> dict:
     if fused:  # rk4: the PID runs inside the compiled inner loop, timed with the plant
         del parts["pid"]
     total = sum(parts.values())
-    per_step = probe.step_time[skip:, None] / probe.n
-    accounted = total + t["plant"] + t["inner_loop"]
+    accounted = (total + t["plant"] + t["inner_loop"]).sum(axis=1)  # per step, all agents
+    simulator = np.maximum(probe.step_time[skip:] - accounted, 0.0) / probe.n  # per step: an average agent
     details = {
         "avoidance_rows": t["avoidance_rows"],
         "solve_in_daqp": t["solve_in_daqp"],
         "plant": t["plant"],
         "inner_loop": t["inner_loop"],
-        "simulator": np.maximum(per_step - accounted, 0.0),
+        "simulator": simulator,
     }
     out = {"unit": "us per agent-step", "controller_total": _stats(total)}
     out.update({name: _stats(v) for name, v in parts.items()})
