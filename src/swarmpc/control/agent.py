@@ -12,10 +12,12 @@ import numpy as np
 
 from ..coordination.avoidance import (
     MAX_PLAN_AGE,
+    Braking,
     DeviationBound,
     SensedAgent,
     SensedObstacle,
     Tightening,
+    braking_planes,
     neighbour_keepouts,
     obstacle_keepouts,
     obstacle_planes,
@@ -66,6 +68,10 @@ class AgentCommand:
     n_obstacle_rows: int
 
 
+#: Braking rows assume this fraction of the hover thrust (the altitude MPC may lower the thrust).
+BRAKING_THRUST = 0.75
+
+
 class AgentController:
     """The distributed controller of agent ``agent_id``."""
 
@@ -94,6 +100,10 @@ class AgentController:
         self.tightening = Tightening(av.margin, av.margin_growth, av.margin_growth_steps)
         a_max = pl.input_bound * scenario.altitude_mpc.thrust_bound / vehicle.mass
         self.deviation = DeviationBound(a_max, self.ts)
+        g = vehicle.gravity
+        self.braking = Braking(
+            decel=BRAKING_THRUST * pl.input_bound * g, jerk=g * pl.delta_bound / self.ts, lag=pl.attitude_lag
+        )
 
     def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Own previous plan shifted to steps k+1..k+Hp (last point held); at k=0 a straight line."""
@@ -123,9 +133,10 @@ class AgentController:
         planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
         unplanned = tuple(n for n in obs.neighbours if n.agent not in covered)
         sensed = sensed_agent_keepouts(unplanned, self.hp, self.ts, r, self.tightening, self.deviation)
-        return KeepOuts.empty(), HalfSpaces.concat(
-            [planes, obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening), linearize(sensed, around)]
-        )
+        parts = [planes, obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening), linearize(sensed, around)]
+        if av.braking_rows and self.plan is not None:
+            parts.append(braking_planes(obs.obstacles, self.plan[-3:], self.hp, self.ts, r, self.tightening, self.braking))
+        return KeepOuts.empty(), HalfSpaces.concat(parts)
 
     def fail(self, state: np.ndarray) -> None:
         """From now on: silent, and holding the position it has (a hover at it), avoiding nothing."""

@@ -1,10 +1,12 @@
 """X-Y plane LAMPC, eqs. (11)-(18), with the avoidance rows of eqs. (20)-(21).
 
-Decision vector x = [Δu_x(k..k+Hc-1), Δu_y(k..k+Hc-1), s_agent, s_obstacle, s_near]: the moves
-of the two virtual controls (11a-b), one slack per kind of keep-out row, and one slack shared by
+Decision vector x = [Δu_x(k..k+Hc-1), Δu_y(k..k+Hc-1), s_agent, s_obstacle, s_braking, s_near]:
+the moves of the two virtual controls (11a-b), one slack per kind of row, and one slack shared by
 the rows of the first NEAR_STEPS prediction steps (of either kind), penalised NEAR_FACTOR times
 harder: the next positions are what safety at the next steps rests on, while far rows only keep
-the plan heading somewhere feasible. The x and y models (14),
+the plan heading somewhere feasible. The braking rows (safe formulation) have their own slack,
+penalised BRAKING_FACTOR times less: when a braking row cannot be met it must not loosen the
+keep-out rows (each slack relaxes every row of its kind at once). The x and y models (14),
 (15) share B_k = [0, -Ts f_t,k / m]^T computed from this step's thrust (from the altitude MPC).
 Keep-out rows are half-spaces in 3D with the agent's own altitude plan fixed:
 
@@ -24,7 +26,7 @@ import time
 
 import numpy as np
 
-from ..coordination.constraints import HalfSpaces, KeepOuts, keepout_distances, linearize
+from ..coordination.constraints import HalfSpaces, KeepOuts, Kind, keepout_distances, linearize
 from ..dynamics.prediction import CondensedAxis
 from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AvoidanceConfig, PlanarMPCConfig
@@ -33,9 +35,15 @@ from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_m
 from .tracking import axis_tracking_terms, cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
-N_SLACK = 3
+N_SLACK = 5  # s_agent, s_obstacle, s_braking (by Kind), s_speed, s_near
+SPEED = 3  # index of the speed-bound slack among the slacks
+NEAR = 4  # index of the near slack among the slacks
 NEAR_STEPS = 5  # rows at h <= NEAR_STEPS use the near slack
 NEAR_FACTOR = 1e3  # near slack penalty / far slack penalty
+BRAKING_FACTOR = 1.0  # braking slack penalty / far slack penalty
+SPEED_DIRECTIONS = np.array([[np.cos(a), np.sin(a)] for a in np.arange(8) * np.pi / 4])  # octagon
+SPEED_STRIDE = 3  # speed rows at h = 2, 5, 8, ... and Hp
+SPEED_ACTIVE = 0.8  # rows are added when the previous plan reached this fraction of v_max
 
 
 class PlanarMPC:
@@ -62,11 +70,12 @@ class PlanarMPC:
         self._lb = np.concatenate((np.full(2 * hc, -config.delta_bound), np.zeros(N_SLACK)))
         self._ub = np.concatenate((np.full(2 * hc, config.delta_bound), np.full(N_SLACK, SLACK_CAP)))
         self._prev_x = np.zeros(self.n)
+        self._peak_speed = 0.0  # m/s, largest horizontal speed of the last plan (and state)
 
     # -- problem pieces -------------------------------------------------------------------
     def _slack_column(self, step: np.ndarray, kind: np.ndarray) -> np.ndarray:
         """Decision-vector column of each row's slack: near rows share one, far rows one per kind."""
-        return np.where(step <= NEAR_STEPS, 2 * self.hc + 2, 2 * self.hc + kind)
+        return np.where((step <= NEAR_STEPS) & (kind != Kind.BRAKING), 2 * self.hc + NEAR, 2 * self.hc + kind)
 
     def _cost(self, gain, free_p, free_v, ref_p, ref_v, previous) -> tuple[np.ndarray, np.ndarray]:
         """Cost (17) in the decision vector, plus the plan-consistency term
@@ -90,24 +99,46 @@ class PlanarMPC:
             hess[sl, sl] = h_ax
             lin[sl] = f_ax
         w2, w1 = self.avoid.slack_weight, self.avoid.slack_linear_weight
-        scale = np.array([1.0, 1.0, NEAR_FACTOR])
+        scale = np.array([1.0, 1.0, BRAKING_FACTOR, 1.0, NEAR_FACTOR])
         slack = np.arange(2 * hc, self.n)
         hess[slack, slack] = 2.0 * w2 * scale
         lin[slack] = w1 * scale
         return hess, lin
 
     def _halfspace_rows(
-        self, hs: HalfSpaces, gain: float, free_p: np.ndarray, z_plan: np.ndarray
+        self, hs: HalfSpaces, gain: float, free_p: np.ndarray, free_v: np.ndarray, z_plan: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Rows A x >= lower for half-spaces, in the decision vector."""
+        """Rows A x >= lower for half-spaces n^T (p(h) + lead v(h)) >= offset, in the decision vector."""
         hc = self.hc
         rows = np.zeros((len(hs), self.n))
         h = hs.step - 1
-        sens = gain * self.axis.sp[h]  # (m, Hc)
+        lead = hs.lead[:, None]
+        sens = gain * (self.axis.sp[h] + lead * self.axis.sv[h])  # (m, Hc)
         rows[:, :hc] = hs.normal[:, :1] * sens
         rows[:, hc : 2 * hc] = hs.normal[:, 1:2] * sens
         rows[np.arange(len(hs)), self._slack_column(hs.step, hs.kind)] = 1.0
-        lower = hs.offset - hs.normal[:, 2] * z_plan[h] - np.einsum("ij,ij->i", hs.normal[:, :2], free_p[h])
+        free = free_p[h] + lead * free_v[h]
+        lower = hs.offset - hs.normal[:, 2] * z_plan[h] - np.einsum("ij,ij->i", hs.normal[:, :2], free)
+        return rows, lower
+
+    def _speed_rows(self, gain: float, free_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows A x >= lower for the speed bound: the planned horizontal velocity stays in the
+        octagon inscribed in the circle |v| <= v_max, -d_j^T v(h) + s_speed >= -v_max cos(pi/8),
+        at every SPEED_STRIDE-th step and the last. Added only when the previous plan came near
+        v_max (the rows cannot bind otherwise within one step's change)."""
+        vmax = self.cfg.max_speed
+        if vmax is None or self._peak_speed < SPEED_ACTIVE * vmax:
+            return np.zeros((0, self.n)), np.zeros(0)
+        hc, hp = self.hc, free_v.shape[0]
+        steps = np.unique(np.append(np.arange(2, hp + 1, SPEED_STRIDE), hp)) - 1
+        d = np.repeat(SPEED_DIRECTIONS, steps.size, axis=0)  # (8 m, 2)
+        h = np.tile(steps, SPEED_DIRECTIONS.shape[0])
+        sens = gain * self.axis.sv[h]
+        rows = np.zeros((h.size, self.n))
+        rows[:, :hc] = -d[:, :1] * sens
+        rows[:, hc : 2 * hc] = -d[:, 1:2] * sens
+        rows[:, 2 * hc + SPEED] = 1.0
+        lower = -vmax * np.cos(np.pi / 8) + np.einsum("ij,ij->i", d, free_v[h])
         return rows, lower
 
     def _plan(self, x: np.ndarray, gain, free_p, free_v, z_plan) -> tuple[np.ndarray, np.ndarray]:
@@ -161,14 +192,17 @@ class PlanarMPC:
         in_lower = np.concatenate([np.minimum(-bound, u + reach) - u for u in u_prev])
         in_upper = np.concatenate([np.maximum(bound, u - reach) - u for u in u_prev])
 
+        speed_rows, speed_lower = self._speed_rows(gain, free_v)
+
         def make_qp(hs: HalfSpaces) -> QuadraticProgram:
-            rows, lower = self._halfspace_rows(hs, gain, free_p, z_plan)
+            rows, lower = self._halfspace_rows(hs, gain, free_p, free_v, z_plan)
+            m = len(hs) + speed_lower.size
             return QuadraticProgram(
                 hess, lin, self._lb, self._ub,
-                np.vstack((self._input_rows, rows)),
-                np.concatenate((in_lower, lower)),
-                np.concatenate((in_upper, np.full(len(hs), np.inf))),
-                np.zeros(2 * hc + len(hs), dtype=bool),
+                np.vstack((self._input_rows, rows, speed_rows)),
+                np.concatenate((in_lower, lower, speed_lower)),
+                np.concatenate((in_upper, np.full(m, np.inf))),
+                np.zeros(2 * hc + m, dtype=bool),
             )
 
         t0 = time.perf_counter()
@@ -196,13 +230,14 @@ class PlanarMPC:
             fallback, sol_x = Fallback.HOLD, np.zeros(self.n)
         self._prev_x = sol_x
         positions, velocities = self._plan(sol_x, gain, free_p, free_v, z_plan)
+        self._peak_speed = float(max(np.hypot(*vel_xy), np.hypot(velocities[:, 0], velocities[:, 1]).max()))
         lim = max(bound, float(np.abs(u_prev).max()))
         u = np.clip(u_prev + np.array([sol_x[0], sol_x[hc]]), -lim, lim)
         return MPCOutcome(
             u=u, moves=sol_x[: 2 * hc], positions=positions, velocities=velocities,
             status=status, fallback=fallback, solve_time=elapsed, iterations=iterations,
-            slack=float(max(sol_x[2 * hc :].max(), 0.0)),
-            near_slack=float(max(sol_x[2 * hc + 2], 0.0)),
+            slack=float(max(sol_x[2 * hc + Kind.AGENT], sol_x[2 * hc + Kind.OBSTACLE], sol_x[2 * hc + NEAR], 0.0)),
+            near_slack=float(max(sol_x[2 * hc + NEAR], 0.0)),
         )
 
     def _solve_nonconvex(

@@ -198,3 +198,70 @@ def obstacle_planes(
         return HalfSpaces.empty()
     keep = KeepOuts(keep.step, keep.center, keep.distance + tight.at(keep.step), keep.kind)
     return linearize(keep, around)
+
+
+@dataclass(frozen=True)
+class Braking:
+    """A bound on the horizontal distance a vehicle needs to stop, m.
+
+    decel: deceleration the input bound allows, a_b = |u|_max f_t / m (m/s^2, taken at a thrust
+    below hover). jerk: how fast the acceleration can turn, g |Δu|_max / Ts (m/s^3). lag: the
+    attitude loop's lag, s. From speed v and acceleration a (>= 0 along the motion) the vehicle
+    first turns its acceleration round, t_r = lag + (a + a_b) / jerk, covering at most
+    v t_r + a t_r^2 / 2 and reaching v_1 = v + a t_r, then brakes over v_1^2 / (2 a_b).
+    """
+
+    decel: float
+    jerk: float
+    lag: float
+
+    def distance(self, speed: float, accel: float) -> float:
+        a = max(accel, 0.0)
+        t_r = self.lag + (a + self.decel) / self.jerk
+        v1 = speed + a * t_r
+        return speed * t_r + 0.5 * a * t_r * t_r + v1 * v1 / (2.0 * self.decel)
+
+
+def braking_planes(
+    sensed: tuple[SensedObstacle, ...], tail: np.ndarray, horizon: int, ts: float, radius: float,
+    tight: Tightening, braking: Braking,
+) -> HalfSpaces:
+    """Terminal rows of the safe formulation: the plan must end where the vehicle can still stop
+    clear of every sensed obstacle.
+
+    A horizon of Hp Ts (0.8 s) is shorter than the stopping time from the speeds agents reach
+    (~1.5 s from 3 m/s), so plans that are collision-free over the horizon can still run into an
+    obstacle just beyond it, and the MPC sees it too late. As in the terminal sets of robust and
+    distributed MPC (the "stop in the safe set" condition of Park & Kim, RA-L 2022; braking
+    trajectories as the fallback of Robust MADER, Kondo et al., RA-L 2023), the planned
+    end point p(Hp) and its braking point p(Hp) + tau v(Hp), tau = d_stop / |v|, must both lie in
+    the half-space tangent to the tightened keep-out sphere seen from the braking point; the
+    plane is convex, so the whole straight braking segment between them does too. ``tail``: (3, 3)
+    the last three points of the own previous plan (they give the end speed and acceleration).
+    The look-ahead tau is fixed per step, so the row stays linear; it is re-estimated every step.
+    The plane is tangent to the sphere at the point nearest to the segment's point closest to the
+    centre: a segment passing through the sphere gets a plane along it, which steers sideways.
+    """
+    if not sensed:
+        return HalfSpaces.empty()
+    vel = (tail[2] - tail[1]) / ts
+    vel[2] = 0.0
+    speed = float(np.hypot(vel[0], vel[1]))
+    if speed < 1e-3:
+        return HalfSpaces.empty()
+    prev = (tail[1] - tail[0]) / ts
+    accel = float((vel[:2] - prev[:2]) @ vel[:2]) / (ts * speed)
+    tau = braking.distance(speed, accel) / speed
+    segment = tau * vel
+    t_end = horizon * ts
+    centers = np.array([o.center + t_end * o.velocity for o in sensed])
+    dist = np.array([o.radius for o in sensed]) + radius + float(tight.at(np.array([horizon]))[0])
+    along = np.clip((centers - tail[2]) @ segment / float(segment @ segment), 0.0, 1.0)
+    nearest = tail[2] + along[:, None] * segment
+    normal = unit_rows(nearest - centers, np.tile([1.0, 0.0, 0.0], (len(sensed), 1)))
+    offset = np.einsum("ij,ij->i", normal, centers) + dist
+    m = len(sensed)
+    return HalfSpaces(
+        np.full(2 * m, horizon), np.vstack((normal, normal)), np.concatenate((offset, offset)),
+        np.full(2 * m, Kind.BRAKING, dtype=int), np.concatenate((np.full(m, tau), np.zeros(m))),
+    )

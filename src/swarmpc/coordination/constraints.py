@@ -18,6 +18,7 @@ import numpy as np
 class Kind(IntEnum):
     AGENT = 0  #: collision avoidance between agents, eq. (20)
     OBSTACLE = 1  #: obstacle avoidance, eq. (21)
+    BRAKING = 2  #: safe formulation: the plan must end where it can still brake clear of obstacles
 
 
 class _Rows:
@@ -61,12 +62,20 @@ class KeepOuts(_Rows):
 
 @dataclass(frozen=True)
 class HalfSpaces(_Rows):
-    """m rows normal^T p(step) >= offset in 3D. step: (m,); normal: (m, 3) unit; offset: (m,) m."""
+    """m rows normal^T (p(step) + lead v(step)) >= offset in 3D. step: (m,); normal: (m, 3) unit;
+    offset: (m,) m; lead: (m,) s, a look-ahead along the planned velocity (0 for a plain
+    position row; > 0 for a braking row, see ``avoidance.braking_planes``). The vertical part of
+    a look-ahead is ignored (the altitude plan is fixed in the x-y MPC)."""
 
     step: np.ndarray
     normal: np.ndarray
     offset: np.ndarray
     kind: np.ndarray
+    lead: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.lead is None:
+            object.__setattr__(self, "lead", np.zeros(self.step.size))
 
 
 def unit_rows(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:

@@ -22,18 +22,24 @@ class Preset(str, Enum):
 #: Thrust floor of the safe preset, as a fraction of the hover thrust m g.
 SAFE_THRUST_FLOOR = 0.5
 
+#: Horizontal speed bound of the safe preset, m/s: bounds the braking distance, so an obstacle
+#: sensed at d_thres >= r_obs + r_ag + v^2 / (2 a_b) + v t_r can always be avoided (README).
+SAFE_MAX_SPEED = 3.5
+
 #: (table, key) -> default per preset. ``thrust_min`` of "safe" is filled from the vehicle.
 PRESET_DEFAULTS: dict[Preset, dict[tuple[str, str], object]] = {
     Preset.PAPER: {
         ("avoidance", "formulation"): "paper",
         ("planar_mpc", "delta_bound"): 0.05,
         ("planar_mpc", "attitude_lag"): 0.0,
+        ("planar_mpc", "max_speed"): None,
         ("altitude_mpc", "thrust_min"): None,
     },
     Preset.SAFE: {
         ("avoidance", "formulation"): "safe",
         ("planar_mpc", "delta_bound"): 0.016,
         ("planar_mpc", "attitude_lag"): 0.05,
+        ("planar_mpc", "max_speed"): SAFE_MAX_SPEED,
         ("altitude_mpc", "thrust_min"): "floor",
     },
 }

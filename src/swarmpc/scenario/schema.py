@@ -8,7 +8,7 @@ the few keys that the top-level ``preset`` sets (see presets.py).
 from __future__ import annotations
 
 from enum import Enum
-from typing import Annotated, Literal, Union
+from typing import Optional, Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
@@ -218,6 +218,8 @@ class AvoidanceConfig(Strict):
     margin, margin_growth, margin_growth_steps: tightening
     eps(h) = margin + margin_growth * min(h, margin_growth_steps) (m) added to r_ag on each side
     of a separating plane, and to r_ag + r_obs (defaults of the first two depend on the formulation).
+    braking_rows: safe formulation only: the plan must end where the vehicle can still brake clear
+    of every sensed obstacle (terminal braking rows, ``avoidance.braking_planes``).
     """
 
     detection_range: PosFloat = 3.0
@@ -228,6 +230,7 @@ class AvoidanceConfig(Strict):
     margin: Annotated[float, Field(ge=0, le=1.0)] = None  # type: ignore[assignment]
     margin_growth: Annotated[float, Field(ge=0, le=0.1)] = None  # type: ignore[assignment]
     margin_growth_steps: Annotated[int, Field(ge=0, le=200)] = 25
+    braking_rows: bool = True
 
     @model_validator(mode="before")
     @classmethod
@@ -300,6 +303,7 @@ class PlanarMPCConfig(Strict):
     plan_consistency: NonNeg = 0.0  # q_c: weight on |P - own previous plan|^2 (not in the paper)
     thrust_compensation: bool = False  # decide u in hover-thrust units, apply u m g / f_t (preset)
     attitude_lag: Annotated[float, Field(ge=0, le=1.0)] = 0.0  # tau, s: tilt lag in the model (preset)
+    max_speed: Optional[PosFloat] = None  # v_max, m/s: planned horizontal speed bound (preset; none in the paper)
 
     @model_validator(mode="after")
     def _horizons(self) -> "PlanarMPCConfig":
