@@ -29,7 +29,7 @@ import numpy as np
 from ..coordination.constraints import HalfSpaces, KeepOuts, Kind, keepout_distances, linearize
 from ..dynamics.prediction import CondensedAxis
 from ..dynamics.vehicle import Vehicle
-from ..scenario.schema import AvoidanceConfig, PlanarMPCConfig
+from ..scenario.schema import AvoidanceConfig, Formulation, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
 from .tracking import axis_tracking_terms, cumulative_rows
@@ -41,9 +41,8 @@ NEAR = 4  # index of the near slack among the slacks
 NEAR_STEPS = 5  # rows at h <= NEAR_STEPS use the near slack
 NEAR_FACTOR = 1e3  # near slack penalty / far slack penalty
 BRAKING_FACTOR = 1.0  # braking slack penalty / far slack penalty
+FAR_SLACK_POWER = 2  # far rows get (h / Hp)^FAR_SLACK_POWER of their slack
 SPEED_DIRECTIONS = np.array([[np.cos(a), np.sin(a)] for a in np.arange(8) * np.pi / 4])  # octagon
-SPEED_STRIDE = 3  # speed rows at h = 2, 5, 8, ... and Hp
-SPEED_ACTIVE = 0.8  # rows are added when the previous plan reached this fraction of v_max
 
 
 class PlanarMPC:
@@ -58,6 +57,7 @@ class PlanarMPC:
         self.vehicle = vehicle
         self.solver = solver
         self.nonconvex = isinstance(solver, SLSQPSolver)
+        self.graded = avoidance.formulation is Formulation.SAFE  # graded far slack (safe formulation)
         hc = config.control_horizon
         self.hc = hc
         self.n = 2 * hc + N_SLACK
@@ -70,9 +70,17 @@ class PlanarMPC:
         self._lb = np.concatenate((np.full(2 * hc, -config.delta_bound), np.zeros(N_SLACK)))
         self._ub = np.concatenate((np.full(2 * hc, config.delta_bound), np.full(N_SLACK, SLACK_CAP)))
         self._prev_x = np.zeros(self.n)
-        self._peak_speed = 0.0  # m/s, largest horizontal speed of the last plan (and state)
 
     # -- problem pieces -------------------------------------------------------------------
+    def _slack_weight(self, step: np.ndarray, kind: np.ndarray) -> np.ndarray:
+        """How much of its slack each row gets: 1 for near and braking rows, (h / Hp)^2 for far
+        rows, so that a slack that must relax a row at the end of the horizon (where plans are
+        extrapolated and least reliable) relaxes the rows nearer in time much less; a far slack
+        shared equally by all steps would let one infeasible row at h = Hp loosen the rows at
+        h = NEAR_STEPS + 1, which become the near rows a few steps later."""
+        far = (step > NEAR_STEPS) & (kind != Kind.BRAKING) & self.graded
+        return np.where(far, (step / self.cfg.prediction_horizon) ** FAR_SLACK_POWER, 1.0)
+
     def _slack_column(self, step: np.ndarray, kind: np.ndarray) -> np.ndarray:
         """Decision-vector column of each row's slack: near rows share one, far rows one per kind."""
         return np.where((step <= NEAR_STEPS) & (kind != Kind.BRAKING), 2 * self.hc + NEAR, 2 * self.hc + kind)
@@ -116,21 +124,23 @@ class PlanarMPC:
         sens = gain * (self.axis.sp[h] + lead * self.axis.sv[h])  # (m, Hc)
         rows[:, :hc] = hs.normal[:, :1] * sens
         rows[:, hc : 2 * hc] = hs.normal[:, 1:2] * sens
-        rows[np.arange(len(hs)), self._slack_column(hs.step, hs.kind)] = 1.0
+        rows[np.arange(len(hs)), self._slack_column(hs.step, hs.kind)] = self._slack_weight(hs.step, hs.kind)
         free = free_p[h] + lead * free_v[h]
         lower = hs.offset - hs.normal[:, 2] * z_plan[h] - np.einsum("ij,ij->i", hs.normal[:, :2], free)
         return rows, lower
 
     def _speed_rows(self, gain: float, free_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rows A x >= lower for the speed bound: the planned horizontal velocity stays in the
-        octagon inscribed in the circle |v| <= v_max, -d_j^T v(h) + s_speed >= -v_max cos(pi/8),
-        at every SPEED_STRIDE-th step and the last. Added only when the previous plan came near
-        v_max (the rows cannot bind otherwise within one step's change)."""
+        octagon inscribed in the circle |v| <= v_max, -d_j^T v(h) + s_speed >= -v_max cos(pi/8).
+        After the last move (h >= Hc) the input is constant, so v(h) is affine in h once the
+        attitude lag has settled and its largest norm is at an end: rows at h = Hc and h = Hp.
+        Always present, so that a plan never needs to brake abruptly when it comes near v_max
+        (which would cross the separating planes built from the previous plans)."""
         vmax = self.cfg.max_speed
-        if vmax is None or self._peak_speed < SPEED_ACTIVE * vmax:
+        if vmax is None:
             return np.zeros((0, self.n)), np.zeros(0)
         hc, hp = self.hc, free_v.shape[0]
-        steps = np.unique(np.append(np.arange(2, hp + 1, SPEED_STRIDE), hp)) - 1
+        steps = np.unique([hc, hp]) - 1
         d = np.repeat(SPEED_DIRECTIONS, steps.size, axis=0)  # (8 m, 2)
         h = np.tile(steps, SPEED_DIRECTIONS.shape[0])
         sens = gain * self.axis.sv[h]
@@ -230,7 +240,6 @@ class PlanarMPC:
             fallback, sol_x = Fallback.HOLD, np.zeros(self.n)
         self._prev_x = sol_x
         positions, velocities = self._plan(sol_x, gain, free_p, free_v, z_plan)
-        self._peak_speed = float(max(np.hypot(*vel_xy), np.hypot(velocities[:, 0], velocities[:, 1]).max()))
         lim = max(bound, float(np.abs(u_prev).max()))
         u = np.clip(u_prev + np.array([sol_x[0], sol_x[hc]]), -lim, lim)
         return MPCOutcome(
