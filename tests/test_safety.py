@@ -72,19 +72,52 @@ def test_obstacle_sensed_late_is_still_avoided():
     assert res.positions[-1, 0, 0] > 4.0  # it got past
 
 
-def test_thrust_compensation_keeps_plans_valid_through_a_thrust_drop():
-    """Campaign trial (seed 0, N = 5, trial 2): while braking its climb one agent sits at the
-    thrust floor, halving its lateral authority, and the plans made at higher thrust cannot be
-    flown; two agents come 0.56 m close (at |du| <= 0.017). Deciding u in hover-thrust units (the x-y model's gain
-    then does not depend on f_t) keeps every pair apart. Off by default: see README."""
+def test_thrust_drop_trial_stays_apart():
+    """Campaign trial (seed 0, N = 5, trial 2) at |du| <= 0.017: while braking its climb one agent
+    sits at the thrust floor, halving its lateral authority, and the plans made at higher thrust
+    cannot be flown; before the graded far slack and the braking rows two agents came 0.56 m
+    close. Now the default keeps every pair apart, and so does deciding u in hover-thrust units
+    (``thrust_compensation``, off by default: see README), which stays within the input bound."""
     from swarmpc.campaign.generator import scenario_data
     from swarmpc.scenario import parse_scenario
 
     data = scenario_data(0, 5, 2, 12.0, "safe")
-    data["planar_mpc"] = {"delta_bound": 0.017}  # where the campaign found it (0.016 happens to pass)
+    data["planar_mpc"] = {"delta_bound": 0.017}  # where the campaign found it
     plain = Simulation(parse_scenario(data)).run()
     data["planar_mpc"] = {"delta_bound": 0.017, "thrust_compensation": True}
     compensated = Simulation(parse_scenario(data)).run()
-    assert min_separation_per_step(plain.positions).min() < 0.6
+    assert min_separation_per_step(plain.positions).min() >= 0.6
+    assert plain.metrics["guarantee"]["separation_violations"]["total"] == 0
     assert min_separation_per_step(compensated.positions).min() >= 0.6
     assert np.abs(compensated.virtual).max() <= compensated.scenario.planar_mpc.input_bound + 1e-12
+
+
+DEAD_AHEAD = """[reference]
+type = "line"
+start = [2.0, 0.0, -1.0]
+velocity = [2.5, 0.0, 0.0]
+[[obstacles]]
+center = [9.0, 0.0, -1.0]
+radius = 1.0
+[avoidance]
+detection_range = 6.0
+"""
+
+
+@pytest.mark.parametrize("braking", [True, False])
+def test_braking_rows_avoid_an_obstacle_dead_ahead(braking):
+    """An agent at 3.1 m/s senses a sphere right on its path 6 m ahead: stopping takes ~3.5 m,
+    more than the 0.8 s horizon looks ahead (2.5 m), so without the braking rows the plan sees
+    the sphere too late and the agent enters it (documents why the rows exist); with them it
+    passes beside it, and its planned speed stays within v_max."""
+    sc = scenario([(0.0, 0.0, -1.0)], DEAD_AHEAD.replace("[avoidance]", f"[avoidance]\nbraking_rows = {str(braking).lower()}"),
+                  duration=6.0)
+    res = Simulation(sc).run()
+    clearance = obstacle_clearance_per_step(res.positions, res.obstacle_centers, res.obstacle_radii, sc.vehicle.radius)
+    if braking:
+        assert clearance.min() >= 0.0
+        assert res.positions[-1, 0, 0] > 12.0  # got past
+        vel = np.diff(res.positions[:, 0, :2], axis=0) / sc.dt
+        assert np.hypot(vel[:, 0], vel[:, 1]).max() <= 1.05 * sc.planar_mpc.max_speed
+    else:
+        assert clearance.min() < -0.1

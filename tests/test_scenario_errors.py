@@ -230,6 +230,7 @@ def test_safe_preset_changes_only_its_documented_keys():
     assert safe.preset.value == "safe" and paper.preset.value == "paper"
     assert (safe.planar_mpc.delta_bound, safe.planar_mpc.attitude_lag) == (0.016, 0.05)
     assert safe.altitude_mpc.thrust_min == pytest.approx(0.5 * 9.81)
+    assert (safe.planar_mpc.max_speed, paper.planar_mpc.max_speed) == (3.5, None)
     assert safe.avoidance.formulation.value == "safe" and paper.avoidance.formulation.value == "paper"
     changed = {
         (table, key)
@@ -239,7 +240,8 @@ def test_safe_preset_changes_only_its_documented_keys():
     }
     assert changed == {
         ("avoidance", "formulation"), ("avoidance", "margin"), ("avoidance", "margin_growth"),
-        ("planar_mpc", "delta_bound"), ("planar_mpc", "attitude_lag"), ("altitude_mpc", "thrust_min"),
+        ("planar_mpc", "delta_bound"), ("planar_mpc", "attitude_lag"), ("planar_mpc", "max_speed"),
+        ("altitude_mpc", "thrust_min"),
     }
 
 

@@ -82,6 +82,7 @@ def solver_figures(result: "SimulationResult") -> dict:
 
 def compute_metrics(result: "SimulationResult") -> dict:
     """metrics.json content for a result."""
+    from .guarantee import audit  # guarantee.py uses this module's distances
     pos, ref = result.positions, result.reference
     err = pos - ref
     radius = result.scenario.vehicle.radius
@@ -105,4 +106,5 @@ def compute_metrics(result: "SimulationResult") -> dict:
         "virtual_saturated_fraction": float(np.mean(virtual >= result.scenario.planar_mpc.input_bound - 1e-9)),
         "wall_time_s": float(result.wall_time_s),
         "solver": solver_figures(result),
+        "guarantee": audit(result),
     }

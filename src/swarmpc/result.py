@@ -69,6 +69,8 @@ class SimulationResult:
     t: (K+1,) s. states: (K+1, N, 12). reference: (K+1, N, 3) m. thrust: (K+1, N) N.
     virtual: (K+1, N, 2) [u_x, u_y]. setpoint: (K+1, N, 3) [phi_d, theta_d, psi_d] rad.
     plans: (K+1, N, Hp+1, 3) m, each agent's plan made at step k (row 0 = its position).
+    plan_steps: (K+1, N, N) int, [k, i, j] = step of the plan pair agent i's separating planes with
+    j used at step k, -1 if none (paper formulation, not heard, too old).
     obstacle_centers: (K+1, M, 3) m. obstacle_radii: (M,) m. sensed: (K+1, N, M) bool.
     """
 
@@ -86,6 +88,7 @@ class SimulationResult:
     solver: SolverLog
     wall_time_s: float = float("nan")
     metrics: dict = field(default_factory=dict)
+    plan_steps: np.ndarray | None = None  # (K+1, N, N) int: step of j's plan that i's planes used, -1 none
 
     @property
     def n_agents(self) -> int:
@@ -107,7 +110,8 @@ class SimulationResult:
         solver = {f"solver_{k}": v for k, v in self.solver.__dict__.items()}
         np.savez_compressed(
             out / "extras.npz", plans=self.plans.astype(np.float32), obstacle_centers=self.obstacle_centers,
-            obstacle_radii=self.obstacle_radii, sensed=self.sensed, wall_time_s=self.wall_time_s, **solver,
+            obstacle_radii=self.obstacle_radii, sensed=self.sensed, wall_time_s=self.wall_time_s,
+            **({} if self.plan_steps is None else {"plan_steps": self.plan_steps}), **solver,
         )
         return out
 
@@ -164,6 +168,7 @@ class SimulationResult:
             solver=solver,
             wall_time_s=float(extras["wall_time_s"]),
             metrics=metrics,
+            plan_steps=extras["plan_steps"] if "plan_steps" in extras.files else None,
         )
 
     # -- drawing -----------------------------------------------------------------------------

@@ -84,6 +84,7 @@ class Simulation:
             "setpoint": np.zeros((steps, n, 3)),
             "plans": np.zeros((steps, n, hp + 1, 3)),
             "sensed": np.zeros((steps, n, m), dtype=bool),
+            "plan_steps": np.full((steps, n, n), -1, dtype=np.int32),
         }
         self._log = SolverLog.allocate(steps, n)
 
@@ -121,6 +122,8 @@ class Simulation:
     def _record(self, k: int, i: int, cmd, mask: np.ndarray) -> None:
         rec, log = self._rec, self._log
         rec["thrust"][k, i] = cmd.thrust
+        for j, s in cmd.plan_steps.items():
+            rec["plan_steps"][k, i, j] = s
         rec["virtual"][k, i] = cmd.virtual
         rec["setpoint"][k, i] = cmd.setpoint
         rec["plans"][k, i] = cmd.plan
@@ -202,7 +205,7 @@ class Simulation:
             virtual=rec["virtual"], setpoint=rec["setpoint"], plans=rec["plans"],
             obstacle_centers=np.stack([self.world.centers(tk) for tk in t]).reshape(steps, -1, 3),
             obstacle_radii=self.world.radii,
-            sensed=rec["sensed"], solver=log, wall_time_s=wall_time_s,
+            sensed=rec["sensed"], solver=log, wall_time_s=wall_time_s, plan_steps=rec["plan_steps"],
         )
         res.metrics.update(compute_metrics(res))
         return res

@@ -33,7 +33,12 @@ TRIAL_COLUMNS: tuple[str, ...] = (
     "formulation", "agents", "trial", "seed", "reference", "n_obstacles", "duration_s", "success",
     "min_separation", "min_obstacle_clearance", "separation_violation_steps", "obstacle_violation_steps",
     "chatter_mean_deg", "chatter_p99_deg", "mean_distance", "tail_distance", "tail_bound", "final_distance",
-    "planar_median_ms", "planar_p99_ms", "slack_used_solves", "planar_holds", "error", "wall_time_s",
+    "planar_median_ms", "planar_p99_ms", "slack_used_solves", "planar_holds",
+    # guarantee.audit: conditions (A)-(D) and the cause of each violation (pair- or agent-steps)
+    "near_slack_solves", "max_tracking_error", "tracking_excess_steps", "plan_mismatch_steps",
+    "violations_plans", "violations_unsensed", "violations_infeasible", "violations_tracking",
+    "violations_start", "violations_unexplained",
+    "error", "wall_time_s",
 )
 #: columns that measure time on the machine, so differ between otherwise identical runs.
 TIMING_COLUMNS: tuple[str, ...] = ("planar_median_ms", "planar_p99_ms", "wall_time_s")
@@ -67,7 +72,19 @@ def trial_row(spec: TrialSpec, result) -> dict:
         "final_distance": float(dist[-1].mean()),
         "planar_median_ms": planar["median_ms"], "planar_p99_ms": planar["p99_ms"],
         "slack_used_solves": int(planar["slack_used_steps"]), "planar_holds": int(planar["holds"]),
+        **audit_columns(m["guarantee"]),
         "error": "", "wall_time_s": float(result.wall_time_s),
+    }
+
+
+def audit_columns(g: dict) -> dict:
+    """trials.csv columns of metrics.json "guarantee" (causes summed over pairs and obstacles)."""
+    sep, obs = g["separation_violations"], g["obstacle_violations"]
+    return {
+        "near_slack_solves": g["near_infeasible_steps"], "max_tracking_error": g["max_tracking_error_m"],
+        "tracking_excess_steps": g["tracking_excess_steps"], "plan_mismatch_steps": g["plan_mismatch_steps"],
+        "violations_plans": sep["plans"], "violations_unsensed": obs["unsensed"],
+        **{f"violations_{c}": sep[c] + obs[c] for c in ("infeasible", "tracking", "start", "unexplained")},
     }
 
 

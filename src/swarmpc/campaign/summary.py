@@ -4,7 +4,9 @@ Summary per formulation and N (over that group's trials): success rate; trials w
 or obstacle violation; the worst (smallest) min separation and min obstacle clearance (clearance
 over trials with obstacles); the worst (largest) per-trial chatter p99 and the mean chatter; the
 mean over trials of the mean and last-third distances to the reference; the median over trials of
-the per-trial planar solve median and p99 (ms); mean wall time per trial.
+the per-trial planar solve median and p99 (ms); mean wall time per trial; trials with a violation
+by its cause (``guarantee.py``: (A) plans, (D) unsensed obstacle, (B) infeasible near rows,
+(C) tracking beyond the tightening, the first two steps, and unexplained).
 """
 
 from __future__ import annotations
@@ -22,7 +24,11 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "obstacle_violation_trials", "trials_with_obstacles", "errors", "min_separation", "min_obstacle_clearance",
     "chatter_p99_deg_max", "chatter_mean_deg", "mean_distance", "tail_distance", "tail_bound",
     "planar_median_ms", "planar_p99_ms", "wall_time_s_mean",
+    # trials with a violation, by the first condition of guarantee.py that failed before it
+    "cause_plans_trials", "cause_unsensed_trials", "cause_infeasible_trials", "cause_tracking_trials",
+    "cause_start_trials", "unexplained_trials",
 )
+CAUSES = ("plans", "unsensed", "infeasible", "tracking", "start")
 
 
 def format_cell(value) -> str:
@@ -50,7 +56,9 @@ def read_csv(path: Path) -> list[dict]:
 
 
 _INT_COLUMNS = ("agents", "trial", "seed", "n_obstacles", "separation_violation_steps", "obstacle_violation_steps",
-                "slack_used_solves", "planar_holds")
+                "slack_used_solves", "planar_holds", "near_slack_solves", "tracking_excess_steps",
+                "plan_mismatch_steps", "violations_plans", "violations_unsensed", "violations_infeasible",
+                "violations_tracking", "violations_start", "violations_unexplained")
 _TEXT_COLUMNS = ("formulation", "reference", "error")
 
 
@@ -109,6 +117,8 @@ def summarize(rows: list[dict]) -> list[dict]:
             "planar_median_ms": _agg(_values(ok, "planar_median_ms"), np.median),
             "planar_p99_ms": _agg(_values(ok, "planar_p99_ms"), np.median),
             "wall_time_s_mean": _agg(_values(g, "wall_time_s"), np.mean),
+            **{f"cause_{c}_trials": sum(1 for r in ok if (r.get(f"violations_{c}") or 0) > 0) for c in CAUSES},
+            "unexplained_trials": sum(1 for r in ok if (r.get("violations_unexplained") or 0) > 0),
         })
     return out
 
@@ -119,7 +129,7 @@ def _f(value, digits=3) -> str:
 
 TABLE_HEAD = ("formulation", "N", "trials", "success", "sep. viol.", "obst. viol.", "min sep. m",
               "min clear. m", "chatter p99 max", "mean dist. m", "last-third dist. m (bound)",
-              "planar solve ms med/p99", "wall s/trial")
+              "planar solve ms med/p99", "wall s/trial", "causes (A/D/B/C/start/unexpl.)")
 
 
 def table_rows(summary: list[dict]) -> list[tuple[str, ...]]:
@@ -132,6 +142,7 @@ def table_rows(summary: list[dict]) -> list[tuple[str, ...]]:
             _f(s["min_separation"]), _f(s["min_obstacle_clearance"]), _f(s["chatter_p99_deg_max"], 2),
             _f(s["mean_distance"], 2), _f(s["tail_distance"], 2) + bound,
             f"{_f(s['planar_median_ms'], 2)}/{_f(s['planar_p99_ms'], 2)}", _f(s["wall_time_s_mean"], 1),
+            "/".join(str(s.get(f"cause_{c}_trials", 0)) for c in CAUSES) + f"/{s.get('unexplained_trials', 0)}",
         ))
     return rows
 

@@ -6,7 +6,7 @@ nothing else. ``update`` runs once per MPC step, ``attitude_torque`` once per in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -66,6 +66,7 @@ class AgentCommand:
     planar: MPCOutcome
     n_agent_rows: int
     n_obstacle_rows: int
+    plan_steps: dict[int, int] = field(default_factory=dict)  # neighbour -> step s of the plan pair its planes used
 
 
 #: Braking rows assume this fraction of the hover thrust (the altitude MPC may lower the thrust).
@@ -115,10 +116,11 @@ class AgentController:
 
     def constraints(
         self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray
-    ) -> tuple[KeepOuts, HalfSpaces]:
+    ) -> tuple[KeepOuts, HalfSpaces, dict[int, int]]:
         """Avoidance rows for this step: keep-out spheres (paper, eqs. 20-21, linearised by the
         planar MPC) or separating and tangent planes (safe formulation). Neighbours without a usable
-        plan (lost, delayed, failed) but within sensing range are kept out as moving spheres."""
+        plan (lost, delayed, failed) but within sensing range are kept out as moving spheres.
+        Also returns, per neighbour covered by a separating plane, the step of the plan pair used."""
         av, r = self.scenario.avoidance, self.vehicle.radius
         if av.formulation is Formulation.PAPER:
             unheard = tuple(n for n in obs.neighbours if n.agent not in inbox)
@@ -129,14 +131,14 @@ class AgentController:
                     sensed_agent_keepouts(unheard, self.hp, self.ts, r, self.tightening, self.deviation),
                 ]
             )
-            return keep, HalfSpaces.empty()
+            return keep, HalfSpaces.empty(), {}
         planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
         unplanned = tuple(n for n in obs.neighbours if n.agent not in covered)
         sensed = sensed_agent_keepouts(unplanned, self.hp, self.ts, r, self.tightening, self.deviation)
         parts = [planes, obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening), linearize(sensed, around)]
         if av.braking_rows and self.plan is not None:
             parts.append(braking_planes(obs.obstacles, self.plan[-3:], self.hp, self.ts, r, self.tightening, self.braking))
-        return KeepOuts.empty(), HalfSpaces.concat(parts)
+        return KeepOuts.empty(), HalfSpaces.concat(parts), covered
 
     def fail(self, state: np.ndarray) -> None:
         """From now on: silent, and holding the position it has (a hover at it), avoiding nothing."""
@@ -159,9 +161,9 @@ class AgentController:
         around = self._linearization_points(state[POS], vel)
         around[:, 2] = z_plan
         if self.failed:
-            keep, half = KeepOuts.empty(), HalfSpaces.empty()
+            keep, half, plan_steps = KeepOuts.empty(), HalfSpaces.empty(), {}
         else:
-            keep, half = self.constraints(obs, inbox, around)
+            keep, half, plan_steps = self.constraints(obs, inbox, around)
         realised = np.array(virtual_from_attitude(state[S.PHI], state[S.THETA], state[S.PSI]))
         if self.scenario.planar_mpc.thrust_compensation:
             # Decide in hover-thrust units (u_n = u f_t / (m g)), so the x-y model's gain
@@ -193,6 +195,7 @@ class AgentController:
             altitude=alt, planar=pl,
             n_agent_rows=int(np.sum(keep.kind == 0) + np.sum(half.kind == 0)),
             n_obstacle_rows=int(np.sum(keep.kind == 1) + np.sum(half.kind == 1)),
+            plan_steps=plan_steps,
         )
 
     def message(self, obs: Observation) -> PlanMessage:

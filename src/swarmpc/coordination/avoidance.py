@@ -103,7 +103,7 @@ def separating_planes(
     tight: Tightening,
     deviation: "DeviationBound",
     first_step: int = 2,
-) -> tuple[HalfSpaces, set[int]]:
+) -> tuple[HalfSpaces, dict[int, int]]:
     """Safe formulation: one plane per neighbour and prediction step that both agents agree on.
 
     For agents i, j and step h, both take the plans they broadcast at the same earlier step s
@@ -124,10 +124,12 @@ def separating_planes(
     sensed instead). Rows start at ``first_step``: p(1) is fixed by the measured state (forward
     Euler), so a row there cannot be met by any decision.
 
-    Returns the planes and the set of neighbours they cover.
+    Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
+    (``guarantee.py`` checks that both agents of a pair used the same s).
     """
     steps = np.arange(first_step, horizon + 1)
-    mine, theirs, signs, share, extra, covered = [], [], [], [], [], set()
+    mine, theirs, signs, share, extra = [], [], [], [], []
+    covered: dict[int, int] = {}
     for msg in inbox.values():
         own = own_history.get(msg.step)
         age = step - 1 - msg.step
@@ -138,7 +140,7 @@ def separating_planes(
         signs.append(1.0 if own.sender < msg.sender else -1.0)
         share.append(msg.radius / (own.radius + msg.radius))
         extra.append(own.radius + float(deviation.since(age)))
-        covered.add(msg.sender)
+        covered[msg.sender] = msg.step
     if not mine:
         return HalfSpaces.empty(), covered
     m = steps.size
@@ -258,7 +260,9 @@ def braking_planes(
     dist = np.array([o.radius for o in sensed]) + radius + float(tight.at(np.array([horizon]))[0])
     along = np.clip((centers - tail[2]) @ segment / float(segment @ segment), 0.0, 1.0)
     nearest = tail[2] + along[:, None] * segment
-    normal = unit_rows(nearest - centers, np.tile([1.0, 0.0, 0.0], (len(sensed), 1)))
+    # a segment through the centre itself: pass on the left (a deterministic sideways normal)
+    side = np.array([-vel[1], vel[0], 0.0]) / speed
+    normal = unit_rows(nearest - centers, np.tile(side, (len(sensed), 1)))
     offset = np.einsum("ij,ij->i", normal, centers) + dist
     m = len(sensed)
     return HalfSpaces(
