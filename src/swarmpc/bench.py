@@ -11,7 +11,7 @@ runs do not compete for the cores):
    labelled so). Ratios are against baselines measured in the same run.
 2. **Controller time per agent-step** (median, p99), split into QP assembly (everything in the
    agent's MPC update that is not the solver, of which: avoidance rows), solve (the solver call,
-   of which: inside ``daqp.solve``), PID and messaging. Measured by wrapping the controllers'
+   of which: inside DAQP's C code, by its own timers), PID and messaging. Measured by wrapping the controllers'
    methods and the simulator's inner-loop functions with ``time.perf_counter`` from the outside;
    no timing code lives in the controllers.
 3. **Plant kernels**: one control interval's inner loop (5 PID updates + 5 plant steps for every
@@ -42,7 +42,6 @@ from typing import Callable, Iterator
 import numpy as np
 
 from . import simulation as simulation_module
-from .control import qp as qp_module
 from .coordination.transport import LinkModelTransport
 from .scenario import Scenario, load_scenario, parse_scenario
 from .simulation import Simulation
@@ -164,17 +163,6 @@ def _timed(fn: Callable, on_done: Callable[[float, tuple], None], before: Callab
     return wrapper
 
 
-class _DaqpShim:
-    """Stands in for the ``daqp`` module inside :mod:`swarmpc.control.qp`, timing ``daqp.solve``."""
-
-    def __init__(self, real, probe: Probe) -> None:
-        self._real = real
-        self.solve = _timed(real.solve, lambda dt, _a: probe.add("solve_in_daqp", dt))
-
-    def __getattr__(self, name):
-        return getattr(self._real, name)
-
-
 @contextmanager
 def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
     """Wrap ``sim``'s agents, solvers, transport and inner-loop functions with timers (restored after)."""
@@ -187,7 +175,11 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
         agent.message = _timed(agent.message, lambda dt, _a, i=i: probe.add("messaging", dt, i))
         solvers = {id(s): s for s in (agent.altitude.solver, agent.planar.solver)}
         for solver in solvers.values():
-            solver.solve = _timed(solver.solve, lambda dt, _a: probe.add("solve", dt))
+            def solved(dt, _a, solver=solver):
+                probe.add("solve", dt)
+                probe.add("solve_in_daqp", getattr(solver, "last_c_time", 0.0))  # DAQP's own C timers
+
+            solver.solve = _timed(solver.solve, solved)
     tr = sim.transport
     tr.publish = _timed(tr.publish, lambda dt, a: probe.add("messaging", dt, a[0].sender))
     tr.receive = _timed(tr.receive, lambda dt, a: probe.add("messaging", dt, a[0]))
@@ -198,11 +190,9 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
         (simulation_module, "pid_rk4_substeps"): lambda dt, _a: probe.spread("inner_loop", dt),
     }
     saved = {key: getattr(*key) for key in patches}
-    saved[(qp_module, "daqp")] = qp_module.daqp
     try:
         for (mod, name), done in patches.items():
             setattr(mod, name, _timed(getattr(mod, name), done))
-        qp_module.daqp = _DaqpShim(saved[(qp_module, "daqp")], probe)
         yield probe
     finally:
         for (mod, name), value in saved.items():
@@ -368,7 +358,7 @@ def bench_controller(steps: int | None, log) -> dict:
     sc = load_scenario("case1")
     total = sc.steps + 1 if steps is None else min(steps, sc.steps + 1)
     out = {"scenario": "case1", "steps": total, "method": "time.perf_counter wrappers around the agents' "
-           "update/constraints/message, the solver's solve, daqp.solve, the transport and the simulator's "
+           "update/constraints/message, the solver's solve (of which DAQP's own C setup+solve timers), the transport and the simulator's "
            "PID/plant functions; step 0 (cold) excluded"}
     for integ in ("rk45", "rk4"):
         sim = Simulation(sc, integrator=integ)
