@@ -64,6 +64,11 @@ class AltitudeMPC:
         self._cum = cumulative_rows(hc)
         self._lb = np.full(hc, -config.delta_bound)
         self._ub = np.full(hc, config.delta_bound)
+        # constant per MPC: computed once (same values as the per-step expressions they replace)
+        self._beta_scale = -(ts / vehicle.mass)
+        self._gamma = ts * vehicle.gravity
+        self._eq_rows = np.zeros(hc, dtype=bool)
+        self._eq_terminal = np.concatenate((self._eq_rows, [True, True]))
 
     def update(
         self,
@@ -83,29 +88,31 @@ class AltitudeMPC:
             thrust_prev: f_t(k-1), N.
             z_ref, z_rate_ref: (Hp,) references at k+1..k+Hp.
         """
-        cfg, veh, ts = self.cfg, self.vehicle, self.ts
-        beta = -(ts / veh.mass) * np.cos(phi) * np.cos(theta)  # B_k of (7)
-        gamma = ts * veh.gravity  # G of (7)
-        p_free, v_free = self.axis.free_response(z, z_rate, thrust_prev, beta, gamma)
-        gain_p, gain_v = beta * self.axis.sp, beta * self.axis.sv
+        cfg, axis = self.cfg, self.axis
+        beta = self._beta_scale * np.cos(phi) * np.cos(theta)  # B_k of (7)
+        p_free, v_free = axis.free_response(z, z_rate, thrust_prev, beta, self._gamma)  # G of (7)
+        gain_p, gain_v = beta * axis.sp, beta * axis.sv
         err_p, err_v = p_free - z_ref, v_free - z_rate_ref
-        hess, lin = axis_tracking_terms(self.axis, beta, err_p, err_v, cfg.q_position, cfg.q_velocity, cfg.r)
+        hess, lin = axis_tracking_terms(axis, beta, err_p, err_v, cfg.q_position, cfg.q_velocity, cfg.r)
         bound = cfg.thrust_bound
         rows = self._cum
-        lower = np.full(rows.shape[0], cfg.thrust_lower - thrust_prev)
-        upper = np.full(rows.shape[0], bound - thrust_prev)
-        eq = np.zeros(rows.shape[0], dtype=bool)
+        hc = rows.shape[0]
+        low, up = cfg.thrust_lower - thrust_prev, bound - thrust_prev
 
         solutions: list[QPSolution] = []
         fallback = Fallback.NONE
         if cfg.terminal_constraints:
-            term_rows = np.vstack((gain_p[-1], gain_v[-1]))
-            term_rhs = np.array([-err_p[-1], -err_v[-1]])
-            qp = QuadraticProgram(
-                hess, lin, self._lb, self._ub,
-                np.vstack((rows, term_rows)), np.concatenate((lower, term_rhs)),
-                np.concatenate((upper, term_rhs)), np.concatenate((eq, [True, True])),
-            )
+            # rows: cumulative moves (10f), then e_z(Hp) = 0 and ė_z(Hp) = 0 (10g-h)
+            a = np.empty((hc + 2, hc))
+            a[:hc] = rows
+            a[hc] = gain_p[-1]
+            a[hc + 1] = gain_v[-1]
+            lower, upper = np.empty(hc + 2), np.empty(hc + 2)
+            lower[:hc] = low
+            upper[:hc] = up
+            lower[hc] = upper[hc] = -err_p[-1]
+            lower[hc + 1] = upper[hc + 1] = -err_v[-1]
+            qp = QuadraticProgram(hess, lin, self._lb, self._ub, a, lower, upper, self._eq_terminal)
             solutions.append(self.solver.solve(qp))
             if solutions[-1].status is not QPStatus.OPTIMAL:
                 fallback = Fallback.SOFT
@@ -113,7 +120,8 @@ class AltitudeMPC:
                 hess = hess + w * (np.outer(gain_p[-1], gain_p[-1]) + np.outer(gain_v[-1], gain_v[-1]))
                 lin = lin + w * (gain_p[-1] * err_p[-1] + gain_v[-1] * err_v[-1])
         if not solutions or fallback is Fallback.SOFT:
-            qp = QuadraticProgram(hess, lin, self._lb, self._ub, rows, lower, upper, eq)
+            qp = QuadraticProgram(hess, lin, self._lb, self._ub, rows, np.full(hc, low), np.full(hc, up),
+                                  self._eq_rows)
             solutions.append(self.solver.solve(qp))
         sol = solutions[-1]
         moves = sol.x
@@ -121,10 +129,13 @@ class AltitudeMPC:
             fallback, moves = Fallback.HOLD, np.zeros(cfg.control_horizon)
         positions = p_free + gain_p @ moves
         velocities = v_free + gain_v @ moves
-        thrust = float(np.clip(thrust_prev + moves[0], cfg.thrust_lower, bound))
+        thrust = float(min(max(thrust_prev + moves[0], cfg.thrust_lower), bound))  # np.clip, for a scalar
+        if len(solutions) == 1:
+            solve_time, iterations = sol.solve_time, sol.iterations
+        else:
+            solve_time = sum(s.solve_time for s in solutions)
+            iterations = sum(s.iterations for s in solutions)
         return MPCOutcome(
             u=np.array([thrust]), moves=moves, positions=positions, velocities=velocities,
-            status=solutions[0].status, fallback=fallback,
-            solve_time=sum(s.solve_time for s in solutions),
-            iterations=sum(s.iterations for s in solutions),
+            status=solutions[0].status, fallback=fallback, solve_time=solve_time, iterations=iterations,
         )

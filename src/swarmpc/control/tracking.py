@@ -33,10 +33,14 @@ def axis_tracking_terms(
     axis, beta: float, err_p: np.ndarray, err_v: np.ndarray, q_position: float, q_velocity: float, r: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`tracking_terms` for gains beta * axis.sp, beta * axis.sv, using the axis' constant
-    Gram matrices (only the scalar beta_k changes from step to step)."""
-    hess = (2.0 * beta * beta) * (q_position * axis.gram_p + q_velocity * axis.gram_v)
-    hess[np.diag_indices_from(hess)] += 2.0 * r
-    lin = (2.0 * beta) * (q_position * (axis.sp.T @ err_p) + q_velocity * (axis.sv.T @ err_v))
+    Gram matrices (only the scalar beta_k changes from step to step).
+
+    The weighted Gram matrix q_position sp^T sp + q_velocity sv^T sv is computed once per axis
+    and pair of weights (:meth:`CondensedAxis.weighted_gram`); the rest is the same arithmetic
+    in the same order as before, so H and f are unchanged to the bit."""
+    hess = (2.0 * beta * beta) * axis.weighted_gram(q_position, q_velocity)
+    hess.reshape(-1)[:: hess.shape[0] + 1] += 2.0 * r  # the diagonal (a view: hess is fresh, C order)
+    lin = (2.0 * beta) * (q_position * (axis.sp_t @ err_p) + q_velocity * (axis.sv_t @ err_v))
     return hess, lin
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,8 @@ class CondensedAxis:
         object.__setattr__(self, "_gamma_p", steps * (steps - 1.0) / 2.0)
         object.__setattr__(self, "gram_p", self.sp.T @ self.sp)
         object.__setattr__(self, "gram_v", self.sv.T @ self.sv)
+        object.__setattr__(self, "sp_t", self.sp.T)  # transposed views, made once (same memory)
+        object.__setattr__(self, "sv_t", self.sv.T)
 
     def free_response(
         self,
@@ -102,17 +105,49 @@ class CondensedAxis:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (Hp,) each at h = 1..Hp with all moves zero.
 
-        u_measured: the input acting now (with a lag; defaults to u_prev)."""
-        ts = self.ts
+        u_measured: the input acting now (with a lag; defaults to u_prev).
+
+        One compiled call (:func:`_free_response`) evaluating, element by element and in the
+        same order, what the NumPy expressions
+
+            v = v0 + beta (u_prev v_prev + u_meas v_meas) + gamma h
+            p = p0 + Ts v0 h + beta (u_prev p_prev + u_meas p_meas) + Ts gamma h(h-1)/2
+
+        evaluate, so the results are the same to the bit (tests/test_speed_kernels.py)."""
         u_meas = u_prev if u_measured is None else u_measured
-        v = v0 + beta * (u_prev * self._v_prev + u_meas * self._v_meas) + gamma * self._steps
-        p = (p0 + ts * v0 * self._steps + beta * (u_prev * self._p_prev + u_meas * self._p_meas)
-             + ts * gamma * self._gamma_p)
-        return p, v
+        return _free_response(float(p0), float(v0), float(u_prev), float(u_meas), float(beta), float(gamma),
+                              self.ts, self._steps, self._v_prev, self._v_meas, self._p_prev, self._p_meas,
+                              self._gamma_p)
+
+    def weighted_gram(self, q_position: float, q_velocity: float) -> np.ndarray:
+        """q_position sp^T sp + q_velocity sv^T sv (Hc, Hc), computed once per pair of weights
+        (read-only; the cost's Hessian is this times 2 beta_k^2, plus 2 r on the diagonal)."""
+        cache = self.__dict__.setdefault("_gram_cache", {})
+        key = (q_position, q_velocity)
+        gram = cache.get(key)
+        if gram is None:
+            gram = q_position * self.gram_p + q_velocity * self.gram_v
+            gram.setflags(write=False)
+            cache[key] = gram
+        return gram
 
     def inputs(self, u_prev: float, moves: np.ndarray) -> np.ndarray:
         """Commanded inputs (Hp,) u(k..k+Hp-1) for moves (Hc,)."""
         return u_prev + self.move_to_input @ moves
+
+
+@njit(cache=True)
+def _free_response(p0, v0, u_prev, u_meas, beta, gamma, ts, steps, v_prev, v_meas, p_prev, p_meas, gamma_p):
+    """Kernel of :meth:`CondensedAxis.free_response` (same operations, same order, per element)."""
+    n = steps.shape[0]
+    p = np.empty(n)
+    v = np.empty(n)
+    tv = ts * v0
+    tg = ts * gamma
+    for i in range(n):
+        v[i] = v0 + beta * (u_prev * v_prev[i] + u_meas * v_meas[i]) + gamma * steps[i]
+        p[i] = p0 + tv * steps[i] + beta * (u_prev * p_prev[i] + u_meas * p_meas[i]) + tg * gamma_p[i]
+    return p, v
 
 
 def simulate_axis(
