@@ -82,17 +82,54 @@ class LinkModelTransport:
         return self._inbox[agent]
 
     def end_step(self) -> None:
-        for msg in self._pending:  # positions at the end of this publish round
+        pending, self._pending = self._pending, []
+        for msg in pending:  # positions at the end of this publish round
             self._last_position[msg.sender] = np.asarray(msg.positions[0], dtype=float)
-        deliveries = [(i, msg) for msg in self._pending for i in self._receivers(msg)]
-        self._pending = []
-        self._in_flight.append((self.round + self.delay_steps, deliveries))
+        self._in_flight.append((self.round + self.delay_steps, self._deliveries(pending)))
         while self._in_flight and self._in_flight[0][0] <= self.round:
-            for i, msg in self._in_flight.popleft()[1]:
-                old = self._inbox[i].get(msg.sender)
-                if old is None or msg.step >= old.step:
-                    self._inbox[i][msg.sender] = msg
+            for msg, receivers in self._in_flight.popleft()[1]:
+                sender, step = msg.sender, msg.step
+                for i in receivers:
+                    box = self._inbox[i]
+                    old = box.get(sender)
+                    if old is None or step >= old.step:
+                        box[sender] = msg
         self.round += 1
+
+    def _deliveries(self, pending: list[PlanMessage]) -> list[tuple[PlanMessage, list[int]]]:
+        """Each pending message with the agents that will get it (ascending): all others, minus
+        those lost, minus those out of range, decided for all messages of the round at once (one
+        distance matrix) with the same outcome as :meth:`_receivers` message by message."""
+        n = self.n_agents
+        if not pending:
+            return []
+        if n < _VECTOR_FROM:
+            return [(msg, self._receivers(msg)) for msg in pending]
+        count = len(pending)
+        senders = np.fromiter((msg.sender for msg in pending), dtype=np.intp, count=count)
+        keep = np.ones((count, n), dtype=bool)
+        keep[np.arange(count), senders] = False
+        self.sent += count * (n - 1)
+        if self.loss > 0.0:
+            draws = np.array([np.random.default_rng((self.seed, self.round, j)).random(n) for j in senders.tolist()])
+            lost = keep & (draws < self.loss)
+            self.dropped_loss += int(lost.sum())
+            keep &= ~lost
+        if math.isfinite(self.range):
+            here = np.array([msg.positions[0] for msg in pending], dtype=float)  # (M, 3)
+            known = np.array([p is not None for p in self._last_position])
+            there = np.array([np.zeros(3) if p is None else p for p in self._last_position])  # (N, 3)
+            diff = here[:, None, :] - there[None, :, :]
+            dist = np.sqrt(np.einsum("mnk,mnk->mn", diff, diff))
+            reach = (dist <= self.range) | ~known
+            # within rounding of the range, decide exactly as _in_range does (np.linalg.norm)
+            edge = keep & known & (np.abs(dist - self.range) <= 1e-9 * max(1.0, self.range))
+            for a, i in zip(*np.nonzero(edge)):
+                reach[a, i] = float(np.linalg.norm(here[a] - there[i])) <= self.range
+            out = keep & ~reach
+            self.dropped_range += int(out.sum())
+            keep &= reach
+        return [(msg, np.flatnonzero(row).tolist()) for msg, row in zip(pending, keep)]
 
     def _receivers(self, msg: PlanMessage) -> list[int]:
         """Agents that will get ``msg``: all others, minus those out of range or lost."""
@@ -114,6 +151,11 @@ class LinkModelTransport:
     def _in_range(self, here: np.ndarray, receiver: int) -> bool:
         there = self._last_position[receiver]
         return there is None or float(np.linalg.norm(here - there)) <= self.range
+
+
+#: agents above which one round's range checks are one distance matrix (below, a norm per pair
+#: costs less than building the matrix)
+_VECTOR_FROM = 4
 
 
 class InProcessTransport(LinkModelTransport):
