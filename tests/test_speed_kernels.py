@@ -127,3 +127,19 @@ def test_altitude_update_bit_identical(terminal):
         assert (a.status, a.fallback, a.iterations) == (b.status, b.fallback, b.iterations)
         fallbacks.add(a.fallback)
     assert Fallback.NONE in fallbacks and (not terminal or Fallback.SOFT in fallbacks)
+
+
+def test_blas_threads_limits_and_restores():
+    from swarmpc.control import qp as qp_module
+
+    libs = qp_module._openblas_libraries()
+    if not libs:
+        pytest.skip("no OpenBLAS found in this process")
+    before = {path: int(get()) for path, get, _ in libs}
+    with qp_module.blas_threads(1) as previous:
+        assert previous == before
+        assert all(int(get()) == 1 for _, get, _ in libs)
+    assert {path: int(get()) for path, get, _ in libs} == before
+    with qp_module.blas_threads(None) as previous:  # no limit: untouched
+        assert previous == {} and {path: int(get()) for path, get, _ in libs} == before
+    assert qp_module.SLSQP_BLAS_THREADS == 1  # the slsqp mode's default

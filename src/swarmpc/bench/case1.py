@@ -1,0 +1,139 @@
+"""Case 1 end to end (rk45, rk4, slsqp) and the controller split on Case 1."""
+
+from __future__ import annotations
+
+import statistics
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control import qp as qp_module
+from ..control.qp import blas_threads
+from ..scenario import Scenario, load_scenario
+from ..simulation import Simulation
+from .probe import _stats, controller_split, perf, profile_run
+from .scenarios import truncated
+
+
+@dataclass
+class RunTiming:
+    wall_s: float
+    step_times: np.ndarray
+    construct_s: float
+    metrics: dict
+
+
+def timed_run(scenario: Scenario, *, integrator: str | None = None, solver: str | None = None,
+              steps: int | None = None, transport_factory=None, with_result: bool = True) -> RunTiming:
+    """Construct, step (all steps, or the first ``steps``), and compute the result; wall time of all."""
+    total = scenario.steps + 1 if steps is None else min(steps, scenario.steps + 1)
+    t0 = perf()
+    transport = transport_factory(len(scenario.agents)) if transport_factory else None
+    sim = Simulation(scenario, integrator=integrator, solver=solver, transport=transport)
+    t1 = perf()
+    step_times = np.zeros(total)
+    for k in range(total):
+        s0 = perf()
+        sim.step()
+        step_times[k] = perf() - s0
+    metrics = {}
+    if with_result:
+        res = sim.result(perf() - t1)
+        metrics = {key: res.metrics[key] for key in ("mse", "mean_distance", "min_separation", "collisions")}
+    return RunTiming(perf() - t0, step_times, t1 - t0, metrics)
+
+
+def _median(values) -> float:
+    return float(statistics.median(values))
+
+
+def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_default_steps: int, log) -> dict:
+    """Case 1 with rk45, rk4 (interleaved, ``repeats`` each) and slsqp: whole (or ``slsqp_steps``
+    step() calls) with OpenBLAS at 1 thread, and ``slsqp_default_steps`` with its default threads."""
+    sc = load_scenario("case1")
+    full = sc.steps + 1  # step() calls: k = 0..K, the plant advanced K times
+    if steps is not None and steps < full:
+        sc = truncated(sc, steps - 1)
+    run_steps = sc.steps + 1
+    runs: dict[str, list[RunTiming]] = {"rk45": [], "rk4": []}
+    for r in range(repeats):
+        for integ in ("rk45", "rk4"):
+            rt = timed_run(sc, integrator=integ)
+            runs[integ].append(rt)
+            log(f"case1 {integ} run {r + 1}/{repeats}: {rt.wall_s:.2f} s")
+    scale = full / run_steps  # 1 unless --quick ran only the first steps
+    out: dict = {
+        "scenario": "case1", "agents": len(sc.agents), "steps_full": full - 1, "steps_run": run_steps - 1,
+        "extrapolated": run_steps < full, "repeats": repeats,
+        "definition": "wall time of Simulation(...) + every step + result() (metrics), median over repeats",
+    }
+    sim_time = (full - 1) * sc.dt
+    for integ, rts in runs.items():
+        wall = _median([rt.wall_s for rt in rts]) * scale
+        steps_med = np.median(np.stack([rt.step_times for rt in rts]), axis=0)
+        out[integ] = {
+            "wall_s": wall, "walls_s": [rt.wall_s * scale for rt in rts],
+            "step_ms": _stats(steps_med[1:], 1e3) if steps_med.size > 1 else _stats(steps_med, 1e3),
+            "real_time_factor": sim_time / wall, "metrics": rts[0].metrics,
+        }
+    # slsqp: the paper's SQP family, RK45 plant. Headline: OpenBLAS at 1 thread (what the slsqp
+    # mode does by itself, qp.SLSQP_BLAS_THREADS), the whole run unless slsqp_steps is given; then
+    # a window with OpenBLAS's default threads (the limit switched off).
+    def slsqp(window: int, threads: int | None) -> dict:
+        window = min(window, run_steps)
+        saved = qp_module.SLSQP_BLAS_THREADS
+        qp_module.SLSQP_BLAS_THREADS = threads
+        try:
+            with blas_threads(threads):
+                rt = timed_run(sc, integrator="rk45", solver="slsqp", steps=window, with_result=window == run_steps)
+        finally:
+            qp_module.SLSQP_BLAS_THREADS = saved
+        label = "default" if threads is None else str(threads)
+        log(f"case1 slsqp (OpenBLAS threads: {label}), {window} steps: {rt.wall_s:.2f} s")
+        wall = rt.wall_s * scale if window == run_steps else rt.construct_s + float(np.mean(rt.step_times)) * full
+        daqp = _median([r.construct_s + float(np.sum(r.step_times[:window])) for r in runs["rk45"]])
+        return {
+            "integrator": "rk45", "openblas_threads": label, "steps_run": window - 1, "steps_full": full - 1,
+            "extrapolated": window < full, "wall_s": wall, "wall_run_s": rt.wall_s,
+            "step_ms": _stats(rt.step_times, 1e3), "real_time_factor": sim_time / wall,
+            "over_daqp_rk45_same_steps": (rt.construct_s + float(np.sum(rt.step_times))) / daqp,
+            "note": (f"first {window} of {full} steps run, wall extrapolated linearly to all {full}"
+                     if window < full else "whole run"),
+            "metrics": rt.metrics,
+        }
+
+    out["slsqp"] = slsqp(run_steps if slsqp_steps is None else slsqp_steps, 1)
+    out["slsqp_default_blas_threads"] = slsqp(slsqp_default_steps, None)
+    slsqp_full = out["slsqp"]["wall_s"]
+    out["ratios"] = {
+        "rk45_over_rk4": out["rk45"]["wall_s"] / out["rk4"]["wall_s"],
+        "slsqp_over_rk45": slsqp_full / out["rk45"]["wall_s"],
+        "slsqp_over_rk4": slsqp_full / out["rk4"]["wall_s"],
+        "slsqp_over_daqp_same_steps": out["slsqp"]["over_daqp_rk45_same_steps"],
+        "slsqp_default_blas_over_rk4": out["slsqp_default_blas_threads"]["wall_s"] / out["rk4"]["wall_s"],
+    }
+    m45, m4 = out["rk45"]["metrics"], out["rk4"]["metrics"]
+    if m45 and m4:
+        out["rk4_vs_rk45_max_relative_difference"] = max(
+            max(abs(m4["mse"][a] / m45["mse"][a] - 1.0) for a in "xyz"),
+            max(abs(d4 / d45 - 1.0) for d4, d45 in zip(m4["mean_distance"], m45["mean_distance"])),
+        )
+    return out
+
+
+def bench_controller(steps: int | None, log) -> dict:
+    """Case 1 with every part timed: RK45 plant (PID timed on its own), and RK4 (fused inner loop)."""
+    sc = load_scenario("case1")
+    total = sc.steps + 1 if steps is None else min(steps, sc.steps + 1)
+    out = {"scenario": "case1", "steps": total, "method": "time.perf_counter wrappers around the agents' "
+           "update/constraints/message, the solver's solve (of which DAQP's own C setup+solve timers), the transport and the simulator's "
+           "PID/plant functions; step 0 (cold) excluded"}
+    for integ in ("rk45", "rk4"):
+        sim = Simulation(sc, integrator=integ)
+        t0 = perf()
+        probe = profile_run(sim, total)
+        wall = perf() - t0
+        log(f"controller split, case1 {integ}, {total} steps: {wall:.2f} s")
+        out[integ] = controller_split(probe)
+        out[integ]["instrumented_wall_s"] = wall
+    return out

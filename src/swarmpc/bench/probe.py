@@ -1,0 +1,144 @@
+"""Instrumentation: wall-clock wrappers around the controllers, solvers, transport and the
+simulator's inner-loop functions (installed from the outside, removed after), and the
+controller split computed from them."""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
+
+import numpy as np
+
+from .. import simulation as simulation_module
+from ..simulation import Simulation
+
+perf = time.perf_counter
+
+#: Categories of controller time per agent-step (seconds, summed over the calls of that agent-step).
+CONTROLLER_PARTS = ("qp_assembly", "solve", "pid", "messaging")
+DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "plant", "inner_loop", "simulator")
+
+
+@dataclass
+class Probe:
+    """Per-(step, agent) accumulators of wall time in seconds, filled by the wrappers below."""
+
+    steps: int
+    n: int
+    k: int = 0
+    agent: int = 0
+    t: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        names = ("update", "solve", "solve_in_daqp", "avoidance_rows", "messaging", "pid", "plant", "inner_loop")
+        self.t = {name: np.zeros((self.steps, self.n)) for name in names}
+        self.step_time = np.zeros(self.steps)
+
+    def add(self, name: str, dt: float, agent: int | None = None) -> None:
+        self.t[name][self.k, self.agent if agent is None else agent] += dt
+
+    def spread(self, name: str, dt: float) -> None:
+        """A batched call for all agents: its time shared equally among them."""
+        self.t[name][self.k, :] += dt / self.n
+
+
+def _timed(fn: Callable, on_done: Callable[[float, tuple], None], before: Callable[[tuple], None] | None = None):
+    def wrapper(*args, **kwargs):
+        if before is not None:
+            before(args)
+        t0 = perf()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            on_done(perf() - t0, args)
+
+    wrapper.__wrapped__ = fn
+    return wrapper
+
+
+@contextmanager
+def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
+    """Wrap ``sim``'s agents, solvers, transport and inner-loop functions with timers (restored after)."""
+    for i, agent in enumerate(sim.agents):
+        def set_agent(_args, i=i):
+            probe.agent = i
+
+        agent.update = _timed(agent.update, lambda dt, _a: probe.add("update", dt), set_agent)
+        agent.constraints = _timed(agent.constraints, lambda dt, _a: probe.add("avoidance_rows", dt))
+        agent.message = _timed(agent.message, lambda dt, _a, i=i: probe.add("messaging", dt, i))
+        solvers = {id(s): s for s in (agent.altitude.solver, agent.planar.solver)}
+        for solver in solvers.values():
+            def solved(dt, _a, solver=solver):
+                probe.add("solve", dt)
+                probe.add("solve_in_daqp", getattr(solver, "last_c_time", 0.0))  # DAQP's own C timers
+
+            solver.solve = _timed(solver.solve, solved)
+    tr = sim.transport
+    tr.publish = _timed(tr.publish, lambda dt, a: probe.add("messaging", dt, a[0].sender))
+    tr.receive = _timed(tr.receive, lambda dt, a: probe.add("messaging", dt, a[0]))
+    tr.end_step = _timed(tr.end_step, lambda dt, _a: probe.spread("messaging", dt))
+    patches = {
+        (simulation_module, "pid_step"): lambda dt, _a: probe.spread("pid", dt),
+        (simulation_module, "plant_step"): lambda dt, _a: probe.spread("plant", dt),
+        (simulation_module, "pid_rk4_substeps"): lambda dt, _a: probe.spread("inner_loop", dt),
+    }
+    saved = {key: getattr(*key) for key in patches}
+    try:
+        for (mod, name), done in patches.items():
+            setattr(mod, name, _timed(getattr(mod, name), done))
+        yield probe
+    finally:
+        for (mod, name), value in saved.items():
+            setattr(mod, name, value)
+
+
+def profile_run(sim: Simulation, steps: int) -> Probe:
+    """Step ``sim`` ``steps`` times with every part timed; returns the probe."""
+    probe = Probe(steps, sim.n)
+    with instrumented(sim, probe):
+        for k in range(steps):
+            probe.k = k
+            t0 = perf()
+            sim.step()
+            probe.step_time[k] = perf() - t0
+    return probe
+
+
+def _stats(values: np.ndarray, scale: float = 1e6) -> dict[str, float]:
+    v = np.asarray(values, dtype=float).ravel()
+    return {"median": float(np.median(v) * scale), "p99": float(np.percentile(v, 99) * scale),
+            "mean": float(np.mean(v) * scale)}
+
+
+def controller_split(probe: Probe, skip: int = 1) -> dict:
+    """Per agent-step parts in µs (median, p99, mean), from step ``skip`` on (step 0 is the first,
+    cold solve). ``simulator`` is the rest of each step (sensing, recording, bookkeeping) divided
+    by N: a per-step figure, not per agent."""
+    t = {name: arr[skip:] for name, arr in probe.t.items()}
+    parts = {
+        "qp_assembly": t["update"] - t["solve"],
+        "solve": t["solve"],
+        "pid": t["pid"],
+        "messaging": t["messaging"],
+    }
+    fused = not np.any(t["pid"] > 0)
+    if fused:  # rk4: the PID runs inside the compiled inner loop, timed with the plant
+        del parts["pid"]
+    total = sum(parts.values())
+    accounted = (total + t["plant"] + t["inner_loop"]).sum(axis=1)  # per step, all agents
+    simulator = np.maximum(probe.step_time[skip:] - accounted, 0.0) / probe.n  # per step: an average agent
+    details = {
+        "avoidance_rows": t["avoidance_rows"],
+        "solve_in_daqp": t["solve_in_daqp"],
+        "plant": t["plant"],
+        "inner_loop": t["inner_loop"],
+        "simulator": simulator,
+    }
+    out = {"unit": "us per agent-step", "controller_total": _stats(total)}
+    out.update({name: _stats(v) for name, v in parts.items()})
+    if fused:
+        out["pid_note"] = "PID fused with the RK4 plant in one compiled call: see of_which.inner_loop"
+    out["of_which"] = {name: _stats(v) for name, v in details.items() if np.any(v > 0)}
+    return out

@@ -1,0 +1,85 @@
+"""The machine the benchmark ran on, and the plain-text summary of a report."""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+from .probe import CONTROLLER_PARTS
+
+
+def machine_info() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import daqp  # noqa: F401
+    import numba
+    import scipy
+
+    from importlib.metadata import version
+
+    return {
+        "cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0], "platform": platform.platform(),
+        "numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__, "daqp": version("daqp"),
+        "load_average_at_start": list(os.getloadavg()),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
+def format_report(rep: dict) -> str:
+    """A plain-text summary of :func:`run_bench`'s report."""
+    m, c1, ctl = rep["machine"], rep["case1"], rep["controller"]
+    lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numba {m['numba']}, "
+             f"load average {m['load_average_at_start'][0]:.2f} at start"]
+    ext = f" (first {c1['steps_run']} steps, extrapolated)" if c1["extrapolated"] else ""
+    lines.append(f"\nCase 1 end to end, {c1['agents']} agents, {c1['steps_full']} steps{ext}, "
+                 f"median of {c1['repeats']}:")
+    for key, label in (("rk45", "DAQP + RK45 plant (default)"), ("rk4", "DAQP + compiled RK4 plant"),
+                       ("slsqp", "SLSQP + RK45, 1 BLAS thread"),
+                       ("slsqp_default_blas_threads", "SLSQP + RK45, default threads")):
+        r = c1[key]
+        note = f"  [{r['note']}]" if key.startswith("slsqp") else ""
+        lines.append(f"  {label:<30} {r['wall_s']:8.2f} s   real-time x{r['real_time_factor']:7.1f}{note}")
+    rt = c1["ratios"]
+    lines.append(f"  ratios: rk45/rk4 {rt['rk45_over_rk4']:.2f}, slsqp/rk45 {rt['slsqp_over_rk45']:.1f}, "
+                 f"slsqp/rk4 {rt['slsqp_over_rk4']:.1f}, slsqp/daqp over the same steps {rt['slsqp_over_daqp_same_steps']:.1f}, "
+                 f"slsqp (default BLAS threads)/rk4 {rt['slsqp_default_blas_over_rk4']:.1f}")
+    if "rk4_vs_rk45_max_relative_difference" in c1:
+        lines.append(f"  rk4 vs rk45 Table V figures: max relative difference "
+                     f"{c1['rk4_vs_rk45_max_relative_difference']:.1e}")
+    for integ in ("rk45", "rk4"):
+        s = ctl[integ]
+        lines.append(f"\nController per agent-step, case1 ({integ} plant), µs: median / p99")
+        for part in ("controller_total",) + CONTROLLER_PARTS:
+            if part not in s:
+                lines.append(f"  {part:<18} (in inner_loop below)")
+                continue
+            lines.append(f"  {part:<18} {s[part]['median']:8.1f} / {s[part]['p99']:8.1f}")
+        for part, v in s["of_which"].items():
+            lines.append(f"    {part:<16} {v['median']:8.1f} / {v['p99']:8.1f}")
+    lines.append(f"\nPlant inner loop, {rep['plant']['unit']}:")
+    for key, r in rep["plant"].items():
+        if key.startswith("N="):
+            lines.append(f"  {key:<6} legacy {r['legacy_python_numpy_rk4']:8.1f}  rk45 {r['rk45_solve_ivp']:8.1f}  "
+                         f"rk4 compiled {r['rk4_compiled']:6.2f}")
+    sc = rep["scaling"]
+    lines.append(f"\nScaling: {sc['scenario']}; communication range {sc['communication_range_m']:g} m; "
+                 f"{sc['steps']} steps")
+    lines.append("  N     step median    p99     real-time   per agent   neighbours   peak memory")
+    for key, r in sc.items():
+        if key.startswith("N="):
+            lines.append(f"  {r['agents']:<4} {r['step_ms']['median']:9.2f} ms {r['step_ms']['p99']:8.2f} ms "
+                         f"   x{r['real_time_factor']:7.2f}  {r['per_agent_step_us']:7.0f} µs "
+                         f"{r['neighbours_in_range_mean']:8.1f}   {r['peak_traced_memory_mb']:8.1f} MB")
+    lines.append(f"\nbench took {rep['bench_wall_s']:.1f} s; peak RSS {rep['peak_rss_mb']:.0f} MB")
+    return "\n".join(lines)
