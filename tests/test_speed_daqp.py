@@ -128,3 +128,44 @@ def test_identical_on_real_mpc_qps(name, formulation):
         ref = solve_with_quadprog(qp)
         if sol.status is QPStatus.OPTIMAL and ref is not None:
             assert_same_solution(qp, sol.x, ref)
+
+
+def test_warm_start_same_optimum_fewer_iterations():
+    """Opt-in warm start (qp.DAQP_WARM_START): the closed loop agrees with cold solves to rounding
+    (they differ in the last bits, so it is off by default) and needs far fewer iterations."""
+    sc = truncated(load_scenario("case1"), 120)
+    runs = {}
+    saved = qp_module.DAQP_WARM_START
+    try:
+        for warm in (False, True):
+            qp_module.DAQP_WARM_START = warm
+            sim = swarmpc.Simulation(sc, integrator="rk4")
+            assert all(a.planar.solver.warm_start is warm for a in sim.agents)
+            while not sim.done:
+                sim.step()
+            res = sim.result()
+            runs[warm] = res
+    finally:
+        qp_module.DAQP_WARM_START = saved
+    cold, warm = runs[False], runs[True]
+    np.testing.assert_allclose(warm.states, cold.states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(warm.plans, cold.plans, rtol=0, atol=1e-9)
+    assert not DAQPSolver().warm_start  # the default keeps cold, bit-reproducible solves
+    with pytest.raises(ValueError):
+        DAQPSolver(backend="python", warm_start=True)
+
+
+def test_warm_start_iterations_on_a_qp_sequence():
+    rng = np.random.default_rng(13)
+    cold, warm = DAQPSolver(), DAQPSolver(warm_start=True)
+    base = random_planar_like_qp(rng)
+    its_cold = its_warm = 0
+    for k in range(30):  # a slowly drifting QP: same rows, moving right-hand side
+        qp = QuadraticProgram(base.H, base.f + 0.01 * k, base.lb, base.ub, base.A, base.lower + 0.002 * k,
+                              base.upper, base.eq)
+        a, b = cold.solve(qp), warm.solve(qp)
+        assert a.status is b.status is QPStatus.OPTIMAL
+        assert_same_solution(qp, b.x, a.x)
+        its_cold += a.iterations
+        its_warm += b.iterations
+    assert its_warm < its_cold

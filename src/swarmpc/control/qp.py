@@ -25,6 +25,9 @@ from scipy.optimize import minimize
 
 _DAQP_EQ = 5  # DAQP "sense" flag for an equality row
 
+#: Default of :class:`DAQPSolver`'s ``warm_start`` (off: results identical to cold solves).
+DAQP_WARM_START = False
+
 #: OpenBLAS threads while SciPy's SLSQP runs (None: leave OpenBLAS's own setting). SLSQP calls BLAS
 #: on small matrices, and OpenBLAS's default of a thread per core spin-waits for a core another
 #: process holds (10-16x slower when the other core is busy, no faster when idle); one thread
@@ -85,13 +88,19 @@ class DAQPSolver:
     "c" when the installed DAQP passed the layout self-check (:func:`daqp_c_available`). Both
     call the same C function with the same data and settings, so their results are identical.
 
+    ``warm_start`` (default :data:`DAQP_WARM_START`, off): start each solve from the active set
+    of the solver's previous optimal solve of the same size (n, m) (rows are assumed to keep
+    their meaning between consecutive MPC steps; when they do not, DAQP only needs more
+    iterations). Same optimum up to rounding (~1e-14 on Case 1), no longer bit-identical to a
+    cold start, so off by default: docs/speed_notes.md has the measurements.
+
     After each solve, ``last_c_time`` holds DAQP's own setup + solve time (s) of that call,
     measured inside the C library (it is built with PROFILING).
     """
 
     name = "daqp"
 
-    def __init__(self, primal_tol: float = 1e-9, backend: str = "auto") -> None:
+    def __init__(self, primal_tol: float = 1e-9, backend: str = "auto", warm_start: bool | None = None) -> None:
         self.settings = {"primal_tol": primal_tol, "eps_prox": 0.0, "iter_limit": 2000}
         if backend == "auto":
             backend = "c" if daqp_c_available() else "python"
@@ -101,7 +110,10 @@ class DAQPSolver:
             raise ValueError(f"unknown DAQP backend {backend!r}; expected 'auto', 'c' or 'python'")
         self.backend = backend
         self.last_c_time = 0.0
-        self._c = _DaqpCall(self.settings) if backend == "c" else None
+        self.warm_start = (DAQP_WARM_START and backend == "c") if warm_start is None else warm_start
+        if self.warm_start and backend != "c":
+            raise ValueError("warm_start needs the C backend")
+        self._c = _DaqpCall(self.settings, self.warm_start) if backend == "c" else None
 
     def solve(self, qp: QuadraticProgram, x0: np.ndarray | None = None) -> QPSolution:
         if self._c is not None:
@@ -330,10 +342,12 @@ except Exception as exc:  # no numba, another daqp: the Python binding is used
 if njit is not None:
 
     @njit(cache=True)
-    def _daqp_kernel(H, f, A, lb, ub, lower, upper, eq, settings, prob, res, res_f, bu, bl, sense, x, lam):
+    def _daqp_kernel(H, f, A, lb, ub, lower, upper, eq, settings, prob, res, res_f, bu, bl, sense, x, lam, warm):
         """Fill the bound and sense buffers, point the problem at the data, call daqp_quadprog.
 
-        Returns (exit flag, iterations, fval, setup + solve time in C, x all finite)."""
+        ``warm``: lam holds the multipliers of a previous solve of the same size, to start from
+        its active set (DAQP's sense flags: 1 active, 2 lower). Returns (exit flag, iterations,
+        fval, setup + solve time in C, x all finite)."""
         n, ma = f.shape[0], A.shape[0]
         m = n + ma
         for i in range(n):
@@ -344,6 +358,13 @@ if njit is not None:
             bu[n + i] = upper[i]
             bl[n + i] = lower[i]
             sense[n + i] = 5 if eq[i] else 0  # DAQP's equality flag
+        if warm:
+            for i in range(m):
+                if sense[i] == 0:
+                    if lam[i] > 0.0:
+                        sense[i] = 1  # upper bound active
+                    elif lam[i] < 0.0:
+                        sense[i] = 3  # lower bound active
         prob[_P_NM] = n | (m << 32)  # int n, int m
         prob[_P_MS] = n  # int ms (simple bounds first); the upper half is padding
         prob[_P_H] = H.ctypes.data
@@ -373,7 +394,9 @@ if njit is not None:
 class _DaqpCall:
     """Preallocated C structs and buffers of one solver (grown when a larger QP comes)."""
 
-    def __init__(self, settings: dict) -> None:
+    def __init__(self, settings: dict, warm_start: bool = False) -> None:
+        self.warm_start = warm_start
+        self._warm: dict[int, tuple[int, np.ndarray]] = {}  # n -> (m, multipliers) of the last optimal solve
         self._settings = _Settings()
         _defaults_fn(ctypes.addressof(self._settings))
         for key, value in settings.items():
@@ -398,13 +421,23 @@ class _DaqpCall:
         n, m = f.shape[0], f.shape[0] + A.shape[0]
         if n > self._x.shape[0] or m > self._bu.shape[0]:
             self._grow(max(n, 2 * self._x.shape[0]), max(m, 2 * self._bu.shape[0]))
-        x = self._x
+        x, lam, warm = self._x, self._lam, False
+        if self.warm_start:
+            last = self._warm.get(n)
+            if last is not None and last[0] == m:
+                lam[:m] = last[1]
+                warm = True
         t0 = time.perf_counter()
         flag, iters, fval, c_time, finite = _daqp_kernel(
             H, f, A, qp.lb, qp.ub, qp.lower, qp.upper, qp.eq, self._settings_a, self._prob_a, self._res_a,
-            self._res_f, self._bu, self._bl, self._sense, x, self._lam)
+            self._res_f, self._bu, self._bl, self._sense, x, lam, warm)
         elapsed = time.perf_counter() - t0
         owner.last_c_time = c_time
+        if self.warm_start:
+            if flag > 0:
+                self._warm[n] = (m, lam[:m].copy())
+            else:
+                self._warm.pop(n, None)
         return QPSolution(x[:n].copy(), _status_of(flag, finite), fval, elapsed, iters)
 
 
