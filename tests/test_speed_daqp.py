@@ -13,11 +13,12 @@ from test_mpc import assert_same_solution, random_altitude_like_qp, random_plana
 
 import swarmpc
 from swarmpc.bench import truncated
+from swarmpc.control import daqp_c
 from swarmpc.control import qp as qp_module
 from swarmpc.control.qp import DAQPSolver, QPStatus, QuadraticProgram
 from swarmpc.scenario import load_scenario
 
-pytestmark = pytest.mark.skipif(not qp_module.daqp_c_available(), reason=qp_module._DAQP_C_REASON)
+pytestmark = pytest.mark.skipif(not qp_module.daqp_c_available(), reason=daqp_c.reason())
 
 
 def assert_identical(qp: QuadraticProgram, c: DAQPSolver, py: DAQPSolver):
@@ -36,7 +37,7 @@ def copies(qp: QuadraticProgram) -> dict:
 
 def test_auto_backend_is_the_c_api_here():
     assert DAQPSolver().backend == "c"
-    assert qp_module._DAQP_C_REASON == "ok"
+    assert daqp_c.reason() == "ok"
     with pytest.raises(ValueError):
         DAQPSolver(backend="fortran")
 

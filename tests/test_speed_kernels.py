@@ -132,7 +132,9 @@ def test_altitude_update_bit_identical(terminal):
 def test_blas_threads_limits_and_restores():
     from swarmpc.control import qp as qp_module
 
-    libs = qp_module._openblas_libraries()
+    from swarmpc.control import blas
+
+    libs = blas._openblas_libraries()
     if not libs:
         pytest.skip("no OpenBLAS found in this process")
     before = {path: int(get()) for path, get, _ in libs}
