@@ -70,6 +70,15 @@ class PlanarMPC:
         self._lb = np.concatenate((np.full(2 * hc, -config.delta_bound), np.zeros(N_SLACK)))
         self._ub = np.concatenate((np.full(2 * hc, config.delta_bound), np.full(N_SLACK, SLACK_CAP)))
         self._prev_x = np.zeros(self.n)
+        # constant per MPC, computed once (the same values as the per-step expressions they replace)
+        w2, w1 = avoidance.slack_weight, avoidance.slack_linear_weight
+        scale = np.array([1.0, 1.0, BRAKING_FACTOR, 1.0, NEAR_FACTOR])
+        self._slack_idx = np.arange(2 * hc, self.n)
+        self._slack_h, self._slack_f = 2.0 * w2 * scale, w1 * scale
+        self._zeros_hp = np.zeros(config.prediction_horizon)
+        self._reach = config.delta_bound * np.arange(1, hc + 1)  # fastest return after i+1 moves
+        self._speed = self._speed_constants(config.prediction_horizon)
+        self._no_eq: dict[int, np.ndarray] = {}  # number of rows -> all-False eq flags (read-only)
 
     # -- problem pieces -------------------------------------------------------------------
     def _slack_weight(self, step: np.ndarray, kind: np.ndarray) -> np.ndarray:
@@ -92,7 +101,7 @@ class PlanarMPC:
         cfg, hc = self.cfg, self.hc
         hess = np.zeros((self.n, self.n))
         lin = np.zeros(self.n)
-        zeros = np.zeros(free_p.shape[0])
+        zeros = self._zeros_hp
         for axis in range(2):
             sl = slice(axis * hc, (axis + 1) * hc)
             h_ax, f_ax = axis_tracking_terms(
@@ -106,19 +115,18 @@ class PlanarMPC:
                 h_ax, f_ax = h_ax + h_c, f_ax + f_c
             hess[sl, sl] = h_ax
             lin[sl] = f_ax
-        w2, w1 = self.avoid.slack_weight, self.avoid.slack_linear_weight
-        scale = np.array([1.0, 1.0, BRAKING_FACTOR, 1.0, NEAR_FACTOR])
-        slack = np.arange(2 * hc, self.n)
-        hess[slack, slack] = 2.0 * w2 * scale
-        lin[slack] = w1 * scale
+        slack = self._slack_idx
+        hess[slack, slack] = self._slack_h
+        lin[slack] = self._slack_f
         return hess, lin
 
     def _halfspace_rows(
-        self, hs: HalfSpaces, gain: float, free_p: np.ndarray, free_v: np.ndarray, z_plan: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Rows A x >= lower for half-spaces n^T (p(h) + lead v(h)) >= offset, in the decision vector."""
+        self, hs: HalfSpaces, gain: float, free_p: np.ndarray, free_v: np.ndarray, z_plan: np.ndarray,
+        rows: np.ndarray, lower: np.ndarray,
+    ) -> None:
+        """Rows A x >= lower for half-spaces n^T (p(h) + lead v(h)) >= offset, in the decision
+        vector, written into ``rows`` (len(hs), n), zeroed, and ``lower`` (len(hs),)."""
         hc = self.hc
-        rows = np.zeros((len(hs), self.n))
         h = hs.step - 1
         lead = hs.lead[:, None]
         sens = gain * (self.axis.sp[h] + lead * self.axis.sv[h])  # (m, Hc)
@@ -126,37 +134,46 @@ class PlanarMPC:
         rows[:, hc : 2 * hc] = hs.normal[:, 1:2] * sens
         rows[np.arange(len(hs)), self._slack_column(hs.step, hs.kind)] = self._slack_weight(hs.step, hs.kind)
         free = free_p[h] + lead * free_v[h]
-        lower = hs.offset - hs.normal[:, 2] * z_plan[h] - np.einsum("ij,ij->i", hs.normal[:, :2], free)
-        return rows, lower
+        np.subtract(hs.offset - hs.normal[:, 2] * z_plan[h], np.einsum("ij,ij->i", hs.normal[:, :2], free), out=lower)
 
-    def _speed_rows(self, gain: float, free_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _speed_constants(self, hp: int) -> tuple | None:
+        """The speed rows' constant parts (see :meth:`_speed_rows`): directions, steps, sv rows."""
+        if self.cfg.max_speed is None:
+            return None
+        steps = np.unique([self.hc, hp]) - 1
+        d = np.repeat(SPEED_DIRECTIONS, steps.size, axis=0)  # (8 m, 2)
+        h = np.tile(steps, SPEED_DIRECTIONS.shape[0])
+        return d, h, -d[:, :1], -d[:, 1:2], self.axis.sv[h], -self.cfg.max_speed * np.cos(np.pi / 8)
+
+    def _speed_rows(self, gain: float, free_v: np.ndarray, rows: np.ndarray, lower: np.ndarray) -> None:
         """Rows A x >= lower for the speed bound: the planned horizontal velocity stays in the
         octagon inscribed in the circle |v| <= v_max, -d_j^T v(h) + s_speed >= -v_max cos(pi/8).
         After the last move (h >= Hc) the input is constant, so v(h) is affine in h once the
         attitude lag has settled and its largest norm is at an end: rows at h = Hc and h = Hp.
         Always present, so that a plan never needs to brake abruptly when it comes near v_max
-        (which would cross the separating planes built from the previous plans)."""
-        vmax = self.cfg.max_speed
-        if vmax is None:
-            return np.zeros((0, self.n)), np.zeros(0)
-        hc, hp = self.hc, free_v.shape[0]
-        steps = np.unique([hc, hp]) - 1
-        d = np.repeat(SPEED_DIRECTIONS, steps.size, axis=0)  # (8 m, 2)
-        h = np.tile(steps, SPEED_DIRECTIONS.shape[0])
-        sens = gain * self.axis.sv[h]
-        rows = np.zeros((h.size, self.n))
-        rows[:, :hc] = -d[:, :1] * sens
-        rows[:, hc : 2 * hc] = -d[:, 1:2] * sens
+        (which would cross the separating planes built from the previous plans).
+        Written into ``rows`` (zeroed) and ``lower``, as many as :meth:`_n_speed_rows`."""
+        if self._speed is None:
+            return
+        hc = self.hc
+        d, h, neg_dx, neg_dy, sv_h, bound = self._speed
+        sens = gain * sv_h
+        rows[:, :hc] = neg_dx * sens
+        rows[:, hc : 2 * hc] = neg_dy * sens
         rows[:, 2 * hc + SPEED] = 1.0
-        lower = -vmax * np.cos(np.pi / 8) + np.einsum("ij,ij->i", d, free_v[h])
-        return rows, lower
+        np.add(bound, np.einsum("ij,ij->i", d, free_v[h]), out=lower)
+
+    def _n_speed_rows(self) -> int:
+        return 0 if self._speed is None else self._speed[1].size
 
     def _plan(self, x: np.ndarray, gain, free_p, free_v, z_plan) -> tuple[np.ndarray, np.ndarray]:
         hc = self.hc
-        moves = np.column_stack((x[:hc], x[hc : 2 * hc]))
-        pos = free_p + gain * self.axis.sp @ moves
+        moves = x[: 2 * hc].reshape(2, hc).T.copy()  # (Hc, 2), C order as column_stack made it
+        pos = np.empty((free_p.shape[0], 3))
+        pos[:, :2] = free_p + gain * self.axis.sp @ moves
+        pos[:, 2] = z_plan
         vel = free_v + gain * self.axis.sv @ moves
-        return np.column_stack((pos, z_plan)), vel
+        return pos, vel
 
     # -- the step -------------------------------------------------------------------------
     def update(
@@ -193,27 +210,29 @@ class PlanarMPC:
         cfg, hc = self.cfg, self.hc
         gain = -self.ts * thrust / self.vehicle.mass  # B_k of (14)-(15)
         u_meas = u_prev if u_measured is None else u_measured
-        free = [self.axis.free_response(pos_xy[a], vel_xy[a], u_prev[a], gain, 0.0, u_meas[a]) for a in range(2)]
-        free_p = np.column_stack((free[0][0], free[1][0]))
-        free_v = np.column_stack((free[0][1], free[1][1]))
+        hp = self.axis.hp
+        free_p, free_v = np.empty((hp, 2)), np.empty((hp, 2))
+        for a in range(2):
+            free_p[:, a], free_v[:, a] = self.axis.free_response(pos_xy[a], vel_xy[a], u_prev[a], gain, 0.0, u_meas[a])
         hess, lin = self._cost(gain, free_p, free_v, ref_p, ref_v, around[:, :2])
         bound = cfg.input_bound if input_bound is None else input_bound
-        reach = cfg.delta_bound * np.arange(1, hc + 1)  # fastest return after i+1 moves
-        in_lower = np.concatenate([np.minimum(-bound, u + reach) - u for u in u_prev])
-        in_upper = np.concatenate([np.maximum(bound, u - reach) - u for u in u_prev])
-
-        speed_rows, speed_lower = self._speed_rows(gain, free_v)
+        n_in, n_speed = 2 * hc, self._n_speed_rows()
+        in_lower, in_upper = np.empty(n_in), np.empty(n_in)
+        for i, u in enumerate(u_prev):
+            in_lower[i * hc : (i + 1) * hc] = np.minimum(-bound, u + self._reach) - u
+            in_upper[i * hc : (i + 1) * hc] = np.maximum(bound, u - self._reach) - u
+        speed_rows, speed_lower = np.zeros((n_speed, self.n)), np.empty(n_speed)
+        self._speed_rows(gain, free_v, speed_rows, speed_lower)
 
         def make_qp(hs: HalfSpaces) -> QuadraticProgram:
-            rows, lower = self._halfspace_rows(hs, gain, free_p, free_v, z_plan)
-            m = len(hs) + speed_lower.size
-            return QuadraticProgram(
-                hess, lin, self._lb, self._ub,
-                np.vstack((self._input_rows, rows, speed_rows)),
-                np.concatenate((in_lower, lower, speed_lower)),
-                np.concatenate((in_upper, np.full(m, np.inf))),
-                np.zeros(2 * hc + m, dtype=bool),
-            )
+            """Rows: input (cumulative moves), half-spaces, speed; written straight into the QP's arrays."""
+            m = n_in + len(hs)
+            total = m + n_speed
+            a, lower, upper = np.zeros((total, self.n)), np.empty(total), np.empty(total)
+            a[:n_in], lower[:n_in], upper[:n_in] = self._input_rows, in_lower, in_upper
+            self._halfspace_rows(hs, gain, free_p, free_v, z_plan, a[n_in:m], lower[n_in:m])
+            a[m:], lower[m:], upper[n_in:] = speed_rows, speed_lower, np.inf
+            return QuadraticProgram(hess, lin, self._lb, self._ub, a, lower, upper, self._no_eq_rows(total))
 
         t0 = time.perf_counter()
         iterations = 0
@@ -222,7 +241,7 @@ class PlanarMPC:
         else:
             passes = 1 + (self.avoid.relinearizations if len(keepouts) else 0)
             status = QPStatus.OPTIMAL
-            sol_x = None
+            sol_x, plan = None, None
             for i in range(passes):
                 hs = HalfSpaces.concat([halfspaces, linearize(keepouts, around)])
                 sol = self.solver.solve(make_qp(hs))
@@ -232,14 +251,17 @@ class PlanarMPC:
                 if sol.status is not QPStatus.OPTIMAL:
                     break
                 sol_x = sol.x
-                around, _ = self._plan(sol_x, gain, free_p, free_v, z_plan)
+                plan = self._plan(sol_x, gain, free_p, free_v, z_plan)
+                around = plan[0]
         elapsed = time.perf_counter() - t0
 
         fallback = Fallback.NONE
         if sol_x is None:
             fallback, sol_x = Fallback.HOLD, np.zeros(self.n)
+        if plan is None:  # SLSQP, or no optimal pass: the plan of the final decision
+            plan = self._plan(sol_x, gain, free_p, free_v, z_plan)
         self._prev_x = sol_x
-        positions, velocities = self._plan(sol_x, gain, free_p, free_v, z_plan)
+        positions, velocities = plan
         lim = max(bound, float(np.abs(u_prev).max()))
         u = np.clip(u_prev + np.array([sol_x[0], sol_x[hc]]), -lim, lim)
         return MPCOutcome(
@@ -248,6 +270,14 @@ class PlanarMPC:
             slack=float(max(sol_x[2 * hc + Kind.AGENT], sol_x[2 * hc + Kind.OBSTACLE], sol_x[2 * hc + NEAR], 0.0)),
             near_slack=float(max(sol_x[2 * hc + NEAR], 0.0)),
         )
+
+    def _no_eq_rows(self, m: int) -> np.ndarray:
+        """All-False equality flags for m rows (shared, read-only)."""
+        eq = self._no_eq.get(m)
+        if eq is None:
+            eq = self._no_eq[m] = np.zeros(m, dtype=bool)
+            eq.setflags(write=False)
+        return eq
 
     def _solve_nonconvex(
         self, qp: QuadraticProgram, keepouts: KeepOuts, gain, free_p, free_v, z_plan
