@@ -51,9 +51,11 @@ class Reference:
     config: ReferenceSpec
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     _spline: CubicHermiteSpline | None = field(init=False, repr=False, compare=False, default=None)
+    _offset: np.ndarray | None = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", tuple(float(v) for v in self.offset))
+        object.__setattr__(self, "_offset", np.asarray(self.offset))  # read-only use: added to positions
         if isinstance(self.config, WaypointsReference):
             object.__setattr__(self, "_spline", waypoint_spline(self.config.times, self.config.points))
 
@@ -63,7 +65,7 @@ class Reference:
 
     def position(self, t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return self._position(t) + np.asarray(self.offset)
+        return self._position(t) + self._offset
 
     def _position(self, t: np.ndarray) -> np.ndarray:
         c = self.config
@@ -71,24 +73,14 @@ class Reference:
             return np.asarray(c.start) + np.outer(t, c.velocity)
         if isinstance(c, SpiralReference):
             ang = c.omega * t + c.phase
-            return np.column_stack(
-                (
-                    c.center[0] + c.radius * np.cos(ang),
-                    c.center[1] + c.radius * np.sin(ang),
-                    c.z0 + c.climb_rate * t,
-                )
-            )
+            return _columns(c.center[0] + c.radius * np.cos(ang), c.center[1] + c.radius * np.sin(ang),
+                            c.z0 + c.climb_rate * t)
         if isinstance(c, HoverReference):
             return np.tile(np.asarray(c.position, dtype=float), (t.size, 1))
         if isinstance(c, LemniscateReference):
             ang = c.omega * t
-            return np.column_stack(
-                (
-                    c.center[0] + c.size * np.sin(ang),
-                    c.center[1] + 0.5 * c.size * np.sin(2.0 * ang),
-                    np.full(t.size, float(c.center[2])),
-                )
-            )
+            return _columns(c.center[0] + c.size * np.sin(ang), c.center[1] + 0.5 * c.size * np.sin(2.0 * ang),
+                            float(c.center[2]))
         if isinstance(c, WaypointsReference):
             tc = np.clip(t, c.times[0], c.times[-1])  # hold the end points outside the times
             return self._spline(tc)
@@ -101,24 +93,12 @@ class Reference:
             return np.tile(np.asarray(c.velocity, dtype=float), (t.size, 1))
         if isinstance(c, SpiralReference):
             ang = c.omega * t + c.phase
-            return np.column_stack(
-                (
-                    -c.radius * c.omega * np.sin(ang),
-                    c.radius * c.omega * np.cos(ang),
-                    np.full(t.size, c.climb_rate),
-                )
-            )
+            return _columns(-c.radius * c.omega * np.sin(ang), c.radius * c.omega * np.cos(ang), c.climb_rate)
         if isinstance(c, HoverReference):
             return np.zeros((t.size, 3))
         if isinstance(c, LemniscateReference):
             ang = c.omega * t
-            return np.column_stack(
-                (
-                    c.size * c.omega * np.cos(ang),
-                    c.size * c.omega * np.cos(2.0 * ang),
-                    np.zeros(t.size),
-                )
-            )
+            return _columns(c.size * c.omega * np.cos(ang), c.size * c.omega * np.cos(2.0 * ang), 0.0)
         if isinstance(c, WaypointsReference):
             inside = (t >= c.times[0]) & (t <= c.times[-1])
             out = np.zeros((t.size, 3))
@@ -126,3 +106,10 @@ class Reference:
                 out[inside] = self._spline(t[inside], 1)
             return out
         raise TypeError(f"unknown reference {type(c).__name__}")
+
+
+def _columns(x: np.ndarray, y: np.ndarray, z) -> np.ndarray:
+    """(T, 3) from three columns (z may be a scalar, broadcast), as np.column_stack made it."""
+    out = np.empty((x.size, 3))
+    out[:, 0], out[:, 1], out[:, 2] = x, y, z
+    return out

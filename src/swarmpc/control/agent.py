@@ -89,6 +89,9 @@ class AgentController:
         self.reference = Reference(scenario.reference, offset=scenario.agents[agent_id].offset)
         self.hp_z = scenario.altitude_mpc.prediction_horizon
         self.hp = scenario.planar_mpc.prediction_horizon
+        self._ref_steps = np.arange(1, max(self.hp_z, self.hp) + 1)  # both MPCs' reference times, in steps
+        self._shift = np.minimum(np.arange(2, self.hp + 2), self.hp)  # _linearization_points, plan of Hp+1 rows
+        self._velocity: tuple[Observation, np.ndarray] | None = None  # update's v_I, for message
         self.thrust = vehicle.hover_thrust  # f_t(k-1): start at hover thrust
         self.virtual = np.zeros(2)  # [u_x, u_y](k-1)
         self.virtual_nominal = np.zeros(2)  # the same in hover-thrust units (thrust compensation)
@@ -111,8 +114,8 @@ class AgentController:
         hp = self.hp
         if self.plan is None:
             return position + np.outer(np.arange(1, hp + 1) * self.ts, velocity)
-        idx = np.minimum(np.arange(2, hp + 2), self.plan.shape[0] - 1)
-        return self.plan[idx]
+        last = self.plan.shape[0] - 1
+        return self.plan[self._shift if last == hp else np.minimum(np.arange(2, hp + 2), last)]
 
     def constraints(
         self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray
@@ -149,15 +152,17 @@ class AgentController:
         """One MPC step: altitude first, then x-y with this step's thrust (Sec. III-D)."""
         state = obs.state
         vel = inertial_velocities(state[None, :])[0]
-        ts = self.ts
-        t_z = obs.time + ts * np.arange(1, self.hp_z + 1)
+        self._velocity = (obs, vel)
+        # the references at k+1..k+max(Hp_z, Hp) once; each MPC takes its first Hp (elementwise in t)
+        t_ref = obs.time + self.ts * self._ref_steps
+        ref_p, ref_v = self.reference.position(t_ref), self.reference.velocity(t_ref)
+        hz, hp = self.hp_z, self.hp
         alt = self.altitude.update(
-            state[S.Z], vel[2], state[S.PHI], state[S.THETA], self.thrust,
-            self.reference.position(t_z)[:, 2], self.reference.velocity(t_z)[:, 2],
+            state[S.Z], vel[2], state[S.PHI], state[S.THETA], self.thrust, ref_p[:hz, 2], ref_v[:hz, 2],
         )
         thrust = float(alt.u[0])
-        z_plan = _fit_horizon(alt.positions, self.hp)
-        t_xy = obs.time + ts * np.arange(1, self.hp + 1)
+        z_plan = _fit_horizon(alt.positions, hp)
+        ref_p, ref_v = ref_p[:hp, :2], ref_v[:hp, :2]
         around = self._linearization_points(state[POS], vel)
         around[:, 2] = z_plan
         if self.failed:
@@ -171,9 +176,7 @@ class AgentController:
             # apply u = u_n m g / f_t(k), within |u| <= input_bound.
             hover = self.vehicle.hover_thrust
             pl = self.planar.update(
-                state[POS][:2], vel[:2], hover, self.virtual_nominal,
-                self.reference.position(t_xy)[:, :2], self.reference.velocity(t_xy)[:, :2],
-                z_plan, keep, half, around, realised * (self.thrust / hover),
+                state[POS][:2], vel[:2], hover, self.virtual_nominal, ref_p, ref_v, z_plan, keep, half, around, realised * (self.thrust / hover),
                 input_bound=self.scenario.planar_mpc.input_bound * thrust / hover,
             )
             self.virtual_nominal = pl.u
@@ -181,26 +184,26 @@ class AgentController:
             applied = np.clip(pl.u * (hover / thrust), -bound, bound)
         else:
             pl = self.planar.update(
-                state[POS][:2], vel[:2], thrust, self.virtual,
-                self.reference.position(t_xy)[:, :2], self.reference.velocity(t_xy)[:, :2],
-                z_plan, keep, half, around, realised,
+                state[POS][:2], vel[:2], thrust, self.virtual, ref_p, ref_v, z_plan, keep, half, around, realised,
             )
             applied = pl.u
         phi_d, theta_d = attitude_setpoint(applied[0], applied[1], state[S.PSI])
         self.thrust, self.virtual = thrust, applied
         self.setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
-        self.plan = np.vstack((state[POS], pl.positions))
+        self.plan = np.empty((pl.positions.shape[0] + 1, 3))
+        self.plan[0], self.plan[1:] = state[POS], pl.positions
         return AgentCommand(
             thrust=thrust, virtual=applied.copy(), setpoint=self.setpoint.copy(), plan=self.plan,
             altitude=alt, planar=pl,
-            n_agent_rows=int(np.sum(keep.kind == 0) + np.sum(half.kind == 0)),
-            n_obstacle_rows=int(np.sum(keep.kind == 1) + np.sum(half.kind == 1)),
+            n_agent_rows=int(np.count_nonzero(keep.kind == 0) + np.count_nonzero(half.kind == 0)),
+            n_obstacle_rows=int(np.count_nonzero(keep.kind == 1) + np.count_nonzero(half.kind == 1)),
             plan_steps=plan_steps,
         )
 
     def message(self, obs: Observation) -> PlanMessage:
         """The plan to broadcast after :meth:`update`."""
-        vel = inertial_velocities(obs.state[None, :])[0]
+        seen = self._velocity
+        vel = seen[1] if seen is not None and seen[0] is obs else inertial_velocities(obs.state[None, :])[0]
         return self._remember(PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius))
 
     def _remember(self, message: PlanMessage) -> PlanMessage:

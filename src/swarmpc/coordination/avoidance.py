@@ -128,33 +128,37 @@ def separating_planes(
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
     steps = np.arange(first_step, horizon + 1)
-    mine, theirs, signs, share, extra = [], [], [], [], []
+    pairs: list[tuple[PlanMessage, PlanMessage, int]] = []
     covered: dict[int, int] = {}
     for msg in inbox.values():
         own = own_history.get(msg.step)
         age = step - 1 - msg.step
         if own is None or age > MAX_PLAN_AGE:
             continue
-        mine.append(own.positions_at(step, horizon)[0][steps - 1])
-        theirs.append(msg.positions_at(step, horizon)[0][steps - 1])
-        signs.append(1.0 if own.sender < msg.sender else -1.0)
-        share.append(msg.radius / (own.radius + msg.radius))
-        extra.append(own.radius + float(deviation.since(age)))
+        pairs.append((own, msg, age))
         covered[msg.sender] = msg.step
-    if not mine:
+    if not pairs:
         return HalfSpaces.empty(), covered
-    m = steps.size
-    own_pos, other = np.concatenate(mine), np.concatenate(theirs)  # (pairs * m, 3)
+    m, p, rows = steps.size, len(pairs), slice(first_step - 1, horizon)
+    # all neighbours' rows at once; positions_at is cached per message (one own plan per step s)
+    own_pos = np.concatenate([own.positions_at(step, horizon)[0][rows] for own, _, _ in pairs])  # (p m, 3)
+    other = np.concatenate([msg.positions_at(step, horizon)[0][rows] for _, msg, _ in pairs])
+    own_r = np.array([own.radius for own, _, _ in pairs])
+    msg_r = np.array([msg.radius for _, msg, _ in pairs])
+    signs = np.array([1.0 if own.sender < msg.sender else -1.0 for own, msg, _ in pairs])
+    share = msg_r / (own_r + msg_r)
+    extra = own_r + deviation.since(np.array([age for _, _, age in pairs]))
     # coincident plans: a deterministic normal both agents derive (by index order)
     fallback = np.zeros_like(own_pos)
     fallback[:, 0] = np.repeat(signs, m)
-    normal = unit_rows(own_pos - other, fallback)
-    gap = np.einsum("ij,ij->i", normal, own_pos - other)
+    diff = own_pos - other
+    normal = unit_rows(diff, fallback)
+    gap = np.einsum("ij,ij->i", normal, diff)
     # n.split + r_i + eps + deviation, split = other + n * gap * r_j / (r_i + r_j)
     offset = (np.einsum("ij,ij->i", normal, other) + gap * np.repeat(share, m)
-              + np.repeat(extra, m) + np.tile(tight.at(steps), len(mine)))
+              + np.repeat(extra, m) + np.tile(tight.at(steps), p))
     kind = np.full(offset.size, Kind.AGENT, dtype=int)
-    return HalfSpaces(np.tile(steps, len(mine)), normal, offset, kind), covered
+    return HalfSpaces(np.tile(steps, p), normal, offset, kind), covered
 
 
 @dataclass(frozen=True)

@@ -80,11 +80,19 @@ class HalfSpaces(_Rows):
 
 def unit_rows(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     """Rows of ``vectors`` (m, 3) scaled to unit length; near-zero rows take ``fallback`` (m, 3)."""
-    norms = np.linalg.norm(vectors, axis=1, keepdims=True)
+    norms = _row_norms(vectors)
     safe = norms[:, 0] > 1e-9
+    if safe.all():  # the common case: the same quotients as below, without the fallback's
+        return vectors / norms
     out = fallback / np.maximum(np.linalg.norm(fallback, axis=1, keepdims=True), 1e-12)
     out[safe] = vectors[safe] / norms[safe]
     return out
+
+
+def _row_norms(vectors: np.ndarray) -> np.ndarray:
+    """np.linalg.norm(vectors, axis=1, keepdims=True) for real (m, 3), the same arithmetic
+    (sqrt of the row sums of squares) without the dispatch."""
+    return np.sqrt(np.add.reduce(vectors * vectors, axis=1, keepdims=True))
 
 
 def linearize(keepouts: KeepOuts, around: np.ndarray) -> HalfSpaces:
