@@ -32,6 +32,7 @@ from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AvoidanceConfig, Formulation, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
+from .planar_rows import halfspace_rows, slack_tables
 from .tracking import axis_tracking_terms, cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
@@ -78,6 +79,8 @@ class PlanarMPC:
         self._zeros_hp = np.zeros(config.prediction_horizon)
         self._reach = config.delta_bound * np.arange(1, hc + 1)  # fastest return after i+1 moves
         self._speed = self._speed_constants(config.prediction_horizon)
+        self._slack_w, self._slack_c = slack_tables(self._slack_weight, self._slack_column, config.prediction_horizon,
+                                                    len(Kind))
         self._no_eq: dict[int, np.ndarray] = {}  # number of rows -> all-False eq flags (read-only)
 
     # -- problem pieces -------------------------------------------------------------------
@@ -126,15 +129,8 @@ class PlanarMPC:
     ) -> None:
         """Rows A x >= lower for half-spaces n^T (p(h) + lead v(h)) >= offset, in the decision
         vector, written into ``rows`` (len(hs), n), zeroed, and ``lower`` (len(hs),)."""
-        hc = self.hc
-        h = hs.step - 1
-        lead = hs.lead[:, None]
-        sens = gain * (self.axis.sp[h] + lead * self.axis.sv[h])  # (m, Hc)
-        rows[:, :hc] = hs.normal[:, :1] * sens
-        rows[:, hc : 2 * hc] = hs.normal[:, 1:2] * sens
-        rows[np.arange(len(hs)), self._slack_column(hs.step, hs.kind)] = self._slack_weight(hs.step, hs.kind)
-        free = free_p[h] + lead * free_v[h]
-        np.subtract(hs.offset - hs.normal[:, 2] * z_plan[h], np.einsum("ij,ij->i", hs.normal[:, :2], free), out=lower)
+        halfspace_rows(hs.step, hs.normal, hs.offset, hs.kind, hs.lead, float(gain), self.axis.sp, self.axis.sv,
+                       free_p, free_v, z_plan, self._slack_w, self._slack_c, rows, lower)
 
     def _speed_constants(self, hp: int) -> tuple | None:
         """The speed rows' constant parts (see :meth:`_speed_rows`): directions, steps, sv rows."""

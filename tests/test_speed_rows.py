@@ -1,0 +1,52 @@
+"""The compiled half-space rows of the planar MPC equal, to the bit, the NumPy code they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmpc.control.planar import PlanarMPC
+from swarmpc.control.qp import DAQPSolver
+from swarmpc.coordination.constraints import HalfSpaces, Kind
+from swarmpc.dynamics.vehicle import TABLE_I
+from swarmpc.scenario import load_scenario
+
+
+def halfspace_rows_reference(mpc: PlanarMPC, hs: HalfSpaces, gain, free_p, free_v, z_plan):
+    """PlanarMPC._halfspace_rows as it was before the compiled kernel."""
+    hc = mpc.hc
+    rows = np.zeros((len(hs), mpc.n))
+    h = hs.step - 1
+    lead = hs.lead[:, None]
+    sens = gain * (mpc.axis.sp[h] + lead * mpc.axis.sv[h])  # (m, Hc)
+    rows[:, :hc] = hs.normal[:, :1] * sens
+    rows[:, hc : 2 * hc] = hs.normal[:, 1:2] * sens
+    rows[np.arange(len(hs)), mpc._slack_column(hs.step, hs.kind)] = mpc._slack_weight(hs.step, hs.kind)
+    free = free_p[h] + lead * free_v[h]
+    lower = hs.offset - hs.normal[:, 2] * z_plan[h] - np.einsum("ij,ij->i", hs.normal[:, :2], free)
+    return rows, lower
+
+
+@pytest.mark.parametrize("name", ["case1", "case2"])
+def test_halfspace_rows_bit_identical(name):
+    sc = load_scenario(name)
+    mpc = PlanarMPC(sc.planar_mpc, sc.avoidance, sc.dt, TABLE_I, DAQPSolver())
+    hp = sc.planar_mpc.prediction_horizon
+    rng = np.random.default_rng(7)
+    for trial in range(300):
+        m = int(rng.integers(0, 120))
+        normal = rng.normal(size=(m, 3))
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        if trial % 3 == 0:
+            normal[: m // 2, 2] = 0.0  # horizontal planes, as many separating planes are
+        kind = rng.integers(0, len(Kind), size=m)
+        lead = np.where(kind == Kind.BRAKING, rng.uniform(0.0, 2.0, size=m), 0.0)
+        hs = HalfSpaces(rng.integers(1, hp + 1, size=m), normal, rng.normal(size=m) * 3, kind, lead)
+        gain = float(-sc.dt * rng.uniform(5.0, 12.0) / TABLE_I.mass)
+        free_p, free_v = rng.normal(size=(hp, 2)) * 4, rng.normal(size=(hp, 2))
+        z_plan = rng.normal(size=hp) - 2.0
+        want_rows, want_lower = halfspace_rows_reference(mpc, hs, gain, free_p, free_v, z_plan)
+        rows, lower = np.zeros((m, mpc.n)), np.empty(m)
+        mpc._halfspace_rows(hs, gain, free_p, free_v, z_plan, rows, lower)
+        assert np.array_equal(rows, want_rows) and np.array_equal(lower, want_lower)
+        assert np.array_equal(np.signbit(lower), np.signbit(want_lower))
