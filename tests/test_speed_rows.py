@@ -27,6 +27,39 @@ def halfspace_rows_reference(mpc: PlanarMPC, hs: HalfSpaces, gain, free_p, free_
     return rows, lower
 
 
+def speed_rows_reference(mpc: PlanarMPC, gain: float, free_v: np.ndarray):
+    """PlanarMPC._speed_rows as it was before the compiled kernel."""
+    from swarmpc.control.planar import SPEED, SPEED_DIRECTIONS
+
+    vmax = mpc.cfg.max_speed
+    hc, hp = mpc.hc, free_v.shape[0]
+    steps = np.unique([hc, hp]) - 1
+    d = np.repeat(SPEED_DIRECTIONS, steps.size, axis=0)
+    h = np.tile(steps, SPEED_DIRECTIONS.shape[0])
+    sens = gain * mpc.axis.sv[h]
+    rows = np.zeros((h.size, mpc.n))
+    rows[:, :hc] = -d[:, :1] * sens
+    rows[:, hc : 2 * hc] = -d[:, 1:2] * sens
+    rows[:, 2 * hc + SPEED] = 1.0
+    lower = -vmax * np.cos(np.pi / 8) + np.einsum("ij,ij->i", d, free_v[h])
+    return rows, lower
+
+
+def test_speed_rows_bit_identical():
+    sc = load_scenario("case1")
+    mpc = PlanarMPC(sc.planar_mpc, sc.avoidance, sc.dt, TABLE_I, DAQPSolver())
+    hp = sc.planar_mpc.prediction_horizon
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        gain = float(-sc.dt * rng.uniform(5.0, 12.0) / TABLE_I.mass)
+        free_v = rng.normal(size=(hp, 2)) * rng.choice([0.01, 1.0, 4.0])
+        want_rows, want_lower = speed_rows_reference(mpc, gain, free_v)
+        rows, lower = np.zeros_like(want_rows), np.empty(want_lower.size)
+        assert mpc._n_speed_rows() == want_lower.size
+        mpc._speed_rows(gain, free_v, rows, lower)
+        assert np.array_equal(rows, want_rows) and np.array_equal(lower, want_lower)
+
+
 @pytest.mark.parametrize("name", ["case1", "case2"])
 def test_halfspace_rows_bit_identical(name):
     sc = load_scenario(name)

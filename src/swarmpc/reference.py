@@ -67,14 +67,20 @@ class Reference:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         return self._position(t) + self._offset
 
-    def _position(self, t: np.ndarray) -> np.ndarray:
+    def position_velocity(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``position(t), velocity(t)`` in one call (a spiral's cosines and sines computed once)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        c = self.config
+        trig = _spiral_trig(c, t) if isinstance(c, SpiralReference) else None
+        return self._position(t, trig) + self._offset, self._velocity(t, trig)
+
+    def _position(self, t: np.ndarray, trig: tuple | None = None) -> np.ndarray:
         c = self.config
         if isinstance(c, LineReference):
             return np.asarray(c.start) + np.outer(t, c.velocity)
         if isinstance(c, SpiralReference):
-            ang = c.omega * t + c.phase
-            return _columns(c.center[0] + c.radius * np.cos(ang), c.center[1] + c.radius * np.sin(ang),
-                            c.z0 + c.climb_rate * t)
+            cos, sin = _spiral_trig(c, t) if trig is None else trig
+            return _columns(c.center[0] + c.radius * cos, c.center[1] + c.radius * sin, c.z0 + c.climb_rate * t)
         if isinstance(c, HoverReference):
             return np.tile(np.asarray(c.position, dtype=float), (t.size, 1))
         if isinstance(c, LemniscateReference):
@@ -87,13 +93,15 @@ class Reference:
         raise TypeError(f"unknown reference {type(c).__name__}")
 
     def velocity(self, t: np.ndarray) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return self._velocity(np.atleast_1d(np.asarray(t, dtype=float)))
+
+    def _velocity(self, t: np.ndarray, trig: tuple | None = None) -> np.ndarray:
         c = self.config
         if isinstance(c, LineReference):
             return np.tile(np.asarray(c.velocity, dtype=float), (t.size, 1))
         if isinstance(c, SpiralReference):
-            ang = c.omega * t + c.phase
-            return _columns(-c.radius * c.omega * np.sin(ang), c.radius * c.omega * np.cos(ang), c.climb_rate)
+            cos, sin = _spiral_trig(c, t) if trig is None else trig
+            return _columns(-c.radius * c.omega * sin, c.radius * c.omega * cos, c.climb_rate)
         if isinstance(c, HoverReference):
             return np.zeros((t.size, 3))
         if isinstance(c, LemniscateReference):
@@ -113,3 +121,9 @@ def _columns(x: np.ndarray, y: np.ndarray, z) -> np.ndarray:
     out = np.empty((x.size, 3))
     out[:, 0], out[:, 1], out[:, 2] = x, y, z
     return out
+
+
+def _spiral_trig(c: SpiralReference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of the spiral's angle omega t + phase."""
+    ang = c.omega * t + c.phase
+    return np.cos(ang), np.sin(ang)

@@ -155,7 +155,7 @@ class AgentController:
         self._velocity = (obs, vel)
         # the references at k+1..k+max(Hp_z, Hp) once; each MPC takes its first Hp (elementwise in t)
         t_ref = obs.time + self.ts * self._ref_steps
-        ref_p, ref_v = self.reference.position(t_ref), self.reference.velocity(t_ref)
+        ref_p, ref_v = self.reference.position_velocity(t_ref)
         hz, hp = self.hp_z, self.hp
         alt = self.altitude.update(
             state[S.Z], vel[2], state[S.PHI], state[S.THETA], self.thrust, ref_p[:hz, 2], ref_v[:hz, 2],

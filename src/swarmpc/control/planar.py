@@ -32,7 +32,7 @@ from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AvoidanceConfig, Formulation, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
-from .planar_rows import halfspace_rows, slack_tables
+from .planar_rows import halfspace_rows, slack_tables, speed_rows
 from .tracking import axis_tracking_terms, cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
@@ -139,7 +139,7 @@ class PlanarMPC:
         steps = np.unique([self.hc, hp]) - 1
         d = np.repeat(SPEED_DIRECTIONS, steps.size, axis=0)  # (8 m, 2)
         h = np.tile(steps, SPEED_DIRECTIONS.shape[0])
-        return d, h, -d[:, :1], -d[:, 1:2], self.axis.sv[h], -self.cfg.max_speed * np.cos(np.pi / 8)
+        return d, h, self.axis.sv[h], float(-self.cfg.max_speed * np.cos(np.pi / 8))
 
     def _speed_rows(self, gain: float, free_v: np.ndarray, rows: np.ndarray, lower: np.ndarray) -> None:
         """Rows A x >= lower for the speed bound: the planned horizontal velocity stays in the
@@ -151,13 +151,8 @@ class PlanarMPC:
         Written into ``rows`` (zeroed) and ``lower``, as many as :meth:`_n_speed_rows`."""
         if self._speed is None:
             return
-        hc = self.hc
-        d, h, neg_dx, neg_dy, sv_h, bound = self._speed
-        sens = gain * sv_h
-        rows[:, :hc] = neg_dx * sens
-        rows[:, hc : 2 * hc] = neg_dy * sens
-        rows[:, 2 * hc + SPEED] = 1.0
-        np.add(bound, np.einsum("ij,ij->i", d, free_v[h]), out=lower)
+        d, h, sv_h, bound = self._speed
+        speed_rows(float(gain), d, h, sv_h, bound, free_v, 2 * self.hc + SPEED, rows, lower)
 
     def _n_speed_rows(self) -> int:
         return 0 if self._speed is None else self._speed[1].size
@@ -213,10 +208,9 @@ class PlanarMPC:
         hess, lin = self._cost(gain, free_p, free_v, ref_p, ref_v, around[:, :2])
         bound = cfg.input_bound if input_bound is None else input_bound
         n_in, n_speed = 2 * hc, self._n_speed_rows()
-        in_lower, in_upper = np.empty(n_in), np.empty(n_in)
-        for i, u in enumerate(u_prev):
-            in_lower[i * hc : (i + 1) * hc] = np.minimum(-bound, u + self._reach) - u
-            in_upper[i * hc : (i + 1) * hc] = np.maximum(bound, u - self._reach) - u
+        u_col = np.asarray(u_prev)[:, None]  # (2, 1): both axes' input rows at once
+        in_lower = (np.minimum(-bound, u_col + self._reach) - u_col).ravel()
+        in_upper = (np.maximum(bound, u_col - self._reach) - u_col).ravel()
         speed_rows, speed_lower = np.zeros((n_speed, self.n)), np.empty(n_speed)
         self._speed_rows(gain, free_v, speed_rows, speed_lower)
 
@@ -259,7 +253,7 @@ class PlanarMPC:
         self._prev_x = sol_x
         positions, velocities = plan
         lim = max(bound, float(np.abs(u_prev).max()))
-        u = np.clip(u_prev + np.array([sol_x[0], sol_x[hc]]), -lim, lim)
+        u = np.minimum(np.maximum(u_prev + np.array([sol_x[0], sol_x[hc]]), -lim), lim)  # np.clip
         return MPCOutcome(
             u=u, moves=sol_x[: 2 * hc], positions=positions, velocities=velocities,
             status=status, fallback=fallback, solve_time=elapsed, iterations=iterations,

@@ -1,4 +1,5 @@
-"""Compiled assembly of the planar MPC's half-space rows (:meth:`PlanarMPC._halfspace_rows`).
+"""Compiled assembly of the planar MPC's half-space and speed rows (:meth:`PlanarMPC._halfspace_rows`,
+:meth:`PlanarMPC._speed_rows`).
 
 The NumPy expressions it replaces, for rows i with h = step_i - 1,
 
@@ -10,7 +11,8 @@ The NumPy expressions it replaces, for rows i with h = step_i - 1,
 
 are all elementwise except the two-term dot, which einsum sums from 0 in index order and adds
 to its zeroed output; the loop below does the same operations in the same order, so the rows
-are the same to the bit (tests/test_speed_rows.py keeps the NumPy code as the reference).
+are the same to the bit (tests/test_speed_rows.py keeps the NumPy code as the reference). The
+speed rows likewise: A = -d_x * (gain sv[h]) | -d_y * (gain sv[h]), lower = bound + einsum(d, v_free[h]).
 """
 
 from __future__ import annotations
@@ -48,3 +50,21 @@ def halfspace_rows(step, normal, offset, kind, lead, gain, sp, sv, free_p, free_
         dot += nx * f0
         dot += ny * f1
         lower[i] = (offset[i] - normal[i, 2] * z_plan[h]) - (dot + 0.0)
+
+
+@njit(cache=True)
+def speed_rows(gain, d, h, sv_h, bound, free_v, slack_col, rows, lower):
+    """Write the speed rows (directions d (m, 2) at steps h (m,), sv_h = sv[h]) into ``rows``
+    (zeroed beforehand) and ``lower``."""
+    hc = sv_h.shape[1]
+    for i in range(h.shape[0]):
+        nx, ny = -d[i, 0], -d[i, 1]
+        for j in range(hc):
+            s = gain * sv_h[i, j]
+            rows[i, j] = nx * s
+            rows[i, hc + j] = ny * s
+        rows[i, slack_col] = 1.0
+        dot = 0.0
+        dot += d[i, 0] * free_v[h[i], 0]
+        dot += d[i, 1] * free_v[h[i], 1]
+        lower[i] = bound + (dot + 0.0)

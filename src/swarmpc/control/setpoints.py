@@ -25,6 +25,11 @@ def attitude_setpoint(u_x: float, u_y: float, psi: float) -> tuple[float, float]
     the paper's (13) prints +asin(u_y), which drives a +y reference to -y (NOTES.md).
     """
     cp, sp = np.cos(psi), np.sin(psi)
-    phi = float(np.arcsin(np.clip(sp * u_x - cp * u_y, -1.0, 1.0)))
-    theta = float(np.arcsin(np.clip((cp * u_x + sp * u_y) / np.cos(phi), -1.0, 1.0)))
+    phi = float(np.arcsin(_clip1(sp * u_x - cp * u_y)))
+    theta = float(np.arcsin(_clip1((cp * u_x + sp * u_y) / np.cos(phi))))
     return phi, theta
+
+
+def _clip1(x):
+    """np.clip(x, -1, 1) for a scalar (NaN stays NaN), without the array machinery."""
+    return x if -1.0 <= x <= 1.0 or x != x else (1.0 if x > 1.0 else -1.0)

@@ -9,6 +9,7 @@ each sensed obstacle for h = 1..Hp. The planar MPC linearises them around its pr
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -127,7 +128,6 @@ def separating_planes(
     Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
-    steps = np.arange(first_step, horizon + 1)
     pairs: list[tuple[PlanMessage, PlanMessage, int]] = []
     covered: dict[int, int] = {}
     for msg in inbox.values():
@@ -139,7 +139,9 @@ def separating_planes(
         covered[msg.sender] = msg.step
     if not pairs:
         return HalfSpaces.empty(), covered
-    m, p, rows = steps.size, len(pairs), slice(first_step - 1, horizon)
+    p, rows = len(pairs), slice(first_step - 1, horizon)
+    steps, eps, kind, lead = _plane_layout(tight, first_step, horizon, p)
+    m = horizon + 1 - first_step
     # all neighbours' rows at once; positions_at is cached per message (one own plan per step s)
     own_pos = np.concatenate([own.positions_at(step, horizon)[0][rows] for own, _, _ in pairs])  # (p m, 3)
     other = np.concatenate([msg.positions_at(step, horizon)[0][rows] for _, msg, _ in pairs])
@@ -148,17 +150,30 @@ def separating_planes(
     signs = np.array([1.0 if own.sender < msg.sender else -1.0 for own, msg, _ in pairs])
     share = msg_r / (own_r + msg_r)
     extra = own_r + deviation.since(np.array([age for _, _, age in pairs]))
-    # coincident plans: a deterministic normal both agents derive (by index order)
-    fallback = np.zeros_like(own_pos)
-    fallback[:, 0] = np.repeat(signs, m)
+
+    def fallback() -> np.ndarray:  # coincident plans: a deterministic normal both agents derive (by index order)
+        out = np.zeros_like(own_pos)
+        out[:, 0] = np.repeat(signs, m)
+        return out
+
     diff = own_pos - other
     normal = unit_rows(diff, fallback)
     gap = np.einsum("ij,ij->i", normal, diff)
     # n.split + r_i + eps + deviation, split = other + n * gap * r_j / (r_i + r_j)
-    offset = (np.einsum("ij,ij->i", normal, other) + gap * np.repeat(share, m)
-              + np.repeat(extra, m) + np.tile(tight.at(steps), p))
-    kind = np.full(offset.size, Kind.AGENT, dtype=int)
-    return HalfSpaces(np.tile(steps, p), normal, offset, kind), covered
+    offset = np.einsum("ij,ij->i", normal, other) + gap * np.repeat(share, m) + np.repeat(extra, m) + eps
+    return HalfSpaces(steps, normal, offset, kind, lead), covered
+
+
+@lru_cache(maxsize=256)
+def _plane_layout(tight: Tightening, first_step: int, horizon: int, pairs: int) -> tuple[np.ndarray, ...]:
+    """The rows of :func:`separating_planes` that depend only on the horizon and the number of
+    neighbours: steps, eps(step), kind and lead, tiled per neighbour (computed once, read-only)."""
+    steps = np.arange(first_step, horizon + 1)
+    layout = (np.tile(steps, pairs), np.tile(tight.at(steps), pairs),
+              np.full(steps.size * pairs, Kind.AGENT, dtype=int), np.zeros(steps.size * pairs))
+    for arr in layout:
+        arr.setflags(write=False)
+    return layout
 
 
 @dataclass(frozen=True)
@@ -266,7 +281,7 @@ def braking_planes(
     nearest = tail[2] + along[:, None] * segment
     # a segment through the centre itself: pass on the left (a deterministic sideways normal)
     side = np.array([-vel[1], vel[0], 0.0]) / speed
-    normal = unit_rows(nearest - centers, np.tile(side, (len(sensed), 1)))
+    normal = unit_rows(nearest - centers, lambda: np.tile(side, (len(sensed), 1)))
     offset = np.einsum("ij,ij->i", normal, centers) + dist
     m = len(sensed)
     return HalfSpaces(

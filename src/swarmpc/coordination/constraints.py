@@ -78,12 +78,15 @@ class HalfSpaces(_Rows):
             object.__setattr__(self, "lead", np.zeros(self.step.size))
 
 
-def unit_rows(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """Rows of ``vectors`` (m, 3) scaled to unit length; near-zero rows take ``fallback`` (m, 3)."""
+def unit_rows(vectors: np.ndarray, fallback) -> np.ndarray:
+    """Rows of ``vectors`` (m, 3) scaled to unit length; near-zero rows take ``fallback`` (m, 3),
+    an array or a function making it (called only when some row needs it)."""
     norms = _row_norms(vectors)
     safe = norms[:, 0] > 1e-9
     if safe.all():  # the common case: the same quotients as below, without the fallback's
         return vectors / norms
+    if callable(fallback):
+        fallback = fallback()
     out = fallback / np.maximum(np.linalg.norm(fallback, axis=1, keepdims=True), 1e-12)
     out[safe] = vectors[safe] / norms[safe]
     return out
@@ -100,8 +103,7 @@ def linearize(keepouts: KeepOuts, around: np.ndarray) -> HalfSpaces:
     if not len(keepouts):
         return HalfSpaces.empty()
     points = around[keepouts.step - 1]
-    fallback = np.tile([1.0, 0.0, 0.0], (len(keepouts), 1))
-    normal = unit_rows(points - keepouts.center, fallback)
+    normal = unit_rows(points - keepouts.center, lambda: np.tile([1.0, 0.0, 0.0], (len(keepouts), 1)))
     offset = np.einsum("ij,ij->i", normal, keepouts.center) + keepouts.distance
     return HalfSpaces(keepouts.step, normal, offset, keepouts.kind)
 
