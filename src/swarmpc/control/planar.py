@@ -225,13 +225,13 @@ class PlanarMPC:
             return QuadraticProgram(hess, lin, self._lb, self._ub, a, lower, upper, self._no_eq_rows(total))
 
         t0 = time.perf_counter()
-        iterations = 0
+        iterations, plan = 0, None
         if self.nonconvex:
             sol_x, status = self._solve_nonconvex(make_qp(halfspaces), keepouts, gain, free_p, free_v, z_plan)
         else:
             passes = 1 + (self.avoid.relinearizations if len(keepouts) else 0)
             status = QPStatus.OPTIMAL
-            sol_x, plan = None, None
+            sol_x = None
             for i in range(passes):
                 hs = HalfSpaces.concat([halfspaces, linearize(keepouts, around)])
                 sol = self.solver.solve(make_qp(hs))
