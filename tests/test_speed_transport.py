@@ -50,14 +50,41 @@ def test_vectorised_link_model_matches_per_pair(n, comm):
         assert fast[1][1] > 0  # range drops exercised
 
 
+def positions_at_reference(msg: PlanMessage, step: int, horizon: int):
+    """PlanMessage._positions_at as it was before its index arrays were cached."""
+    offset = step - msg.step
+    idx = offset + np.arange(1, horizon + 1)
+    last = msg.positions.shape[0] - 1
+    covered = idx <= last
+    out = msg.positions[np.minimum(idx, last)]
+    if not covered.all() and last >= 2:
+        pos = msg.positions
+        step_v = pos[last] - pos[last - 1]
+        step_a = step_v - (pos[last - 1] - pos[last - 2])
+        extra = np.maximum(idx - last, 0)[:, None].astype(float)
+        out = out + extra * step_v + 0.5 * extra * (extra + 1.0) * step_a
+    return out, covered
+
+
 def test_positions_at_cached_read_only_and_unchanged():
     rng = np.random.default_rng(2)
     plan = rng.normal(size=(41, 3))
     msg = PlanMessage(0, 10, 0.2, plan, np.zeros(3), 0.3)
     for step, horizon in ((10, 40), (11, 40), (13, 40), (10, 20), (11, 40)):
         got, covered = msg.positions_at(step, horizon)
-        want, want_cov = msg._positions_at(step, horizon)
+        want, want_cov = positions_at_reference(msg, step, horizon)
         assert np.array_equal(got, want) and np.array_equal(covered, want_cov)
         assert msg.positions_at(step, horizon)[0] is got  # the cache answers the second time
         with pytest.raises(ValueError):
             got[0, 0] = 1.0  # shared among receivers: read-only
+
+
+def test_positions_at_bit_identical_to_the_old_code():
+    rng = np.random.default_rng(5)
+    for rows in (1, 2, 3, 5, 41):
+        for trial in range(30):
+            msg = PlanMessage(0, 10, 0.2, rng.normal(size=(rows, 3)) * 3, np.zeros(3), 0.3)
+            for step, horizon in ((10, 40), (11, 40), (16, 40), (9, 40), (12, 7), (10, 1)):
+                got, covered = msg.positions_at(step, horizon)
+                want, want_cov = positions_at_reference(msg, step, horizon)
+                assert np.array_equal(got, want) and np.array_equal(covered, want_cov)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .coordination.avoidance import SensedAgent, SensedObstacle
+from .coordination.constraints import row_norms
 from .dynamics.wind import WindField
 from .scenario import Scenario
 
@@ -39,7 +40,7 @@ class World:
         if not self.radii.size:
             return (), np.zeros(0, dtype=bool)
         centers = self.centers(t)
-        mask = np.linalg.norm(centers - position, axis=1) < detection_range
+        mask = row_norms(centers - position)[:, 0] < detection_range
         sensed = tuple(
             SensedObstacle(centers[m].copy(), float(self.radii[m]), self.velocities[m].copy())
             for m in np.flatnonzero(mask)
@@ -50,12 +51,9 @@ class World:
         self, agent: int, positions: np.ndarray, velocities: np.ndarray, detection_range: float
     ) -> tuple[SensedAgent, ...]:
         """Other vehicles closer than d_thres, as a range sensor would report them."""
-        dist = np.linalg.norm(positions - positions[agent], axis=1)
-        return tuple(
-            SensedAgent(int(j), positions[j].copy(), velocities[j].copy(), self.agent_radius)
-            for j in np.flatnonzero(dist < detection_range)
-            if j != agent
-        )
+        near = np.flatnonzero(row_norms(positions - positions[agent])[:, 0] < detection_range).tolist()
+        r = self.agent_radius
+        return tuple([SensedAgent(j, positions[j].copy(), velocities[j].copy(), r) for j in near if j != agent])
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
         """(N, 3) inertial wind at each agent for this control step, or None in still air."""

@@ -213,6 +213,8 @@ def obstacle_planes(
 ) -> HalfSpaces:
     """Safe formulation for obstacles: tangent planes of the (tightened) keep-out spheres seen from
     the own previous plan ``around`` (Hp, 3); each plane excludes the whole sphere."""
+    if not sensed:
+        return HalfSpaces.empty()
     horizon = around.shape[0]
     keep = obstacle_keepouts(sensed, horizon, ts, radius, 0.0)
     if not len(keep):

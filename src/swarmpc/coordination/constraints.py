@@ -81,7 +81,7 @@ class HalfSpaces(_Rows):
 def unit_rows(vectors: np.ndarray, fallback) -> np.ndarray:
     """Rows of ``vectors`` (m, 3) scaled to unit length; near-zero rows take ``fallback`` (m, 3),
     an array or a function making it (called only when some row needs it)."""
-    norms = _row_norms(vectors)
+    norms = row_norms(vectors)
     safe = norms[:, 0] > 1e-9
     if safe.all():  # the common case: the same quotients as below, without the fallback's
         return vectors / norms
@@ -92,9 +92,9 @@ def unit_rows(vectors: np.ndarray, fallback) -> np.ndarray:
     return out
 
 
-def _row_norms(vectors: np.ndarray) -> np.ndarray:
-    """np.linalg.norm(vectors, axis=1, keepdims=True) for real (m, 3), the same arithmetic
-    (sqrt of the row sums of squares) without the dispatch."""
+def row_norms(vectors: np.ndarray) -> np.ndarray:
+    """np.linalg.norm(vectors, axis=1, keepdims=True) for a real (m, k) array: the same arithmetic
+    (sqrt of the row sums of squares, as NumPy's norm evaluates it) without the dispatch."""
     return np.sqrt(np.add.reduce(vectors * vectors, axis=1, keepdims=True))
 
 

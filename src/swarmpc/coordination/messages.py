@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -47,17 +48,31 @@ class PlanMessage:
         return hit
 
     def _positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-        offset = step - self.step
-        idx = offset + np.arange(1, horizon + 1)
         last = self.positions.shape[0] - 1
-        covered = idx <= last
-        out = self.positions[np.minimum(idx, last)]
-        if not covered.all() and last >= 2:
+        index, covered, extra, coef = _extrapolation(step - self.step, horizon, last)
+        out = self.positions[index]
+        if extra is not None:
             pos = self.positions
             step_v = pos[last] - pos[last - 1]
             step_a = step_v - (pos[last - 1] - pos[last - 2])
-            extra = np.maximum(idx - last, 0)[:, None].astype(float)
-            out = out + extra * step_v + 0.5 * extra * (extra + 1.0) * step_a
+            out = out + extra * step_v + coef * step_a
         out.setflags(write=False)
-        covered.setflags(write=False)
         return out, covered
+
+
+@lru_cache(maxsize=1024)
+def _extrapolation(offset: int, horizon: int, last: int) -> tuple:
+    """For plan rows offset+1 .. offset+horizon of a plan with rows 0..last: the rows to read,
+    which are covered (read-only), and, when some are past the end and the plan has three
+    points, the number of steps past the end e (horizon, 1) and e (e + 1) / 2 (else None)."""
+    idx = offset + np.arange(1, horizon + 1)
+    covered = idx <= last
+    index = np.minimum(idx, last)
+    extra = coef = None
+    if not covered.all() and last >= 2:
+        extra = np.maximum(idx - last, 0)[:, None].astype(float)
+        coef = 0.5 * extra * (extra + 1.0)  # as (0.5 e)(e + 1) was evaluated inline
+    for arr in (index, covered, extra, coef):
+        if arr is not None:
+            arr.setflags(write=False)
+    return index, covered, extra, coef
