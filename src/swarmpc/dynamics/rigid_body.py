@@ -23,16 +23,22 @@ def rotation_matrices(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np
     ct, st = np.cos(theta), np.sin(theta)
     cp, sp = np.cos(psi), np.sin(psi)
     rot = np.empty(np.shape(phi) + (3, 3))
-    rot[..., 0, 0] = ct * cp
-    rot[..., 0, 1] = sf * st * cp - cf * sp
-    rot[..., 0, 2] = cf * st * cp + sf * sp
-    rot[..., 1, 0] = ct * sp
-    rot[..., 1, 1] = sf * st * sp + cf * cp
-    rot[..., 1, 2] = cf * st * sp - sf * cp
-    rot[..., 2, 0] = -st
-    rot[..., 2, 1] = sf * ct
-    rot[..., 2, 2] = cf * ct
+    if rot.shape[:-2] == (1,):  # one attitude (an agent's own state): the same IEEE products, on scalars
+        rot[0] = _rotation_elements(float(cf[0]), float(sf[0]), float(ct[0]), float(st[0]), float(cp[0]), float(sp[0]))
+        return rot
+    for i, row in enumerate(_rotation_elements(cf, sf, ct, st, cp, sp)):
+        for j, value in enumerate(row):
+            rot[..., i, j] = value
     return rot
+
+
+def _rotation_elements(cf, sf, ct, st, cp, sp) -> tuple:
+    """The nine elements of R (eq. 2a, ZYX) from the angles' cosines and sines (arrays or scalars)."""
+    return (
+        (ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp),
+        (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
+        (-st, sf * ct, cf * ct),
+    )
 
 
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:

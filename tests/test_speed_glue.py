@@ -1,4 +1,5 @@
-"""The compiled half-space rows of the planar MPC equal, to the bit, the NumPy code they replace."""
+"""The controller's glue fast paths (compiled half-space and speed rows of the planar MPC, the
+one-attitude rotation) equal, to the bit, the NumPy code they replace (kept here as references)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import pytest
 from swarmpc.control.planar import PlanarMPC
 from swarmpc.control.qp import DAQPSolver
 from swarmpc.coordination.constraints import HalfSpaces, Kind
+from swarmpc.dynamics.rigid_body import inertial_velocities, rotation_matrices
 from swarmpc.dynamics.vehicle import TABLE_I
 from swarmpc.scenario import load_scenario
 
@@ -83,3 +85,34 @@ def test_halfspace_rows_bit_identical(name):
         mpc._halfspace_rows(hs, gain, free_p, free_v, z_plan, rows, lower)
         assert np.array_equal(rows, want_rows) and np.array_equal(lower, want_lower)
         assert np.array_equal(np.signbit(lower), np.signbit(want_lower))
+
+
+def rotation_matrices_reference(phi, theta, psi):
+    """rotation_matrices as it was (every element an array operation)."""
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    rot = np.empty(np.shape(phi) + (3, 3))
+    rot[..., 0, 0] = ct * cp
+    rot[..., 0, 1] = sf * st * cp - cf * sp
+    rot[..., 0, 2] = cf * st * cp + sf * sp
+    rot[..., 1, 0] = ct * sp
+    rot[..., 1, 1] = sf * st * sp + cf * cp
+    rot[..., 1, 2] = cf * st * sp - sf * cp
+    rot[..., 2, 0] = -st
+    rot[..., 2, 1] = sf * ct
+    rot[..., 2, 2] = cf * ct
+    return rot
+
+
+def test_rotation_matrices_bit_identical():
+    """One attitude's products are now computed on scalars (the same IEEE operations)."""
+    rng = np.random.default_rng(13)
+    for shape in ((1,), (4,), (), (2, 3)):
+        for _ in range(300):
+            ang = rng.normal(size=(3,) + shape) * rng.choice([0.01, 0.5, 3.0])
+            assert np.array_equal(rotation_matrices(*ang), rotation_matrices_reference(*ang))
+    for _ in range(300):
+        state = rng.normal(size=(1, 12))
+        rot = rotation_matrices_reference(state[:, 3], state[:, 4], state[:, 5])
+        assert np.array_equal(inertial_velocities(state), np.einsum("nij,nj->ni", rot, state[:, 6:9]))
