@@ -51,9 +51,10 @@ class World:
         self, agent: int, positions: np.ndarray, velocities: np.ndarray, detection_range: float
     ) -> tuple[SensedAgent, ...]:
         """Other vehicles closer than d_thres, as a range sensor would report them."""
-        near = np.flatnonzero(row_norms(positions - positions[agent])[:, 0] < detection_range).tolist()
-        r = self.agent_radius
-        return tuple([SensedAgent(j, positions[j].copy(), velocities[j].copy(), r) for j in near if j != agent])
+        near = np.flatnonzero(row_norms(positions - positions[agent])[:, 0] < detection_range)
+        near = near[near != agent]
+        pos, vel, r = positions[near], velocities[near], self.agent_radius  # copies: rows of its own
+        return tuple([SensedAgent(j, pos[n], vel[n], r) for n, j in enumerate(near.tolist())])
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
         """(N, 3) inertial wind at each agent for this control step, or None in still air."""

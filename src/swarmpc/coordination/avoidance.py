@@ -128,28 +128,29 @@ def separating_planes(
     Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
-    pairs: list[tuple[PlanMessage, PlanMessage, int]] = []
+    rows = slice(first_step - 1, horizon)
+    mine, theirs, own_r, msg_r, signs, ages = [], [], [], [], [], []
     covered: dict[int, int] = {}
-    for msg in inbox.values():
+    for msg in inbox.values():  # one pass collects; the rows of all neighbours are computed at once
         own = own_history.get(msg.step)
         age = step - 1 - msg.step
         if own is None or age > MAX_PLAN_AGE:
             continue
-        pairs.append((own, msg, age))
+        mine.append(own.positions_at(step, horizon)[0][rows])  # cached per message: one own plan per s
+        theirs.append(msg.positions_at(step, horizon)[0][rows])
+        own_r.append(own.radius)
+        msg_r.append(msg.radius)
+        signs.append(1.0 if own.sender < msg.sender else -1.0)
+        ages.append(age)
         covered[msg.sender] = msg.step
-    if not pairs:
+    if not mine:
         return HalfSpaces.empty(), covered
-    p, rows = len(pairs), slice(first_step - 1, horizon)
+    p, m = len(mine), horizon + 1 - first_step
     steps, eps, kind, lead = _plane_layout(tight, first_step, horizon, p)
-    m = horizon + 1 - first_step
-    # all neighbours' rows at once; positions_at is cached per message (one own plan per step s)
-    own_pos = np.concatenate([own.positions_at(step, horizon)[0][rows] for own, _, _ in pairs])  # (p m, 3)
-    other = np.concatenate([msg.positions_at(step, horizon)[0][rows] for _, msg, _ in pairs])
-    own_r = np.array([own.radius for own, _, _ in pairs])
-    msg_r = np.array([msg.radius for _, msg, _ in pairs])
-    signs = np.array([1.0 if own.sender < msg.sender else -1.0 for own, msg, _ in pairs])
+    own_pos, other = np.concatenate(mine), np.concatenate(theirs)  # (p m, 3)
+    own_r, msg_r = np.array(own_r), np.array(msg_r)
     share = msg_r / (own_r + msg_r)
-    extra = own_r + deviation.since(np.array([age for _, _, age in pairs]))
+    extra = own_r + deviation.since(np.array(ages))
 
     def fallback() -> np.ndarray:  # coincident plans: a deterministic normal both agents derive (by index order)
         out = np.zeros_like(own_pos)
