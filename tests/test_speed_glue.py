@@ -116,3 +116,44 @@ def test_rotation_matrices_bit_identical():
         state = rng.normal(size=(1, 12))
         rot = rotation_matrices_reference(state[:, 3], state[:, 4], state[:, 5])
         assert np.array_equal(inertial_velocities(state), np.einsum("nij,nj->ni", rot, state[:, 6:9]))
+
+
+def cost_reference(mpc: PlanarMPC, gain, free_p, free_v, ref_p, ref_v, previous):
+    """PlanarMPC._cost as it was (one axis_tracking_terms call per axis and term)."""
+    from swarmpc.control.planar import BRAKING_FACTOR, NEAR_FACTOR
+    from swarmpc.control.tracking import axis_tracking_terms
+
+    cfg, hc = mpc.cfg, mpc.hc
+    hess, lin = np.zeros((mpc.n, mpc.n)), np.zeros(mpc.n)
+    zeros = np.zeros(free_p.shape[0])
+    for axis in range(2):
+        sl = slice(axis * hc, (axis + 1) * hc)
+        h_ax, f_ax = axis_tracking_terms(mpc.axis, gain, free_p[:, axis] - ref_p[:, axis],
+                                         free_v[:, axis] - ref_v[:, axis], cfg.q_position, cfg.q_velocity, cfg.r)
+        if cfg.plan_consistency > 0.0:
+            h_c, f_c = axis_tracking_terms(mpc.axis, gain, free_p[:, axis] - previous[:, axis], zeros,
+                                           cfg.plan_consistency, 0.0, 0.0)
+            h_ax, f_ax = h_ax + h_c, f_ax + f_c
+        hess[sl, sl] = h_ax
+        lin[sl] = f_ax
+    w2, w1 = mpc.avoid.slack_weight, mpc.avoid.slack_linear_weight
+    scale = np.array([1.0, 1.0, BRAKING_FACTOR, 1.0, NEAR_FACTOR])
+    slack = np.arange(2 * hc, mpc.n)
+    hess[slack, slack] = 2.0 * w2 * scale
+    lin[slack] = w1 * scale
+    return hess, lin
+
+
+@pytest.mark.parametrize("consistency", [0.0, 0.7])
+def test_cost_bit_identical(consistency):
+    sc = load_scenario("case1")
+    cfg = sc.planar_mpc.model_copy(update={"plan_consistency": consistency})
+    mpc = PlanarMPC(cfg, sc.avoidance, sc.dt, TABLE_I, DAQPSolver())
+    hp = cfg.prediction_horizon
+    rng = np.random.default_rng(17)
+    for _ in range(200):
+        gain = float(-sc.dt * rng.uniform(5.0, 12.0) / TABLE_I.mass)
+        free_p, free_v, ref_p, ref_v, previous = (rng.normal(size=(hp, 2)) * 3 for _ in range(5))
+        got = mpc._cost(gain, free_p, free_v, ref_p, ref_v, previous)
+        want = cost_reference(mpc, gain, free_p, free_v, ref_p, ref_v, previous)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])

@@ -33,7 +33,7 @@ from ..scenario.schema import AvoidanceConfig, Formulation, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
 from .planar_rows import halfspace_rows, slack_tables, speed_rows
-from .tracking import axis_tracking_terms, cumulative_rows
+from .tracking import axis_tracking_hessian, axis_tracking_linear, cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
 N_SLACK = 5  # s_agent, s_obstacle, s_braking (by Kind), s_speed, s_near
@@ -104,18 +104,20 @@ class PlanarMPC:
         cfg, hc = self.cfg, self.hc
         hess = np.zeros((self.n, self.n))
         lin = np.zeros(self.n)
-        zeros = self._zeros_hp
+        h_ax = axis_tracking_hessian(self.axis, gain, cfg.q_position, cfg.q_velocity, cfg.r)  # both axes'
+        consistency = cfg.plan_consistency > 0.0
+        if consistency:
+            h_ax = h_ax + axis_tracking_hessian(self.axis, gain, cfg.plan_consistency, 0.0, 0.0)
         for axis in range(2):
             sl = slice(axis * hc, (axis + 1) * hc)
-            h_ax, f_ax = axis_tracking_terms(
+            f_ax = axis_tracking_linear(
                 self.axis, gain, free_p[:, axis] - ref_p[:, axis], free_v[:, axis] - ref_v[:, axis],
-                cfg.q_position, cfg.q_velocity, cfg.r,
+                cfg.q_position, cfg.q_velocity,
             )
-            if cfg.plan_consistency > 0.0:
-                h_c, f_c = axis_tracking_terms(
-                    self.axis, gain, free_p[:, axis] - previous[:, axis], zeros, cfg.plan_consistency, 0.0, 0.0
+            if consistency:
+                f_ax = f_ax + axis_tracking_linear(
+                    self.axis, gain, free_p[:, axis] - previous[:, axis], self._zeros_hp, cfg.plan_consistency, 0.0
                 )
-                h_ax, f_ax = h_ax + h_c, f_ax + f_c
             hess[sl, sl] = h_ax
             lin[sl] = f_ax
         slack = self._slack_idx

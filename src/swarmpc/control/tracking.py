@@ -38,10 +38,22 @@ def axis_tracking_terms(
     The weighted Gram matrix q_position sp^T sp + q_velocity sv^T sv is computed once per axis
     and pair of weights (:meth:`CondensedAxis.weighted_gram`); the rest is the same arithmetic
     in the same order as before, so H and f are unchanged to the bit."""
+    return axis_tracking_hessian(axis, beta, q_position, q_velocity, r), axis_tracking_linear(
+        axis, beta, err_p, err_v, q_position, q_velocity)
+
+
+def axis_tracking_hessian(axis, beta: float, q_position: float, q_velocity: float, r: float) -> np.ndarray:
+    """The H of :func:`axis_tracking_terms` (it does not depend on the errors: the x and y axes of
+    the planar MPC share it)."""
     hess = (2.0 * beta * beta) * axis.weighted_gram(q_position, q_velocity)
     hess.reshape(-1)[:: hess.shape[0] + 1] += 2.0 * r  # the diagonal (a view: hess is fresh, C order)
-    lin = (2.0 * beta) * (q_position * (axis.sp_t @ err_p) + q_velocity * (axis.sv_t @ err_v))
-    return hess, lin
+    return hess
+
+
+def axis_tracking_linear(axis, beta: float, err_p: np.ndarray, err_v: np.ndarray, q_position: float,
+                         q_velocity: float) -> np.ndarray:
+    """The f of :func:`axis_tracking_terms`."""
+    return (2.0 * beta) * (q_position * (axis.sp_t @ err_p) + q_velocity * (axis.sv_t @ err_v))
 
 
 def cumulative_rows(hc: int) -> np.ndarray:
