@@ -39,6 +39,11 @@ def waypoint_spline(times: np.ndarray, points: np.ndarray) -> CubicHermiteSpline
     return CubicHermiteSpline(times, points, slopes, axis=0)
 
 
+#: The last evaluations of each reference configuration (the agents following it ask for the same
+#: times at each step): id(config) -> (config, {(what, bytes of t): read-only array}).
+_SHARED: dict[int, tuple[object, dict]] = {}
+
+
 @dataclass(frozen=True)
 class Reference:
     """A reference p_d(t) with its velocity; both vectorised over t.
@@ -65,14 +70,38 @@ class Reference:
 
     def position(self, t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return self._position(t) + self._offset
+        return self._shared("p", t, lambda: self._position(t)) + self._offset
 
     def position_velocity(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``position(t), velocity(t)`` in one call (a spiral's cosines and sines computed once)."""
+        """``position(t), velocity(t)`` in one call (a spiral's cosines and sines computed once).
+        The velocity is read-only (shared with the other agents following the same reference)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
+
+        def both() -> np.ndarray:
+            c = self.config
+            trig = _spiral_trig(c, t) if isinstance(c, SpiralReference) else None
+            return np.stack((self._position(t, trig), self._velocity(t, trig)))
+
+        pos, vel = self._shared("pv", t, both)
+        return pos + self._offset, vel
+
+    def _shared(self, kind: str, t: np.ndarray, compute) -> np.ndarray:
+        """``compute()`` (read-only), or the same from an earlier call for the same configuration and
+        times: all agents ask for their reference at the same times at each step."""
         c = self.config
-        trig = _spiral_trig(c, t) if isinstance(c, SpiralReference) else None
-        return self._position(t, trig) + self._offset, self._velocity(t, trig)
+        entry = _SHARED.get(id(c))
+        if entry is None or entry[0] is not c:
+            if len(_SHARED) >= 64:
+                _SHARED.clear()
+            entry = _SHARED[id(c)] = (c, {})
+        table, key = entry[1], (kind, t.tobytes())
+        hit = table.get(key)
+        if hit is None:
+            if len(table) >= 8:
+                table.clear()
+            hit = table[key] = compute()
+            hit.setflags(write=False)
+        return hit
 
     def _position(self, t: np.ndarray, trig: tuple | None = None) -> np.ndarray:
         c = self.config
