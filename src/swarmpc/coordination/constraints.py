@@ -83,7 +83,7 @@ def unit_rows(vectors: np.ndarray, fallback) -> np.ndarray:
     an array or a function making it (called only when some row needs it)."""
     norms = row_norms(vectors)
     safe = norms[:, 0] > 1e-9
-    if safe.all():  # the common case: the same quotients as below, without the fallback's
+    if np.count_nonzero(safe) == safe.size:  # the common case: the quotients below, without the fallback's
         return vectors / norms
     if callable(fallback):
         fallback = fallback()
