@@ -176,7 +176,8 @@ class AgentController:
             # apply u = u_n m g / f_t(k), within |u| <= input_bound.
             hover = self.vehicle.hover_thrust
             pl = self.planar.update(
-                state[POS][:2], vel[:2], hover, self.virtual_nominal, ref_p, ref_v, z_plan, keep, half, around, realised * (self.thrust / hover),
+                state[POS][:2], vel[:2], hover, self.virtual_nominal, ref_p, ref_v, z_plan, keep, half, around,
+                realised * (self.thrust / hover),
                 input_bound=self.scenario.planar_mpc.input_bound * thrust / hover,
             )
             self.virtual_nominal = pl.u
