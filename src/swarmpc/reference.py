@@ -39,6 +39,11 @@ def waypoint_spline(times: np.ndarray, points: np.ndarray) -> CubicHermiteSpline
     return CubicHermiteSpline(times, points, slopes, axis=0)
 
 
+#: The last evaluations of each reference configuration (the agents following it ask for the same
+#: times at each step): id(config) -> (config, {(what, bytes of t): read-only array}).
+_SHARED: dict[int, tuple[object, dict]] = {}
+
+
 @dataclass(frozen=True)
 class Reference:
     """A reference p_d(t) with its velocity; both vectorised over t.
@@ -51,9 +56,11 @@ class Reference:
     config: ReferenceSpec
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     _spline: CubicHermiteSpline | None = field(init=False, repr=False, compare=False, default=None)
+    _offset: np.ndarray | None = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", tuple(float(v) for v in self.offset))
+        object.__setattr__(self, "_offset", np.asarray(self.offset))  # read-only use: added to positions
         if isinstance(self.config, WaypointsReference):
             object.__setattr__(self, "_spline", waypoint_spline(self.config.times, self.config.points))
 
@@ -63,62 +70,72 @@ class Reference:
 
     def position(self, t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return self._position(t) + np.asarray(self.offset)
+        return self._shared("p", t, lambda: self._position(t)) + self._offset
 
-    def _position(self, t: np.ndarray) -> np.ndarray:
+    def position_velocity(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``position(t), velocity(t)`` in one call (a spiral's cosines and sines computed once).
+        The velocity is read-only (shared with the other agents following the same reference)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+
+        def both() -> np.ndarray:
+            c = self.config
+            trig = _spiral_trig(c, t) if isinstance(c, SpiralReference) else None
+            return np.stack((self._position(t, trig), self._velocity(t, trig)))
+
+        pos, vel = self._shared("pv", t, both)
+        return pos + self._offset, vel
+
+    def _shared(self, kind: str, t: np.ndarray, compute) -> np.ndarray:
+        """``compute()`` (read-only), or the same from an earlier call for the same configuration and
+        times: all agents ask for their reference at the same times at each step."""
+        c = self.config
+        entry = _SHARED.get(id(c))
+        if entry is None or entry[0] is not c:
+            if len(_SHARED) >= 64:
+                _SHARED.clear()
+            entry = _SHARED[id(c)] = (c, {})
+        table, key = entry[1], (kind, t.tobytes())
+        hit = table.get(key)
+        if hit is None:
+            if len(table) >= 8:
+                table.clear()
+            hit = table[key] = compute()
+            hit.setflags(write=False)
+        return hit
+
+    def _position(self, t: np.ndarray, trig: tuple | None = None) -> np.ndarray:
         c = self.config
         if isinstance(c, LineReference):
             return np.asarray(c.start) + np.outer(t, c.velocity)
         if isinstance(c, SpiralReference):
-            ang = c.omega * t + c.phase
-            return np.column_stack(
-                (
-                    c.center[0] + c.radius * np.cos(ang),
-                    c.center[1] + c.radius * np.sin(ang),
-                    c.z0 + c.climb_rate * t,
-                )
-            )
+            cos, sin = _spiral_trig(c, t) if trig is None else trig
+            return _columns(c.center[0] + c.radius * cos, c.center[1] + c.radius * sin, c.z0 + c.climb_rate * t)
         if isinstance(c, HoverReference):
             return np.tile(np.asarray(c.position, dtype=float), (t.size, 1))
         if isinstance(c, LemniscateReference):
             ang = c.omega * t
-            return np.column_stack(
-                (
-                    c.center[0] + c.size * np.sin(ang),
-                    c.center[1] + 0.5 * c.size * np.sin(2.0 * ang),
-                    np.full(t.size, float(c.center[2])),
-                )
-            )
+            return _columns(c.center[0] + c.size * np.sin(ang), c.center[1] + 0.5 * c.size * np.sin(2.0 * ang),
+                            float(c.center[2]))
         if isinstance(c, WaypointsReference):
             tc = np.clip(t, c.times[0], c.times[-1])  # hold the end points outside the times
             return self._spline(tc)
         raise TypeError(f"unknown reference {type(c).__name__}")
 
     def velocity(self, t: np.ndarray) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return self._velocity(np.atleast_1d(np.asarray(t, dtype=float)))
+
+    def _velocity(self, t: np.ndarray, trig: tuple | None = None) -> np.ndarray:
         c = self.config
         if isinstance(c, LineReference):
             return np.tile(np.asarray(c.velocity, dtype=float), (t.size, 1))
         if isinstance(c, SpiralReference):
-            ang = c.omega * t + c.phase
-            return np.column_stack(
-                (
-                    -c.radius * c.omega * np.sin(ang),
-                    c.radius * c.omega * np.cos(ang),
-                    np.full(t.size, c.climb_rate),
-                )
-            )
+            cos, sin = _spiral_trig(c, t) if trig is None else trig
+            return _columns(-c.radius * c.omega * sin, c.radius * c.omega * cos, c.climb_rate)
         if isinstance(c, HoverReference):
             return np.zeros((t.size, 3))
         if isinstance(c, LemniscateReference):
             ang = c.omega * t
-            return np.column_stack(
-                (
-                    c.size * c.omega * np.cos(ang),
-                    c.size * c.omega * np.cos(2.0 * ang),
-                    np.zeros(t.size),
-                )
-            )
+            return _columns(c.size * c.omega * np.cos(ang), c.size * c.omega * np.cos(2.0 * ang), 0.0)
         if isinstance(c, WaypointsReference):
             inside = (t >= c.times[0]) & (t <= c.times[-1])
             out = np.zeros((t.size, 3))
@@ -126,3 +143,16 @@ class Reference:
                 out[inside] = self._spline(t[inside], 1)
             return out
         raise TypeError(f"unknown reference {type(c).__name__}")
+
+
+def _columns(x: np.ndarray, y: np.ndarray, z) -> np.ndarray:
+    """(T, 3) from three columns (z may be a scalar, broadcast), as np.column_stack made it."""
+    out = np.empty((x.size, 3))
+    out[:, 0], out[:, 1], out[:, 2] = x, y, z
+    return out
+
+
+def _spiral_trig(c: SpiralReference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of the spiral's angle omega t + phase."""
+    ang = c.omega * t + c.phase
+    return np.cos(ang), np.sin(ang)

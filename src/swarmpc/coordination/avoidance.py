@@ -9,6 +9,7 @@ each sensed obstacle for h = 1..Hp. The planar MPC linearises them around its pr
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -127,34 +128,53 @@ def separating_planes(
     Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
-    steps = np.arange(first_step, horizon + 1)
-    mine, theirs, signs, share, extra = [], [], [], [], []
+    rows = slice(first_step - 1, horizon)
+    mine, theirs, own_r, msg_r, signs, ages = [], [], [], [], [], []
     covered: dict[int, int] = {}
-    for msg in inbox.values():
+    for msg in inbox.values():  # one pass collects; the rows of all neighbours are computed at once
         own = own_history.get(msg.step)
         age = step - 1 - msg.step
         if own is None or age > MAX_PLAN_AGE:
             continue
-        mine.append(own.positions_at(step, horizon)[0][steps - 1])
-        theirs.append(msg.positions_at(step, horizon)[0][steps - 1])
+        mine.append(own.positions_at(step, horizon)[0][rows])  # cached per message: one own plan per s
+        theirs.append(msg.positions_at(step, horizon)[0][rows])
+        own_r.append(own.radius)
+        msg_r.append(msg.radius)
         signs.append(1.0 if own.sender < msg.sender else -1.0)
-        share.append(msg.radius / (own.radius + msg.radius))
-        extra.append(own.radius + float(deviation.since(age)))
+        ages.append(age)
         covered[msg.sender] = msg.step
     if not mine:
         return HalfSpaces.empty(), covered
-    m = steps.size
-    own_pos, other = np.concatenate(mine), np.concatenate(theirs)  # (pairs * m, 3)
-    # coincident plans: a deterministic normal both agents derive (by index order)
-    fallback = np.zeros_like(own_pos)
-    fallback[:, 0] = np.repeat(signs, m)
-    normal = unit_rows(own_pos - other, fallback)
-    gap = np.einsum("ij,ij->i", normal, own_pos - other)
+    p, m = len(mine), horizon + 1 - first_step
+    steps, eps, kind, lead = _plane_layout(tight, first_step, horizon, p)
+    own_pos, other = np.concatenate(mine), np.concatenate(theirs)  # (p m, 3)
+    own_r, msg_r = np.array(own_r), np.array(msg_r)
+    share = msg_r / (own_r + msg_r)
+    extra = own_r + deviation.since(np.array(ages))
+
+    def fallback() -> np.ndarray:  # coincident plans: a deterministic normal both agents derive (by index order)
+        out = np.zeros_like(own_pos)
+        out[:, 0] = np.repeat(signs, m)
+        return out
+
+    diff = own_pos - other
+    normal = unit_rows(diff, fallback)
+    gap = np.einsum("ij,ij->i", normal, diff)
     # n.split + r_i + eps + deviation, split = other + n * gap * r_j / (r_i + r_j)
-    offset = (np.einsum("ij,ij->i", normal, other) + gap * np.repeat(share, m)
-              + np.repeat(extra, m) + np.tile(tight.at(steps), len(mine)))
-    kind = np.full(offset.size, Kind.AGENT, dtype=int)
-    return HalfSpaces(np.tile(steps, len(mine)), normal, offset, kind), covered
+    offset = np.einsum("ij,ij->i", normal, other) + gap * np.repeat(share, m) + np.repeat(extra, m) + eps
+    return HalfSpaces(steps, normal, offset, kind, lead), covered
+
+
+@lru_cache(maxsize=256)
+def _plane_layout(tight: Tightening, first_step: int, horizon: int, pairs: int) -> tuple[np.ndarray, ...]:
+    """The rows of :func:`separating_planes` that depend only on the horizon and the number of
+    neighbours: steps, eps(step), kind and lead, tiled per neighbour (computed once, read-only)."""
+    steps = np.arange(first_step, horizon + 1)
+    layout = (np.tile(steps, pairs), np.tile(tight.at(steps), pairs),
+              np.full(steps.size * pairs, Kind.AGENT, dtype=int), np.zeros(steps.size * pairs))
+    for arr in layout:
+        arr.setflags(write=False)
+    return layout
 
 
 @dataclass(frozen=True)
@@ -194,6 +214,8 @@ def obstacle_planes(
 ) -> HalfSpaces:
     """Safe formulation for obstacles: tangent planes of the (tightened) keep-out spheres seen from
     the own previous plan ``around`` (Hp, 3); each plane excludes the whole sphere."""
+    if not sensed:
+        return HalfSpaces.empty()
     horizon = around.shape[0]
     keep = obstacle_keepouts(sensed, horizon, ts, radius, 0.0)
     if not len(keep):
@@ -262,7 +284,7 @@ def braking_planes(
     nearest = tail[2] + along[:, None] * segment
     # a segment through the centre itself: pass on the left (a deterministic sideways normal)
     side = np.array([-vel[1], vel[0], 0.0]) / speed
-    normal = unit_rows(nearest - centers, np.tile(side, (len(sensed), 1)))
+    normal = unit_rows(nearest - centers, lambda: np.tile(side, (len(sensed), 1)))
     offset = np.einsum("ij,ij->i", normal, centers) + dist
     m = len(sensed)
     return HalfSpaces(
