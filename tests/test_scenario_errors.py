@@ -241,7 +241,7 @@ def test_safe_preset_changes_only_its_documented_keys():
     assert changed == {
         ("avoidance", "formulation"), ("avoidance", "margin"), ("avoidance", "margin_growth"),
         ("planar_mpc", "delta_bound"), ("planar_mpc", "attitude_lag"), ("planar_mpc", "max_speed"),
-        ("altitude_mpc", "thrust_min"),
+        ("altitude_mpc", "thrust_min"), ("altitude_mpc", "terminal_constraints"),
     }
 
 
@@ -306,7 +306,7 @@ def test_round_trip_through_toml(name):
     data = tomllib.loads(text)  # every default is written out
     for table in ("vehicle", "reference", "avoidance", "altitude_mpc", "planar_mpc", "attitude", "simulation"):
         assert table in data
-    assert data["altitude_mpc"]["terminal_constraints"] is True
+    assert data["altitude_mpc"]["terminal_constraints"] is (sc.preset.value == "paper")
     assert data["planar_mpc"]["input_bound"] == 0.2
     assert data["vehicle"]["inertia"] == pytest.approx([8e-3, 8e-3, 14.2e-3])
 

@@ -246,6 +246,10 @@ class Braking:
         return speed * t_r + 0.5 * a * t_r * t_r + v1 * v1 / (2.0 * self.decel)
 
 
+#: m: braking segments passing closer than this to an obstacle centre's vertical pass on the left.
+CENTRED = 1e-6
+
+
 def braking_planes(
     sensed: tuple[SensedObstacle, ...], tail: np.ndarray, horizon: int, ts: float, radius: float,
     tight: Tightening, braking: Braking,
@@ -282,9 +286,13 @@ def braking_planes(
     dist = np.array([o.radius for o in sensed]) + radius + float(tight.at(np.array([horizon]))[0])
     along = np.clip((centers - tail[2]) @ segment / float(segment @ segment), 0.0, 1.0)
     nearest = tail[2] + along[:, None] * segment
-    # a segment through the centre itself: pass on the left (a deterministic sideways normal)
-    side = np.array([-vel[1], vel[0], 0.0]) / speed
-    normal = unit_rows(nearest - centers, lambda: np.tile(side, (len(sensed), 1)))
+    # A segment through the centre's vertical passes on the left (a deterministic sideways
+    # normal): any unit normal gives a valid half-space (it excludes the sphere), but one from a
+    # horizontal offset below CENTRED would be (near) vertical, which x-y moves cannot meet.
+    away = nearest - centers
+    centred = np.hypot(away[:, 0], away[:, 1]) < CENTRED
+    away[centred] = np.array([-vel[1], vel[0], 0.0]) / speed
+    normal = unit_rows(away, lambda: np.tile([1.0, 0.0, 0.0], (len(sensed), 1)))
     offset = np.einsum("ij,ij->i", normal, centers) + dist
     m = len(sensed)
     return HalfSpaces(

@@ -34,6 +34,7 @@ PRESET_DEFAULTS: dict[Preset, dict[tuple[str, str], object]] = {
         ("planar_mpc", "attitude_lag"): 0.0,
         ("planar_mpc", "max_speed"): None,
         ("altitude_mpc", "thrust_min"): None,
+        ("altitude_mpc", "terminal_constraints"): True,
     },
     Preset.SAFE: {
         ("avoidance", "formulation"): "safe",
@@ -41,6 +42,10 @@ PRESET_DEFAULTS: dict[Preset, dict[tuple[str, str], object]] = {
         ("planar_mpc", "attitude_lag"): 0.05,
         ("planar_mpc", "max_speed"): SAFE_MAX_SPEED,
         ("altitude_mpc", "thrust_min"): "floor",
+        # (10g)-(10h) as hard equalities on a 0.8 s horizon switch on abruptly when they turn
+        # feasible while a climb is braked: the thrust falls to its floor within three steps and
+        # the lateral authority with it (the N = 20 campaign's last separation failures)
+        ("altitude_mpc", "terminal_constraints"): False,
     },
 }
 
