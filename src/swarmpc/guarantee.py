@@ -59,11 +59,11 @@ def audit(result: "SimulationResult") -> dict:
     same_plane = (plan_steps >= 0) & (plan_steps == np.swapaxes(plan_steps, 1, 2))
     dist = pair_distances(pos)
 
-    def cause(k: int, agents: tuple[int, ...], planned: bool) -> str:
+    def cause(k: int, agents: tuple[int, ...], planned: bool, missing: str) -> str:
         if k < 0:
             return "start"
         if not planned:
-            return "plans"
+            return missing
         if not all(feasible[k, a] for a in agents):
             return "infeasible"
         if not all(tracked[k, a] for a in agents):
@@ -75,16 +75,15 @@ def audit(result: "SimulationResult") -> dict:
         if i < j:
             k = t - LOOKAHEAD
             sep["total"] += 1
-            sep[cause(k, (i, j), k >= 0 and bool(same_plane[k, i, j]))] += 1
-    obs = {"total": 0, "start": 0, "plans": 0, "infeasible": 0, "tracking": 0, "unexplained": 0}
+            sep[cause(k, (i, j), k >= 0 and bool(same_plane[k, i, j]), "plans")] += 1
+    obs = {"total": 0, "start": 0, "unsensed": 0, "infeasible": 0, "tracking": 0, "unexplained": 0}
     if result.obstacle_radii.size:
         gap = (np.linalg.norm(pos[:, :, None] - result.obstacle_centers[:, None], axis=-1)
                - result.obstacle_radii - radius)
         for t, i, o in np.argwhere(gap < 0.0):
             k = t - LOOKAHEAD
             obs["total"] += 1
-            obs[cause(k, (i,), k >= 0 and bool(result.sensed[k, i, o]))] += 1
-    obs["unsensed"] = obs.pop("plans")
+            obs[cause(k, (i,), k >= 0 and bool(result.sensed[k, i, o]), "unsensed")] += 1
     iu = np.triu_indices(n, 1)
     close = dist[:, iu[0], iu[1]] < CLOSE
     return {

@@ -90,7 +90,7 @@ class AgentController:
         self.hp_z = scenario.altitude_mpc.prediction_horizon
         self.hp = scenario.planar_mpc.prediction_horizon
         self._ref_steps = np.arange(1, max(self.hp_z, self.hp) + 1)  # both MPCs' reference times, in steps
-        self._shift = np.minimum(np.arange(2, self.hp + 2), self.hp)  # _linearization_points, plan of Hp+1 rows
+        self._shift = np.minimum(np.arange(2, self.hp + 2), self.hp)  # _linearization_points: rows 2..Hp, last held
         self._velocity: tuple[Observation, np.ndarray] | None = None  # update's v_I, for message
         self.thrust = vehicle.hover_thrust  # f_t(k-1): start at hover thrust
         self.virtual = np.zeros(2)  # [u_x, u_y](k-1)
@@ -114,8 +114,7 @@ class AgentController:
         hp = self.hp
         if self.plan is None:
             return position + np.outer(np.arange(1, hp + 1) * self.ts, velocity)
-        last = self.plan.shape[0] - 1
-        return self.plan[self._shift if last == hp else np.minimum(np.arange(2, hp + 2), last)]
+        return self.plan[self._shift]  # plans have Hp + 1 rows (handshake and update)
 
     def constraints(
         self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray

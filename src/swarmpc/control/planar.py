@@ -1,12 +1,13 @@
 """X-Y plane LAMPC, eqs. (11)-(18), with the avoidance rows of eqs. (20)-(21).
 
-Decision vector x = [Δu_x(k..k+Hc-1), Δu_y(k..k+Hc-1), s_agent, s_obstacle, s_braking, s_near]:
-the moves of the two virtual controls (11a-b), one slack per kind of row, and one slack shared by
-the rows of the first NEAR_STEPS prediction steps (of either kind), penalised NEAR_FACTOR times
-harder: the next positions are what safety at the next steps rests on, while far rows only keep
-the plan heading somewhere feasible. The braking rows (safe formulation) have their own slack,
-penalised BRAKING_FACTOR times less: when a braking row cannot be met it must not loosen the
-keep-out rows (each slack relaxes every row of its kind at once). The x and y models (14),
+Decision vector x = [Δu_x(k..k+Hc-1), Δu_y(k..k+Hc-1), s_agent, s_obstacle, s_braking, s_speed,
+s_near]: the moves of the two virtual controls (11a-b), one slack per kind of row, and one slack
+shared by the keep-out rows of the first NEAR_STEPS prediction steps (of either kind), penalised
+NEAR_FACTOR times harder: the next positions are what safety at the next steps rests on, while
+far rows only keep the plan heading somewhere feasible. The braking and speed rows (safe
+formulation) have slacks of their own: when one of them cannot be met it must not loosen the
+keep-out rows (each slack relaxes every row of its kind at once). In the safe formulation a far
+row gets only (h/Hp)^2 of its slack (``_slack_weight``). The x and y models (14),
 (15) share B_k = [0, -Ts f_t,k / m]^T computed from this step's thrust (from the altitude MPC).
 Keep-out rows are half-spaces in 3D with the agent's own altitude plan fixed:
 

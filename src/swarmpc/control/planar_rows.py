@@ -11,7 +11,7 @@ The NumPy expressions it replaces, for rows i with h = step_i - 1,
 
 are all elementwise except the two-term dot, which einsum sums from 0 in index order and adds
 to its zeroed output; the loop below does the same operations in the same order, so the rows
-are the same to the bit (tests/test_speed_rows.py keeps the NumPy code as the reference). The
+are the same to the bit (tests/test_speed_glue.py keeps the NumPy code as the reference). The
 speed rows likewise: A = -d_x * (gain sv[h]) | -d_y * (gain sv[h]), lower = bound + einsum(d, v_free[h]).
 """
 

@@ -263,8 +263,8 @@ def braking_planes(
     distributed MPC (the "stop in the safe set" condition of Park & Kim, RA-L 2022; braking
     trajectories as the fallback of Robust MADER, Kondo et al., RA-L 2023), the planned
     end point p(Hp) and its braking point p(Hp) + tau v(Hp), tau = d_stop / |v|, must both lie in
-    the half-space tangent to the tightened keep-out sphere seen from the braking point; the
-    plane is convex, so the whole straight braking segment between them does too. ``tail``: (3, 3)
+    one half-space tangent to the tightened keep-out sphere (below: which one); the half-space is
+    convex, so the whole straight braking segment between them does too. ``tail``: (3, 3)
     the last three points of the own previous plan (they give the end speed and acceleration).
     The look-ahead tau is fixed per step, so the row stays linear; it is re-estimated every step.
     The plane is tangent to the sphere at the point nearest to the segment's point closest to the
