@@ -118,8 +118,8 @@ def test_prediction_is_affine_in_the_moves():
 
 
 def test_axis_tracking_terms_equal_the_general_form():
-    """The Gram-matrix fast path of the cost equals building it from the gains each step."""
-    from swarmpc.control.tracking import axis_tracking_terms, tracking_terms
+    """The compiled Gram-matrix cost (H, f added into a block) equals building it from the gains."""
+    from swarmpc.control.tracking import axis_terms_into, tracking_terms
 
     rng = np.random.default_rng(7)
     for lag in (0.0, 0.67):
@@ -127,6 +127,8 @@ def test_axis_tracking_terms_equal_the_general_form():
         beta = rng.uniform(-0.3, -0.1)
         ep, ev = rng.normal(size=40), rng.normal(size=40)
         h1, f1 = tracking_terms(beta * axis.sp, beta * axis.sv, ep, ev, 1.5, 0.5, 0.01)
-        h2, f2 = axis_tracking_terms(axis, beta, ep, ev, 1.5, 0.5, 0.01)
-        np.testing.assert_allclose(h1, h2, rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(f1, f2, rtol=1e-12, atol=1e-14)
+        h2, f2 = np.zeros((8, 8)), np.zeros(8)
+        axis_terms_into(beta, axis.sp, axis.sv, axis.weighted_gram(1.5, 0.5), 0.01, ep, ev, 1.5, 0.5, h2, f2, 1)
+        np.testing.assert_allclose(h2[1:7, 1:7], h1, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(f2[1:7], f1, rtol=1e-12, atol=1e-14)
+        assert not h2[0].any() and not h2[7].any() and f2[0] == f2[7] == 0.0  # only its block

@@ -44,7 +44,7 @@ def test_auto_backend_is_the_c_api_here():
 
 def test_identical_to_daqp_solve_on_random_planar_and_altitude_like_qps():
     rng = np.random.default_rng(11)
-    c, py = DAQPSolver(backend="c"), DAQPSolver(backend="python")
+    c, py = DAQPSolver(backend="c", warm_start=False), DAQPSolver(backend="python")
     statuses = set()
     for i in range(150):
         qp = random_planar_like_qp(rng) if i % 2 else random_altitude_like_qp(rng)
@@ -62,7 +62,7 @@ def test_identical_to_daqp_solve_on_random_planar_and_altitude_like_qps():
 
 def test_shapes_layouts_and_growing_buffers():
     rng = np.random.default_rng(12)
-    c, py = DAQPSolver(backend="c"), DAQPSolver(backend="python")
+    c, py = DAQPSolver(backend="c", warm_start=False), DAQPSolver(backend="python")
     for n, m in ((1, 0), (2, 0), (3, 1), (30, 5), (40, 700), (5, 3)):  # growth past the initial 16/16
         L = rng.normal(size=(n, n))
         H = L @ L.T + 0.5 * np.eye(n)
@@ -84,7 +84,7 @@ def test_shapes_layouts_and_growing_buffers():
 
 
 def test_infeasible_and_equality_rows():
-    c, py = DAQPSolver(backend="c"), DAQPSolver(backend="python")
+    c, py = DAQPSolver(backend="c", warm_start=False), DAQPSolver(backend="python")
     bad = QuadraticProgram(np.eye(2), np.zeros(2), np.full(2, -1.0), np.full(2, 1.0),
                            np.array([[1.0, 1.0]]), np.array([5.0]), np.array([np.inf]), np.array([False]))
     assert assert_identical(bad, c, py).status is QPStatus.INFEASIBLE
@@ -119,7 +119,7 @@ def test_identical_on_real_mpc_qps(name, formulation):
             sim.step()
     finally:
         DAQPSolver.solve = real
-    c, py = DAQPSolver(backend="c"), DAQPSolver(backend="python")
+    c, py = DAQPSolver(backend="c", warm_start=False), DAQPSolver(backend="python")
     rows = max(qp.A.shape[0] for qp in seen)
     assert len(seen) >= 2 * 3 * 150 and rows > 40
     for qp in seen:
@@ -132,8 +132,8 @@ def test_identical_on_real_mpc_qps(name, formulation):
 
 
 def test_warm_start_same_optimum_fewer_iterations():
-    """Opt-in warm start (qp.DAQP_WARM_START): the closed loop agrees with cold solves to rounding
-    (they differ in the last bits, so it is off by default) and needs far fewer iterations."""
+    """Warm start (qp.DAQP_WARM_START, the default): the closed loop agrees with cold solves to
+    rounding (they differ in the last bits)."""
     sc = truncated(load_scenario("case1"), 120)
     runs = {}
     saved = qp_module.DAQP_WARM_START
@@ -151,14 +151,14 @@ def test_warm_start_same_optimum_fewer_iterations():
     cold, warm = runs[False], runs[True]
     np.testing.assert_allclose(warm.states, cold.states, rtol=0, atol=1e-9)
     np.testing.assert_allclose(warm.plans, cold.plans, rtol=0, atol=1e-9)
-    assert not DAQPSolver().warm_start  # the default keeps cold, bit-reproducible solves
+    assert DAQPSolver().warm_start and not DAQPSolver(backend="python").warm_start  # the defaults
     with pytest.raises(ValueError):
         DAQPSolver(backend="python", warm_start=True)
 
 
 def test_warm_start_iterations_on_a_qp_sequence():
     rng = np.random.default_rng(13)
-    cold, warm = DAQPSolver(), DAQPSolver(warm_start=True)
+    cold, warm = DAQPSolver(warm_start=False), DAQPSolver(warm_start=True)
     base = random_planar_like_qp(rng)
     its_cold = its_warm = 0
     for k in range(30):  # a slowly drifting QP: same rows, moving right-hand side

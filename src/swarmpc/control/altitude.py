@@ -6,12 +6,13 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+from numba import njit
 
-from ..dynamics.prediction import CondensedAxis
+from ..dynamics.prediction import CondensedAxis, _free_response, axis_plan
 from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AltitudeMPCConfig
 from .qp import QPSolution, QPStatus, QuadraticProgram
-from .tracking import axis_tracking_terms, cumulative_rows
+from .tracking import axis_terms_into, cumulative_rows
 
 
 class Fallback(str, Enum):
@@ -67,6 +68,9 @@ class AltitudeMPC:
         # constant per MPC: computed once (same values as the per-step expressions they replace)
         self._beta_scale = -(ts / vehicle.mass)
         self._gamma = ts * vehicle.gravity
+        self.hc = hc
+        self._response = self.axis.response_constants()
+        self._gram = self.axis.weighted_gram(config.q_position, config.q_velocity)
         self._eq_rows = np.zeros(hc, dtype=bool)
         self._eq_terminal = np.concatenate((self._eq_rows, [True, True]))
 
@@ -90,45 +94,39 @@ class AltitudeMPC:
         """
         cfg, axis = self.cfg, self.axis
         beta = self._beta_scale * np.cos(phi) * np.cos(theta)  # B_k of (7)
-        p_free, v_free = axis.free_response(z, z_rate, thrust_prev, beta, self._gamma)  # G of (7)
-        gain_p, gain_v = beta * axis.sp, beta * axis.sv
-        err_p, err_v = p_free - z_ref, v_free - z_rate_ref
-        hess, lin = axis_tracking_terms(axis, beta, err_p, err_v, cfg.q_position, cfg.q_velocity, cfg.r)
+        hc, terminal = self.hc, cfg.terminal_constraints
+        m = hc + 2 if terminal else hc
+        hess, lin, a = np.zeros((hc, hc)), np.zeros(hc), np.empty((m, hc))
+        lower, upper = np.empty(m), np.empty(m)
+        p_free, v_free, err_end = np.empty(axis.hp), np.empty(axis.hp), np.empty(2)
+        altitude_qp(float(z), float(z_rate), float(thrust_prev), float(beta), self._gamma, *self._response,
+                    axis.sp, axis.sv, self._gram, cfg.q_position, cfg.q_velocity, cfg.r,
+                    np.ascontiguousarray(z_ref, dtype=float), np.ascontiguousarray(z_rate_ref, dtype=float),
+                    self._cum, cfg.thrust_lower - thrust_prev, cfg.thrust_bound - thrust_prev, terminal,
+                    hess, lin, a, lower, upper, p_free, v_free, err_end)
         bound = cfg.thrust_bound
-        rows = self._cum
-        hc = rows.shape[0]
-        low, up = cfg.thrust_lower - thrust_prev, bound - thrust_prev
 
         solutions: list[QPSolution] = []
         fallback = Fallback.NONE
-        if cfg.terminal_constraints:
+        if terminal:
             # rows: cumulative moves (10f), then e_z(Hp) = 0 and ė_z(Hp) = 0 (10g-h)
-            a = np.empty((hc + 2, hc))
-            a[:hc] = rows
-            a[hc] = gain_p[-1]
-            a[hc + 1] = gain_v[-1]
-            lower, upper = np.empty(hc + 2), np.empty(hc + 2)
-            lower[:hc] = low
-            upper[:hc] = up
-            lower[hc] = upper[hc] = -err_p[-1]
-            lower[hc + 1] = upper[hc + 1] = -err_v[-1]
-            qp = QuadraticProgram(hess, lin, self._lb, self._ub, a, lower, upper, self._eq_terminal)
-            solutions.append(self.solver.solve(qp))
+            solutions.append(self.solver.solve(
+                QuadraticProgram(hess, lin, self._lb, self._ub, a, lower, upper, self._eq_terminal)))
             if solutions[-1].status is not QPStatus.OPTIMAL:
                 fallback = Fallback.SOFT
                 w = 2.0 * cfg.terminal_soft_weight
-                hess = hess + w * (np.outer(gain_p[-1], gain_p[-1]) + np.outer(gain_v[-1], gain_v[-1]))
-                lin = lin + w * (gain_p[-1] * err_p[-1] + gain_v[-1] * err_v[-1])
+                gain_p, gain_v = beta * axis.sp[-1], beta * axis.sv[-1]
+                hess = hess + w * (np.outer(gain_p, gain_p) + np.outer(gain_v, gain_v))
+                lin = lin + w * (gain_p * err_end[0] + gain_v * err_end[1])
         if not solutions or fallback is Fallback.SOFT:
-            qp = QuadraticProgram(hess, lin, self._lb, self._ub, rows, np.full(hc, low), np.full(hc, up),
-                                  self._eq_rows)
-            solutions.append(self.solver.solve(qp))
+            solutions.append(self.solver.solve(
+                QuadraticProgram(hess, lin, self._lb, self._ub, a[:hc], lower[:hc], upper[:hc], self._eq_rows)))
         sol = solutions[-1]
         moves = sol.x
         if sol.status is not QPStatus.OPTIMAL:
             fallback, moves = Fallback.HOLD, np.zeros(cfg.control_horizon)
-        positions = p_free + gain_p @ moves
-        velocities = v_free + gain_v @ moves
+        positions, velocities = axis_plan(np.ascontiguousarray(moves, dtype=float), float(beta), axis.sp, axis.sv,
+                                          p_free, v_free)
         thrust = float(min(max(thrust_prev + moves[0], cfg.thrust_lower), bound))  # np.clip, for a scalar
         if len(solutions) == 1:
             solve_time, iterations = sol.solve_time, sol.iterations
@@ -139,3 +137,38 @@ class AltitudeMPC:
             u=np.array([thrust]), moves=moves, positions=positions, velocities=velocities,
             status=solutions[0].status, fallback=fallback, solve_time=solve_time, iterations=iterations,
         )
+
+
+@njit(cache=True)
+def altitude_qp(z, z_rate, thrust_prev, beta, gamma, fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas,
+                fr_gamma_p, sp, sv, gram, q1, q2, r, z_ref, z_rate_ref, cum, low, up, terminal,
+                hess, lin, a, lower, upper, p_free, v_free, err_end):
+    """The altitude QP (8)-(10) in one call: the free response G of (7) (all moves zero) into
+    ``p_free``/``v_free`` (Hp,), the cost (9) into zeroed ``hess`` (Hc, Hc) and ``lin`` (Hc,), the
+    rows (10f) u(k+i) - u(k-1) within [low, up] and, when ``terminal``, e_z(Hp) = 0 and
+    ė_z(Hp) = 0 (10g-h) into ``a``, ``lower``, ``upper``; the terminal errors of the free response
+    into ``err_end`` (2,)."""
+    hp, hc = sp.shape
+    p, v = _free_response(z, z_rate, thrust_prev, thrust_prev, beta, gamma, fr_ts, fr_steps, fr_v_prev,
+                          fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p)
+    err_p = np.empty(hp)
+    err_v = np.empty(hp)
+    for i in range(hp):
+        p_free[i] = p[i]
+        v_free[i] = v[i]
+        err_p[i] = p[i] - z_ref[i]
+        err_v[i] = v[i] - z_rate_ref[i]
+    axis_terms_into(beta, sp, sv, gram, r, err_p, err_v, q1, q2, hess, lin, 0)
+    for i in range(hc):
+        for j in range(hc):
+            a[i, j] = cum[i, j]
+        lower[i] = low
+        upper[i] = up
+    err_end[0], err_end[1] = err_p[hp - 1], err_v[hp - 1]
+    if terminal:
+        for j in range(hc):
+            a[hc, j] = beta * sp[hp - 1, j]
+            a[hc + 1, j] = beta * sv[hp - 1, j]
+        lower[hc] = upper[hc] = -err_p[hp - 1]
+        lower[hc + 1] = upper[hc + 1] = -err_v[hp - 1]
+

@@ -33,8 +33,8 @@ from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AvoidanceConfig, Formulation, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
-from .planar_rows import halfspace_rows, slack_tables, speed_rows
-from .tracking import axis_tracking_hessian, axis_tracking_linear, cumulative_rows
+from .planar_rows import planar_plan, planar_qp, slack_tables
+from .tracking import cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
 N_SLACK = 5  # s_agent, s_obstacle, s_braking (by Kind), s_speed, s_near
@@ -65,10 +65,7 @@ class PlanarMPC:
         self.n = 2 * hc + N_SLACK
         lag = float(np.exp(-ts / config.attitude_lag)) if config.attitude_lag > 0 else 0.0
         self.axis = CondensedAxis(ts, config.prediction_horizon, hc, lag)
-        cum = cumulative_rows(hc)
-        self._input_rows = np.zeros((2 * hc, self.n))
-        self._input_rows[:hc, :hc] = cum
-        self._input_rows[hc:, hc : 2 * hc] = cum
+        self._cum = cumulative_rows(hc)  # input rows: u(k+i) - u(k-1) per axis
         self._lb = np.concatenate((np.full(2 * hc, -config.delta_bound), np.zeros(N_SLACK)))
         self._ub = np.concatenate((np.full(2 * hc, config.delta_bound), np.full(N_SLACK, SLACK_CAP)))
         self._prev_x = np.zeros(self.n)
@@ -77,7 +74,9 @@ class PlanarMPC:
         scale = np.array([1.0, 1.0, BRAKING_FACTOR, 1.0, NEAR_FACTOR])
         self._slack_idx = np.arange(2 * hc, self.n)
         self._slack_h, self._slack_f = 2.0 * w2 * scale, w1 * scale
-        self._zeros_hp = np.zeros(config.prediction_horizon)
+        self._response = self.axis.response_constants()
+        self._gram = self.axis.weighted_gram(config.q_position, config.q_velocity)
+        self._gram_c = self.axis.weighted_gram(config.plan_consistency, 0.0)
         self._reach = config.delta_bound * np.arange(1, hc + 1)  # fastest return after i+1 moves
         self._speed = self._speed_constants(config.prediction_horizon)
         self._slack_w, self._slack_c = slack_tables(self._slack_weight, self._slack_column, config.prediction_horizon,
@@ -98,76 +97,51 @@ class PlanarMPC:
         """Decision-vector column of each row's slack: near rows share one, far rows one per kind."""
         return np.where((step <= NEAR_STEPS) & (kind != Kind.BRAKING), 2 * self.hc + NEAR, 2 * self.hc + kind)
 
-    def _cost(self, gain, free_p, free_v, ref_p, ref_v, previous) -> tuple[np.ndarray, np.ndarray]:
-        """Cost (17) in the decision vector, plus the plan-consistency term
-        q_c |P - P_prev|^2 (own previous plan, shifted) when ``plan_consistency`` > 0, plus the
-        slack penalties."""
-        cfg, hc = self.cfg, self.hc
-        hess = np.zeros((self.n, self.n))
-        lin = np.zeros(self.n)
-        h_ax = axis_tracking_hessian(self.axis, gain, cfg.q_position, cfg.q_velocity, cfg.r)  # both axes'
-        consistency = cfg.plan_consistency > 0.0
-        if consistency:
-            h_ax = h_ax + axis_tracking_hessian(self.axis, gain, cfg.plan_consistency, 0.0, 0.0)
-        for axis in range(2):
-            sl = slice(axis * hc, (axis + 1) * hc)
-            f_ax = axis_tracking_linear(
-                self.axis, gain, free_p[:, axis] - ref_p[:, axis], free_v[:, axis] - ref_v[:, axis],
-                cfg.q_position, cfg.q_velocity,
-            )
-            if consistency:
-                f_ax = f_ax + axis_tracking_linear(
-                    self.axis, gain, free_p[:, axis] - previous[:, axis], self._zeros_hp, cfg.plan_consistency, 0.0
-                )
-            hess[sl, sl] = h_ax
-            lin[sl] = f_ax
-        slack = self._slack_idx
-        hess[slack, slack] = self._slack_h
-        lin[slack] = self._slack_f
-        return hess, lin
-
-    def _halfspace_rows(
-        self, hs: HalfSpaces, gain: float, free_p: np.ndarray, free_v: np.ndarray, z_plan: np.ndarray,
-        rows: np.ndarray, lower: np.ndarray,
-    ) -> None:
-        """Rows A x >= lower for half-spaces n^T (p(h) + lead v(h)) >= offset, in the decision
-        vector, written into ``rows`` (len(hs), n), zeroed, and ``lower`` (len(hs),)."""
-        halfspace_rows(hs.step, hs.normal, hs.offset, hs.kind, hs.lead, float(gain), self.axis.sp, self.axis.sv,
-                       free_p, free_v, z_plan, self._slack_w, self._slack_c, rows, lower)
-
-    def _speed_constants(self, hp: int) -> tuple | None:
-        """The speed rows' constant parts (see :meth:`_speed_rows`): directions, steps, sv rows."""
+    def _speed_constants(self, hp: int) -> tuple:
+        """The speed rows' constant parts: directions (m, 2), steps h (m,), sv[h] (m, Hc), the
+        bound -v_max cos(pi/8); no rows (m = 0) without a speed bound. The rows keep the planned
+        horizontal velocity in the octagon inscribed in |v| <= v_max,
+        -d_j^T v(h) + s_speed >= -v_max cos(pi/8), at h = Hc and h = Hp: after the last move the
+        input is constant, so v(h) is affine in h once the attitude lag has settled and its largest
+        norm is at an end. Always present, so that a plan never needs to brake abruptly when it
+        comes near v_max (which would cross the separating planes built from the previous plans)."""
         if self.cfg.max_speed is None:
-            return None
+            return np.zeros((0, 2)), np.zeros(0, dtype=np.int64), np.zeros((0, self.hc)), 0.0
         steps = np.unique([self.hc, hp]) - 1
         d = np.repeat(SPEED_DIRECTIONS, steps.size, axis=0)  # (8 m, 2)
-        h = np.tile(steps, SPEED_DIRECTIONS.shape[0])
-        return d, h, self.axis.sv[h], float(-self.cfg.max_speed * np.cos(np.pi / 8))
-
-    def _speed_rows(self, gain: float, free_v: np.ndarray, rows: np.ndarray, lower: np.ndarray) -> None:
-        """Rows A x >= lower for the speed bound: the planned horizontal velocity stays in the
-        octagon inscribed in the circle |v| <= v_max, -d_j^T v(h) + s_speed >= -v_max cos(pi/8).
-        After the last move (h >= Hc) the input is constant, so v(h) is affine in h once the
-        attitude lag has settled and its largest norm is at an end: rows at h = Hc and h = Hp.
-        Always present, so that a plan never needs to brake abruptly when it comes near v_max
-        (which would cross the separating planes built from the previous plans).
-        Written into ``rows`` (zeroed) and ``lower``, as many as :meth:`_n_speed_rows`."""
-        if self._speed is None:
-            return
-        d, h, sv_h, bound = self._speed
-        speed_rows(float(gain), d, h, sv_h, bound, free_v, 2 * self.hc + SPEED, rows, lower)
+        h = np.tile(steps, SPEED_DIRECTIONS.shape[0]).astype(np.int64)
+        return d, h, np.ascontiguousarray(self.axis.sv[h]), float(-self.cfg.max_speed * np.cos(np.pi / 8))
 
     def _n_speed_rows(self) -> int:
-        return 0 if self._speed is None else self._speed[1].size
+        return self._speed[1].size
+
+    def _assemble(self, hs: HalfSpaces, gain: float, bound: float, pos_xy, vel_xy, u_prev, u_meas, ref_p, ref_v,
+                  z_plan, previous) -> tuple[QuadraticProgram, np.ndarray, np.ndarray]:
+        """The QP (16)-(18) with the rows of ``hs``, and the free responses (Hp, 2) it was built on.
+
+        Rows: input (cumulative moves), half-spaces, speed; one compiled call
+        (:func:`~.planar_rows.planar_qp`) fills them, the cost and the free responses."""
+        cfg, hc, n = self.cfg, self.hc, self.n
+        total = 2 * hc + len(hs) + self._n_speed_rows()
+        hess, lin, a = np.zeros((n, n)), np.zeros(n), np.zeros((total, n))
+        lower, upper = np.empty(total), np.empty(total)
+        hp = self.axis.hp
+        free_p, free_v = np.empty((hp, 2)), np.empty((hp, 2))
+        d, h, sv_h, v_bound = self._speed
+        planar_qp(np.asarray(pos_xy, dtype=float), np.asarray(vel_xy, dtype=float),
+                  np.asarray(u_prev, dtype=float), np.asarray(u_meas, dtype=float), float(gain), float(bound),
+                  ref_p, ref_v, previous, *self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c,
+                  cfg.q_position, cfg.q_velocity, cfg.r, cfg.plan_consistency, self._slack_h, self._slack_f,
+                  self._cum, self._reach, hs.step, hs.normal, hs.offset, hs.kind, hs.lead, z_plan,
+                  self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
+                  hess, lin, a, lower, upper, free_p, free_v)
+        qp = QuadraticProgram(hess, lin, self._lb, self._ub, a, lower, upper, self._no_eq_rows(total))
+        return qp, free_p, free_v
 
     def _plan(self, x: np.ndarray, gain, free_p, free_v, z_plan) -> tuple[np.ndarray, np.ndarray]:
-        hc = self.hc
-        moves = x[: 2 * hc].reshape(2, hc).T.copy()  # (Hc, 2), C order as column_stack made it
-        pos = np.empty((free_p.shape[0], 3))
-        pos[:, :2] = free_p + gain * self.axis.sp @ moves
-        pos[:, 2] = z_plan
-        vel = free_v + gain * self.axis.sv @ moves
-        return pos, vel
+        """Positions (Hp, 3) and velocities (Hp, 2) of decision x."""
+        return planar_plan(np.ascontiguousarray(x, dtype=float), float(gain), self.axis.sp, self.axis.sv,
+                           free_p, free_v, z_plan)
 
     # -- the step -------------------------------------------------------------------------
     def update(
@@ -204,40 +178,26 @@ class PlanarMPC:
         cfg, hc = self.cfg, self.hc
         gain = -self.ts * thrust / self.vehicle.mass  # B_k of (14)-(15)
         u_meas = u_prev if u_measured is None else u_measured
-        hp = self.axis.hp
-        free_p, free_v = np.empty((hp, 2)), np.empty((hp, 2))
-        for a in range(2):
-            free_p[:, a], free_v[:, a] = self.axis.free_response(pos_xy[a], vel_xy[a], u_prev[a], gain, 0.0, u_meas[a])
-        hess, lin = self._cost(gain, free_p, free_v, ref_p, ref_v, around[:, :2])
         bound = cfg.input_bound if input_bound is None else input_bound
-        n_in, n_speed = 2 * hc, self._n_speed_rows()
-        u_col = np.asarray(u_prev)[:, None]  # (2, 1): both axes' input rows at once
-        in_lower = (np.minimum(-bound, u_col + self._reach) - u_col).ravel()
-        in_upper = (np.maximum(bound, u_col - self._reach) - u_col).ravel()
-        speed_rows, speed_lower = np.zeros((n_speed, self.n)), np.empty(n_speed)
-        self._speed_rows(gain, free_v, speed_rows, speed_lower)
+        z_plan = np.ascontiguousarray(z_plan, dtype=float)
+        previous = np.ascontiguousarray(around[:, :2])
 
-        def make_qp(hs: HalfSpaces) -> QuadraticProgram:
-            """Rows: input (cumulative moves), half-spaces, speed; written straight into the QP's arrays."""
-            m = n_in + len(hs)
-            total = m + n_speed
-            a, lower, upper = np.zeros((total, self.n)), np.empty(total), np.empty(total)
-            a[:n_in], lower[:n_in], upper[:n_in] = self._input_rows, in_lower, in_upper
-            self._halfspace_rows(hs, gain, free_p, free_v, z_plan, a[n_in:m], lower[n_in:m])
-            a[m:], lower[m:], upper[n_in:] = speed_rows, speed_lower, np.inf
-            return QuadraticProgram(hess, lin, self._lb, self._ub, a, lower, upper, self._no_eq_rows(total))
+        def make_qp(hs: HalfSpaces) -> tuple[QuadraticProgram, np.ndarray, np.ndarray]:
+            return self._assemble(hs, gain, bound, pos_xy, vel_xy, u_prev, u_meas, ref_p, ref_v, z_plan, previous)
 
         t0 = time.perf_counter()
         iterations, plan = 0, None
         if self.nonconvex:
-            sol_x, status = self._solve_nonconvex(make_qp(halfspaces), keepouts, gain, free_p, free_v, z_plan)
+            qp, free_p, free_v = make_qp(halfspaces)
+            sol_x, status = self._solve_nonconvex(qp, keepouts, gain, free_p, free_v, z_plan)
         else:
             passes = 1 + (self.avoid.relinearizations if len(keepouts) else 0)
             status = QPStatus.OPTIMAL
             sol_x = None
             for i in range(passes):
                 hs = HalfSpaces.concat([halfspaces, linearize(keepouts, around)])
-                sol = self.solver.solve(make_qp(hs))
+                qp, free_p, free_v = make_qp(hs)  # the free responses are the same in every pass
+                sol = self.solver.solve(qp)
                 iterations += sol.iterations
                 if i == 0:
                     status = sol.status

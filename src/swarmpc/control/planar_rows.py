@@ -20,6 +20,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..dynamics.prediction import _free_response, axis_plan
+from .tracking import axis_terms_into
+
 
 def slack_tables(weight_of, column_of, horizon: int, n_kinds: int) -> tuple[np.ndarray, np.ndarray]:
     """(n_kinds, horizon + 1) tables of each row's slack weight and slack column by (kind, step),
@@ -68,3 +71,76 @@ def speed_rows(gain, d, h, sv_h, bound, free_v, slack_col, rows, lower):
         dot += d[i, 0] * free_v[h[i], 0]
         dot += d[i, 1] * free_v[h[i], 1]
         lower[i] = bound + (dot + 0.0)
+
+
+@njit(cache=True)
+def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous,
+              fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p,
+              sp, sv, gram, gram_c, q1, q2, r, qc, slack_h, slack_f, cum, reach,
+              hs_step, hs_normal, hs_offset, hs_kind, hs_lead, z_plan, slack_w, slack_c,
+              spd_d, spd_h, spd_sv, spd_bound, spd_col,
+              hess, lin, a, lower, upper, free_p, free_v):
+    """The whole x-y QP of :meth:`PlanarMPC.update` in one call, into zeroed ``hess`` (n, n),
+    ``lin`` (n,), ``a`` (2 Hc + m + m_speed, n) and ``lower``/``upper``; the free responses into
+    ``free_p``/``free_v`` (Hp, 2).
+
+    - free response per axis (eqs. 14-15 with all moves zero, :func:`~swarmpc.dynamics.prediction._free_response`);
+    - cost (17) per axis: H = 2 beta^2 (q1 Sp^T Sp + q2 Sv^T Sv) + 2 r I (``gram`` is the weighted Gram
+      matrix), f = 2 beta (q1 Sp^T e_p + q2 Sv^T e_v), plus the plan-consistency term q_c |P - P_prev|^2
+      when qc > 0 (``gram_c`` = q_c Sp^T Sp), plus the slack penalties on the diagonal;
+    - rows: cumulative moves within the input bound (or back towards it at the fastest rate when
+      u(k-1) is outside it), the half-spaces (:func:`halfspace_rows`), the speed rows (:func:`speed_rows`).
+    """
+    hp, hc = sp.shape
+    for ax in range(2):
+        p, v = _free_response(pos_xy[ax], vel_xy[ax], u_prev[ax], u_meas[ax], gain, 0.0, fr_ts, fr_steps,
+                              fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p)
+        for i in range(hp):
+            free_p[i, ax] = p[i]
+            free_v[i, ax] = v[i]
+    err_p = np.empty(hp)
+    err_v = np.empty(hp)
+    for ax in range(2):
+        for i in range(hp):
+            err_p[i] = free_p[i, ax] - ref_p[i, ax]
+            err_v[i] = free_v[i, ax] - ref_v[i, ax]
+        axis_terms_into(gain, sp, sv, gram, r, err_p, err_v, q1, q2, hess, lin, ax * hc)
+        if qc > 0.0:
+            for i in range(hp):
+                err_p[i] = free_p[i, ax] - previous[i, ax]
+                err_v[i] = 0.0
+            axis_terms_into(gain, sp, sv, gram_c, 0.0, err_p, err_v, qc, 0.0, hess, lin, ax * hc)
+    for s in range(slack_h.shape[0]):
+        hess[2 * hc + s, 2 * hc + s] = slack_h[s]
+        lin[2 * hc + s] = slack_f[s]
+    for ax in range(2):
+        u = u_prev[ax]
+        for i in range(hc):
+            row = ax * hc + i
+            for j in range(i + 1):
+                a[row, ax * hc + j] = cum[i, j]
+            lower[row] = min(-bound, u + reach[i]) - u
+            upper[row] = max(bound, u - reach[i]) - u
+    n_in, m = 2 * hc, hs_step.shape[0]
+    halfspace_rows(hs_step, hs_normal, hs_offset, hs_kind, hs_lead, gain, sp, sv, free_p, free_v, z_plan,
+                   slack_w, slack_c, a[n_in:n_in + m], lower[n_in:n_in + m])
+    speed_rows(gain, spd_d, spd_h, spd_sv, spd_bound, free_v, spd_col, a[n_in + m:], lower[n_in + m:])
+    for i in range(n_in, upper.shape[0]):
+        upper[i] = np.inf
+
+
+@njit(cache=True)
+def planar_plan(x, gain, sp, sv, free_p, free_v, z_plan):
+    """The plan of decision x: positions (Hp, 3) (z from the altitude plan) and velocities (Hp, 2),
+    per axis P = P_free + beta Sp ΔU (eqs. 14-15, :func:`~swarmpc.dynamics.prediction.axis_plan`)."""
+    hp, hc = sp.shape
+    pos = np.empty((hp, 3))
+    vel = np.empty((hp, 2))
+    for ax in range(2):
+        p, v = axis_plan(x[ax * hc:(ax + 1) * hc], gain, sp, sv, free_p[:, ax], free_v[:, ax])
+        for i in range(hp):
+            pos[i, ax] = p[i]
+            vel[i, ax] = v[i]
+    for i in range(hp):
+        pos[i, 2] = z_plan[i]
+    return pos, vel

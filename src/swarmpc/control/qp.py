@@ -28,8 +28,9 @@ daqp_c_available = daqp_c.daqp_c_available
 
 _DAQP_EQ = 5  # DAQP "sense" flag for an equality row
 
-#: Default of :class:`DAQPSolver`'s ``warm_start`` (off: results identical to cold solves).
-DAQP_WARM_START = False
+#: Default of :class:`DAQPSolver`'s ``warm_start`` (on: the planar QP then needs ~1 active-set
+#: iteration instead of ~29; the optimum is the same to rounding, not to the bit).
+DAQP_WARM_START = True
 
 #: OpenBLAS threads while SciPy's SLSQP runs (None: leave OpenBLAS's own setting). SLSQP calls BLAS
 #: on small matrices, and OpenBLAS's default of a thread per core spin-waits for a core another
@@ -47,11 +48,11 @@ class DAQPSolver:
     "c" when the installed DAQP passed the layout self-check (:func:`daqp_c_available`). Both
     call the same C function with the same data and settings, so their results are identical.
 
-    ``warm_start`` (default :data:`DAQP_WARM_START`, off): start each solve from the active set
-    of the solver's previous optimal solve of the same size (n, m) (rows are assumed to keep
-    their meaning between consecutive MPC steps; when they do not, DAQP only needs more
-    iterations). Same optimum up to rounding (~1e-14 on Case 1), no longer bit-identical to a
-    cold start, so off by default: docs/speed_notes.md has the measurements.
+    ``warm_start`` (default :data:`DAQP_WARM_START`, on with the C backend): start each solve
+    from the active set of the solver's previous optimal solve of the same size (n, m) (rows are
+    assumed to keep their meaning between consecutive MPC steps; when they do not, DAQP only
+    needs more iterations). Same optimum up to rounding (~1e-14 on Case 1), not bit-identical to
+    a cold start: docs/speed_notes.md has the measurements.
 
     After each solve, ``last_c_time`` holds DAQP's own setup + solve time (s) of that call,
     measured inside the C library (it is built with PROFILING).

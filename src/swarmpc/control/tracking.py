@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def tracking_terms(
@@ -29,31 +30,29 @@ def tracking_terms(
     return hess, lin
 
 
-def axis_tracking_terms(
-    axis, beta: float, err_p: np.ndarray, err_v: np.ndarray, q_position: float, q_velocity: float, r: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`tracking_terms` for gains beta * axis.sp, beta * axis.sv, using the axis' constant
-    Gram matrices (only the scalar beta_k changes from step to step).
+@njit(cache=True)
+def axis_terms_into(beta, sp, sv, gram, r, err_p, err_v, q1, q2, hess, lin, offset):
+    """:func:`tracking_terms` for gains beta * sp, beta * sv (one axis of a condensed model, see
+    :class:`~swarmpc.dynamics.prediction.CondensedAxis`), added into the block of ``hess`` and
+    ``lin`` that starts at ``offset``:
 
-    The weighted Gram matrix q_position sp^T sp + q_velocity sv^T sv is computed once per axis
-    and pair of weights (:meth:`CondensedAxis.weighted_gram`); the rest is the same arithmetic
-    in the same order as before, so H and f are unchanged to the bit."""
-    return axis_tracking_hessian(axis, beta, q_position, q_velocity, r), axis_tracking_linear(
-        axis, beta, err_p, err_v, q_position, q_velocity)
+        H += 2 beta^2 gram + 2 r I,      f += 2 beta (q1 Sp^T e_p + q2 Sv^T e_v)
 
-
-def axis_tracking_hessian(axis, beta: float, q_position: float, q_velocity: float, r: float) -> np.ndarray:
-    """The H of :func:`axis_tracking_terms` (it does not depend on the errors: the x and y axes of
-    the planar MPC share it)."""
-    hess = (2.0 * beta * beta) * axis.weighted_gram(q_position, q_velocity)
-    hess.reshape(-1)[:: hess.shape[0] + 1] += 2.0 * r  # the diagonal (a view: hess is fresh, C order)
-    return hess
-
-
-def axis_tracking_linear(axis, beta: float, err_p: np.ndarray, err_v: np.ndarray, q_position: float,
-                         q_velocity: float) -> np.ndarray:
-    """The f of :func:`axis_tracking_terms`."""
-    return (2.0 * beta) * (q_position * (axis.sp_t @ err_p) + q_velocity * (axis.sv_t @ err_v))
+    ``gram`` is the axis' constant weighted Gram matrix q1 Sp^T Sp + q2 Sv^T Sv
+    (:meth:`CondensedAxis.weighted_gram`): only the scalar beta_k changes between steps. Compiled
+    (one call, no temporaries); ``tests/test_prediction.py`` checks it against :func:`tracking_terms`."""
+    hp, hc = sp.shape
+    b2 = 2.0 * beta * beta
+    for i in range(hc):
+        for j in range(hc):
+            hess[offset + i, offset + j] += b2 * gram[i, j]
+        hess[offset + i, offset + i] += 2.0 * r
+        dp = 0.0
+        dv = 0.0
+        for h in range(hp):
+            dp += sp[h, i] * err_p[h]
+            dv += sv[h, i] * err_v[h]
+        lin[offset + i] += (2.0 * beta) * (q1 * dp + q2 * dv)
 
 
 def cumulative_rows(hc: int) -> np.ndarray:

@@ -119,6 +119,11 @@ class CondensedAxis:
                               self.ts, self._steps, self._v_prev, self._v_meas, self._p_prev, self._p_meas,
                               self._gamma_p)
 
+    def response_constants(self) -> tuple:
+        """The free response's constants, in the order :func:`_free_response` takes them after
+        (p0, v0, u_prev, u_meas, beta, gamma): Ts, h, and the (Hp,) sensitivities (for compiled callers)."""
+        return (self.ts, self._steps, self._v_prev, self._v_meas, self._p_prev, self._p_meas, self._gamma_p)
+
     def weighted_gram(self, q_position: float, q_velocity: float) -> np.ndarray:
         """q_position sp^T sp + q_velocity sv^T sv (Hc, Hc), computed once per pair of weights
         (read-only; the cost's Hessian is this times 2 beta_k^2, plus 2 r on the diagonal)."""
@@ -148,6 +153,23 @@ def _free_response(p0, v0, u_prev, u_meas, beta, gamma, ts, steps, v_prev, v_mea
         v[i] = v0 + beta * (u_prev * v_prev[i] + u_meas * v_meas[i]) + gamma * steps[i]
         p[i] = p0 + tv * steps[i] + beta * (u_prev * p_prev[i] + u_meas * p_meas[i]) + tg * gamma_p[i]
     return p, v
+
+
+@njit(cache=True)
+def axis_plan(moves, beta, sp, sv, p_free, v_free):
+    """Positions and velocities (Hp,) of one axis for moves (Hc,): P = P_free + beta Sp ΔU (eq. 7)."""
+    hp, hc = sp.shape
+    pos = np.empty(hp)
+    vel = np.empty(hp)
+    for i in range(hp):
+        dp = 0.0
+        dv = 0.0
+        for j in range(hc):
+            dp += sp[i, j] * moves[j]
+            dv += sv[i, j] * moves[j]
+        pos[i] = p_free[i] + beta * dp
+        vel[i] = v_free[i] + beta * dv
+    return pos, vel
 
 
 def simulate_axis(

@@ -1,0 +1,154 @@
+"""The planar MPC's compiled QP (:func:`swarmpc.control.planar_rows.planar_qp`) equals the NumPy
+code it replaced (kept here as references: the cost (17) per axis, the input rows, the half-space
+and speed rows), to rounding: the compiled loops sum in another order than BLAS (rtol 1e-12)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmpc.control.planar import PlanarMPC
+from swarmpc.control.qp import DAQPSolver
+from swarmpc.control.tracking import cumulative_rows
+from swarmpc.coordination.constraints import HalfSpaces, Kind
+from swarmpc.dynamics.vehicle import TABLE_I
+from swarmpc.scenario import load_scenario
+
+
+def halfspace_rows_reference(mpc: PlanarMPC, hs: HalfSpaces, gain, free_p, free_v, z_plan):
+    """PlanarMPC._halfspace_rows as it was before the compiled kernel."""
+    hc = mpc.hc
+    rows = np.zeros((len(hs), mpc.n))
+    h = hs.step - 1
+    lead = hs.lead[:, None]
+    sens = gain * (mpc.axis.sp[h] + lead * mpc.axis.sv[h])  # (m, Hc)
+    rows[:, :hc] = hs.normal[:, :1] * sens
+    rows[:, hc : 2 * hc] = hs.normal[:, 1:2] * sens
+    rows[np.arange(len(hs)), mpc._slack_column(hs.step, hs.kind)] = mpc._slack_weight(hs.step, hs.kind)
+    free = free_p[h] + lead * free_v[h]
+    lower = hs.offset - hs.normal[:, 2] * z_plan[h] - np.einsum("ij,ij->i", hs.normal[:, :2], free)
+    return rows, lower
+
+
+def speed_rows_reference(mpc: PlanarMPC, gain: float, free_v: np.ndarray):
+    """PlanarMPC._speed_rows as it was before the compiled kernel."""
+    from swarmpc.control.planar import SPEED, SPEED_DIRECTIONS
+
+    vmax = mpc.cfg.max_speed
+    hc, hp = mpc.hc, free_v.shape[0]
+    steps = np.unique([hc, hp]) - 1
+    d = np.repeat(SPEED_DIRECTIONS, steps.size, axis=0)
+    h = np.tile(steps, SPEED_DIRECTIONS.shape[0])
+    sens = gain * mpc.axis.sv[h]
+    rows = np.zeros((h.size, mpc.n))
+    rows[:, :hc] = -d[:, :1] * sens
+    rows[:, hc : 2 * hc] = -d[:, 1:2] * sens
+    rows[:, 2 * hc + SPEED] = 1.0
+    lower = -vmax * np.cos(np.pi / 8) + np.einsum("ij,ij->i", d, free_v[h])
+    return rows, lower
+
+
+def cost_reference(mpc: PlanarMPC, gain, free_p, free_v, ref_p, ref_v, previous):
+    """The cost (17) per axis and term from the gains (tracking_terms), plus the slack penalties."""
+    from swarmpc.control.planar import BRAKING_FACTOR, NEAR_FACTOR
+    from swarmpc.control.tracking import tracking_terms
+
+    def axis_tracking_terms(axis, beta, err_p, err_v, q1, q2, r):
+        return tracking_terms(beta * axis.sp, beta * axis.sv, err_p, err_v, q1, q2, r)
+
+    cfg, hc = mpc.cfg, mpc.hc
+    hess, lin = np.zeros((mpc.n, mpc.n)), np.zeros(mpc.n)
+    zeros = np.zeros(free_p.shape[0])
+    for axis in range(2):
+        sl = slice(axis * hc, (axis + 1) * hc)
+        h_ax, f_ax = axis_tracking_terms(mpc.axis, gain, free_p[:, axis] - ref_p[:, axis],
+                                         free_v[:, axis] - ref_v[:, axis], cfg.q_position, cfg.q_velocity, cfg.r)
+        if cfg.plan_consistency > 0.0:
+            h_c, f_c = axis_tracking_terms(mpc.axis, gain, free_p[:, axis] - previous[:, axis], zeros,
+                                           cfg.plan_consistency, 0.0, 0.0)
+            h_ax, f_ax = h_ax + h_c, f_ax + f_c
+        hess[sl, sl] = h_ax
+        lin[sl] = f_ax
+    w2, w1 = mpc.avoid.slack_weight, mpc.avoid.slack_linear_weight
+    scale = np.array([1.0, 1.0, BRAKING_FACTOR, 1.0, NEAR_FACTOR])
+    slack = np.arange(2 * hc, mpc.n)
+    hess[slack, slack] = 2.0 * w2 * scale
+    lin[slack] = w1 * scale
+    return hess, lin
+
+
+def free_reference(mpc: PlanarMPC, pos_xy, vel_xy, u_prev, gain, u_meas):
+    """Free responses (Hp, 2) of both axes, as the MPC computed them axis by axis."""
+    pairs = [mpc.axis.free_response(pos_xy[a], vel_xy[a], u_prev[a], gain, 0.0, u_meas[a]) for a in range(2)]
+    return np.column_stack([p for p, _ in pairs]), np.column_stack([v for _, v in pairs])
+
+
+def input_rows_reference(mpc: PlanarMPC, u_prev, bound):
+    """Cumulative-move rows: |u(k+i)| <= bound, or back towards it at the fastest rate."""
+    hc = mpc.hc
+    cum = cumulative_rows(hc)
+    rows = np.zeros((2 * hc, mpc.n))
+    rows[:hc, :hc], rows[hc:, hc : 2 * hc] = cum, cum
+    reach = mpc.cfg.delta_bound * np.arange(1, hc + 1)
+    lower = np.concatenate([np.minimum(-bound, u + reach) - u for u in u_prev])
+    upper = np.concatenate([np.maximum(bound, u - reach) - u for u in u_prev])
+    return rows, lower, upper
+
+
+def close(got, want):
+    scale = max(1.0, float(np.abs(want[np.isfinite(want)]).max(initial=0.0)))
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("name, consistency, speed", [("case1", 0.0, True), ("case2", 0.7, True),
+                                                      ("case1", 0.0, False)])
+def test_assembled_qp_equals_the_numpy_pieces(name, consistency, speed):
+    sc = load_scenario(name)
+    cfg = sc.planar_mpc.model_copy(update={"plan_consistency": consistency,
+                                           "max_speed": sc.planar_mpc.max_speed if speed else None})
+    mpc = PlanarMPC(cfg, sc.avoidance, sc.dt, TABLE_I, DAQPSolver())
+    hp, hc = cfg.prediction_horizon, cfg.control_horizon
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        m = int(rng.integers(0, 120))
+        normal = rng.normal(size=(m, 3))
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        if trial % 3 == 0:
+            normal[: m // 2, 2] = 0.0  # horizontal planes, as many separating planes are
+        kind = rng.integers(0, len(Kind), size=m)
+        lead = np.where(kind == Kind.BRAKING, rng.uniform(0.0, 2.0, size=m), 0.0)
+        hs = HalfSpaces(rng.integers(1, hp + 1, size=m), normal, rng.normal(size=m) * 3, kind, lead)
+        gain = float(-sc.dt * rng.uniform(5.0, 12.0) / TABLE_I.mass)
+        pos_xy, vel_xy = rng.normal(size=2) * 4, rng.normal(size=2)
+        u_prev = rng.uniform(-0.3, 0.3, 2)  # sometimes outside the bound
+        u_meas = rng.uniform(-0.2, 0.2, 2)
+        bound = cfg.input_bound * rng.choice([1.0, 0.5])
+        ref_p, ref_v, previous = (rng.normal(size=(hp, 2)) * 3 for _ in range(3))
+        z_plan = rng.normal(size=hp) - 2.0
+        qp, free_p, free_v = mpc._assemble(hs, gain, bound, pos_xy, vel_xy, u_prev, u_meas, ref_p, ref_v, z_plan,
+                                           previous)
+        want_p, want_v = free_reference(mpc, pos_xy, vel_xy, u_prev, gain, u_meas)
+        assert np.array_equal(free_p, want_p) and np.array_equal(free_v, want_v)  # the same kernel
+        hess, lin = cost_reference(mpc, gain, free_p, free_v, ref_p, ref_v, previous)
+        close(qp.H, hess)
+        close(qp.f, lin)
+        in_rows, in_lower, in_upper = input_rows_reference(mpc, u_prev, bound)
+        hs_rows, hs_lower = halfspace_rows_reference(mpc, hs, gain, free_p, free_v, z_plan)
+        parts = [in_rows, hs_rows]
+        lowers = [in_lower, hs_lower]
+        if speed:
+            sp_rows, sp_lower = speed_rows_reference(mpc, gain, free_v)
+            parts.append(sp_rows)
+            lowers.append(sp_lower)
+        want_a = np.vstack(parts)
+        assert qp.A.shape == want_a.shape
+        close(qp.A, want_a)
+        close(qp.lower, np.concatenate(lowers))
+        assert np.array_equal(qp.upper[: 2 * hc], in_upper) and np.all(qp.upper[2 * hc :] == np.inf)
+        assert not qp.eq.any()
+        x = rng.normal(size=mpc.n)
+        pos, vel = mpc._plan(x, gain, free_p, free_v, z_plan)
+        moves = np.column_stack((x[:hc], x[hc : 2 * hc]))
+        close(pos[:, :2], free_p + gain * mpc.axis.sp @ moves)
+        close(vel, free_v + gain * mpc.axis.sv @ moves)
+        assert np.array_equal(pos[:, 2], z_plan)
