@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarmpc.control.planar import PlanarMPC
-from swarmpc.control.qp import DAQPSolver
+from swarmpc.control.qp import DAQPSolver, QPStatus, QuadraticProgram
 from swarmpc.control.tracking import cumulative_rows
 from swarmpc.coordination.constraints import HalfSpaces, Kind
 from swarmpc.dynamics.vehicle import TABLE_I
@@ -95,6 +95,14 @@ def input_rows_reference(mpc: PlanarMPC, u_prev, bound):
     return rows, lower, upper
 
 
+def implied_mask(a, lower, lb, ub, first):
+    """Rows kept by the presolve: the first ones, and those the box lb <= x <= ub does not imply."""
+    low = np.minimum(a * lb, a * ub).sum(axis=1)
+    keep = low < lower + 1e-9
+    keep[:first] = True
+    return keep
+
+
 def close(got, want):
     scale = max(1.0, float(np.abs(want[np.isfinite(want)]).max(initial=0.0)))
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * scale)
@@ -140,10 +148,11 @@ def test_assembled_qp_equals_the_numpy_pieces(name, consistency, speed):
             sp_rows, sp_lower = speed_rows_reference(mpc, gain, free_v)
             parts.append(sp_rows)
             lowers.append(sp_lower)
-        want_a = np.vstack(parts)
-        assert qp.A.shape == want_a.shape
-        close(qp.A, want_a)
-        close(qp.lower, np.concatenate(lowers))
+        want_a, want_lower = np.vstack(parts), np.concatenate(lowers)
+        keep = implied_mask(want_a, want_lower, qp.lb, qp.ub, 2 * hc)
+        assert qp.A.shape == want_a[keep].shape
+        close(qp.A, want_a[keep])
+        close(qp.lower, want_lower[keep])
         assert np.array_equal(qp.upper[: 2 * hc], in_upper) and np.all(qp.upper[2 * hc :] == np.inf)
         assert not qp.eq.any()
         x = rng.normal(size=mpc.n)
@@ -152,3 +161,51 @@ def test_assembled_qp_equals_the_numpy_pieces(name, consistency, speed):
         close(pos[:, :2], free_p + gain * mpc.axis.sp @ moves)
         close(vel, free_v + gain * mpc.axis.sv @ moves)
         assert np.array_equal(pos[:, 2], z_plan)
+
+
+def test_dropped_rows_change_no_optimum():
+    """The rows the presolve drops are met by every x in the box, and the QP with all rows has
+    the same optimum (quadprog, an independent solver, on the full QP; DAQP on the reduced one)."""
+    from test_mpc import solve_with_quadprog
+
+    sc = load_scenario("case1")
+    mpc = PlanarMPC(sc.planar_mpc, sc.avoidance, sc.dt, TABLE_I, DAQPSolver(warm_start=False))
+    hp, hc = sc.planar_mpc.prediction_horizon, sc.planar_mpc.control_horizon
+    rng = np.random.default_rng(5)
+    dropped_total = solved = active = 0
+    for _ in range(150):
+        m = int(rng.integers(5, 80))
+        normal = rng.normal(size=(m, 3))
+        normal[:, 2] *= 0.2
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        kind = rng.integers(0, 2, size=m)
+        # planes up to 1.5 m behind the start (at z = -2 m), some just ahead: some bind, many cannot
+        offset = -rng.uniform(-0.2, 1.5, size=m) - 2.0 * normal[:, 2]
+        hs = HalfSpaces(rng.integers(1, hp + 1, size=m), normal, offset, kind, np.zeros(m))
+        gain = float(-sc.dt * 9.81)
+        z_plan = np.full(hp, -2.0)
+        args = (gain, sc.planar_mpc.input_bound, np.zeros(2), rng.normal(size=2), rng.uniform(-0.1, 0.1, 2),
+                np.zeros(2), np.zeros((hp, 2)), np.zeros((hp, 2)), z_plan, np.zeros((hp, 2)))
+        qp, free_p, free_v = mpc._assemble(hs, *args)
+        full_rows = qp.A.shape[0]
+        # the same QP without the presolve: the half-space and speed rows from the references
+        hs_rows, hs_lower = halfspace_rows_reference(mpc, hs, gain, free_p, free_v, z_plan)
+        sp_rows, sp_lower = speed_rows_reference(mpc, gain, free_v)
+        rows = np.vstack((hs_rows, sp_rows))
+        lows = np.concatenate((hs_lower, sp_lower))
+        keep = implied_mask(rows, lows, qp.lb, qp.ub, 0)
+        dropped_total += int((~keep).sum())
+        assert full_rows == 2 * hc + int(keep.sum())
+        for x in rng.uniform(qp.lb, np.minimum(qp.ub, 10.0), size=(50, mpc.n)):
+            assert np.all(rows[~keep] @ x >= lows[~keep] - 1e-12)
+        full = QuadraticProgram(qp.H, qp.f, qp.lb, qp.ub, np.vstack((qp.A[: 2 * hc], rows)),
+                                np.concatenate((qp.lower[: 2 * hc], lows)),
+                                np.concatenate((qp.upper[: 2 * hc], np.full(lows.size, np.inf))),
+                                np.zeros(2 * hc + lows.size, dtype=bool))
+        reduced = mpc.solver.solve(qp)
+        ref = solve_with_quadprog(full)
+        if reduced.status is QPStatus.OPTIMAL and ref is not None:
+            np.testing.assert_allclose(reduced.x, ref, rtol=1e-6, atol=1e-7)
+            solved += 1
+            active += int(np.sum(np.abs(qp.A[2 * hc :] @ reduced.x - qp.lower[2 * hc :]) < 1e-7))
+    assert dropped_total > 1000 and solved > 100 and active > 50, (dropped_total, solved, active)

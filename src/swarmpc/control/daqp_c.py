@@ -172,8 +172,12 @@ class DaqpCall:
         x, lam, warm = self._x, self._lam, False
         if self.warm_start:
             last = self._warm.get(n)
-            if last is not None and last[0] == m:
-                lam[:m] = last[1]
+            if last is not None:
+                if last[0] == m:  # the same rows: the whole active set
+                    lam[:m] = last[1]
+                else:  # other rows (some were added or dropped): only the simple bounds'
+                    lam[:n] = last[1][:n]
+                    lam[n:m] = 0.0
                 warm = True
         t0 = time.perf_counter()
         flag, iters, fval, c_time, finite = _daqp_kernel(

@@ -120,7 +120,8 @@ class PlanarMPC:
         """The QP (16)-(18) with the rows of ``hs``, and the free responses (Hp, 2) it was built on.
 
         Rows: input (cumulative moves), half-spaces, speed; one compiled call
-        (:func:`~.planar_rows.planar_qp`) fills them, the cost and the free responses."""
+        (:func:`~.planar_rows.planar_qp`) fills them, the cost and the free responses, and drops
+        the rows the bounds on x already imply (they cannot be active: the optimum is the same)."""
         cfg, hc, n = self.cfg, self.hc, self.n
         total = 2 * hc + len(hs) + self._n_speed_rows()
         hess, lin, a = np.zeros((n, n)), np.zeros(n), np.zeros((total, n))
@@ -128,14 +129,14 @@ class PlanarMPC:
         hp = self.axis.hp
         free_p, free_v = np.empty((hp, 2)), np.empty((hp, 2))
         d, h, sv_h, v_bound = self._speed
-        planar_qp(np.asarray(pos_xy, dtype=float), np.asarray(vel_xy, dtype=float),
-                  np.asarray(u_prev, dtype=float), np.asarray(u_meas, dtype=float), float(gain), float(bound),
-                  ref_p, ref_v, previous, *self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c,
-                  cfg.q_position, cfg.q_velocity, cfg.r, cfg.plan_consistency, self._slack_h, self._slack_f,
-                  self._cum, self._reach, hs.step, hs.normal, hs.offset, hs.kind, hs.lead, z_plan,
-                  self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
-                  hess, lin, a, lower, upper, free_p, free_v)
-        qp = QuadraticProgram(hess, lin, self._lb, self._ub, a, lower, upper, self._no_eq_rows(total))
+        m = planar_qp(np.asarray(pos_xy, dtype=float), np.asarray(vel_xy, dtype=float),
+                      np.asarray(u_prev, dtype=float), np.asarray(u_meas, dtype=float), float(gain), float(bound),
+                      ref_p, ref_v, previous, *self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c,
+                      cfg.q_position, cfg.q_velocity, cfg.r, cfg.plan_consistency, self._slack_h, self._slack_f,
+                      self._cum, self._reach, hs.step, hs.normal, hs.offset, hs.kind, hs.lead, z_plan,
+                      self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
+                      self._lb, self._ub, hess, lin, a, lower, upper, free_p, free_v)
+        qp = QuadraticProgram(hess, lin, self._lb, self._ub, a[:m], lower[:m], upper[:m], self._no_eq_rows(m))
         return qp, free_p, free_v
 
     def _plan(self, x: np.ndarray, gain, free_p, free_v, z_plan) -> tuple[np.ndarray, np.ndarray]:

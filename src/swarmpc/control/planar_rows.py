@@ -79,7 +79,7 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
               sp, sv, gram, gram_c, q1, q2, r, qc, slack_h, slack_f, cum, reach,
               hs_step, hs_normal, hs_offset, hs_kind, hs_lead, z_plan, slack_w, slack_c,
               spd_d, spd_h, spd_sv, spd_bound, spd_col,
-              hess, lin, a, lower, upper, free_p, free_v):
+              lb, ub, hess, lin, a, lower, upper, free_p, free_v):
     """The whole x-y QP of :meth:`PlanarMPC.update` in one call, into zeroed ``hess`` (n, n),
     ``lin`` (n,), ``a`` (2 Hc + m + m_speed, n) and ``lower``/``upper``; the free responses into
     ``free_p``/``free_v`` (Hp, 2).
@@ -89,7 +89,9 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
       matrix), f = 2 beta (q1 Sp^T e_p + q2 Sv^T e_v), plus the plan-consistency term q_c |P - P_prev|^2
       when qc > 0 (``gram_c`` = q_c Sp^T Sp), plus the slack penalties on the diagonal;
     - rows: cumulative moves within the input bound (or back towards it at the fastest rate when
-      u(k-1) is outside it), the half-spaces (:func:`halfspace_rows`), the speed rows (:func:`speed_rows`).
+      u(k-1) is outside it), the half-spaces (:func:`halfspace_rows`), the speed rows (:func:`speed_rows`);
+      then the half-space and speed rows that the bounds lb <= x <= ub already imply are dropped
+      (:func:`drop_implied_rows`). Returns the number of rows kept (the first ones of ``a``).
     """
     hp, hc = sp.shape
     for ax in range(2):
@@ -127,6 +129,32 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
     speed_rows(gain, spd_d, spd_h, spd_sv, spd_bound, free_v, spd_col, a[n_in + m:], lower[n_in + m:])
     for i in range(n_in, upper.shape[0]):
         upper[i] = np.inf
+    return drop_implied_rows(a, lower, lb, ub, n_in)
+
+
+@njit(cache=True)
+def drop_implied_rows(a, lower, lb, ub, first):
+    """Presolve: remove the rows i >= ``first`` of a x >= lower that every x in the box
+    lb <= x <= ub meets, min_box a_i^T x = sum_j min(a_ij lb_j, a_ij ub_j) >= lower_i + 1e-9
+    (the rows are compacted in place, keeping their order; returns how many rows remain).
+    Such a row can never be active, so the QP's optimum is the same without it; in a packed swarm
+    most far neighbours' and obstacles' rows are of this kind (48 % of the rows on Case 1, 89 %
+    with 100 agents 1 m apart), and DAQP's work grows with the number of rows."""
+    n = a.shape[1]
+    kept = first
+    for i in range(first, a.shape[0]):
+        low = 0.0
+        for j in range(n):
+            aij = a[i, j]
+            low += min(aij * lb[j], aij * ub[j])
+        if low >= lower[i] + 1e-9:
+            continue
+        if kept != i:
+            for j in range(n):
+                a[kept, j] = a[i, j]
+            lower[kept] = lower[i]
+        kept += 1
+    return kept
 
 
 @njit(cache=True)

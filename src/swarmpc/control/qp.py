@@ -49,9 +49,10 @@ class DAQPSolver:
     call the same C function with the same data and settings, so their results are identical.
 
     ``warm_start`` (default :data:`DAQP_WARM_START`, on with the C backend): start each solve
-    from the active set of the solver's previous optimal solve of the same size (n, m) (rows are
-    assumed to keep their meaning between consecutive MPC steps; when they do not, DAQP only
-    needs more iterations). Same optimum up to rounding (~1e-14 on Case 1), not bit-identical to
+    from the active set of the solver's previous optimal solve with the same n: all of it when
+    the number of rows m is the same too (rows are assumed to keep their meaning between
+    consecutive MPC steps; when they do not, DAQP only needs more iterations), otherwise that of
+    the simple bounds only. Same optimum up to rounding (~1e-14 on Case 1), not bit-identical to
     a cold start: docs/speed_notes.md has the measurements.
 
     After each solve, ``last_c_time`` holds DAQP's own setup + solve time (s) of that call,
