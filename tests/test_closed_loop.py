@@ -64,3 +64,29 @@ def test_metrics_json_matches_trajectory(run):
     sep = min_separation_per_step(res.positions).min()
     assert res.metrics["min_separation"] == pytest.approx(sep, abs=1e-6)
     assert res.metrics["collisions"] == 0
+
+
+#: Table V figures of both cases (RK45 plant) at commit ca36226, before the speed work of issue 4
+#: (compiled QP assembly, DAQP warm start, the presolve, the faster glue), which changed the
+#: arithmetic (sums in another order, another active-set path) but must not change the results.
+RESULTS_BEFORE_SPEED_WORK = {
+    "case1": {"mse": [0.9415626438246726, 0.22392610140228467, 0.007913214760181862],
+              "mean_distance": [0.7810532712591709, 0.6227455568074073, 0.5784480822155349],
+              "min_separation": 0.6942429920577203},
+    "case2": {"mse": [0.36595399187675887, 0.37903276452819346, 0.15518640819865526],
+              "mean_distance": [0.9486911229584116, 0.6498205419503984, 0.8820300871501534],
+              "min_separation": 0.709394369533981},
+}
+#: Stated tolerance: relative, on every figure (measured after the speed work: 3e-10).
+SAME_RESULTS_RTOL = 1e-6
+
+
+@pytest.mark.slow
+def test_figures_unchanged_by_the_speed_work(run):
+    name, res = run
+    want = RESULTS_BEFORE_SPEED_WORK[name]
+    err = res.positions - res.reference
+    np.testing.assert_allclose((err**2).mean(axis=0).mean(axis=0), want["mse"], rtol=SAME_RESULTS_RTOL, atol=0)
+    np.testing.assert_allclose(np.linalg.norm(err, axis=2).mean(axis=0), want["mean_distance"],
+                               rtol=SAME_RESULTS_RTOL, atol=0)
+    assert min_separation_per_step(res.positions).min() == pytest.approx(want["min_separation"], rel=SAME_RESULTS_RTOL)
