@@ -153,7 +153,9 @@ class Simulation:
         """The inner loop (see :mod:`.inner_loop`): every agent's PID and the plant, ``rate_multiple``
         times with inputs held (and ``wind`` (N, 3) m/s, if given, held over the control step).
         The arithmetic is batched over agents; each agent's PID integral is read from its
-        controller and written back, so it stays that agent's state."""
+        controller and written back, so it stays that agent's state. With rk45 one
+        :class:`~.dynamics.integrators.RK45Plant` serves the whole run: each sub-step starts with
+        the step size the previous one proposed (as one continuous ode45 run would)."""
         sub = self.scenario.attitude.rate_multiple
         dt_in = self.scenario.dt / sub
         agents = self.agents
@@ -167,11 +169,16 @@ class Simulation:
         if self.integrator is Integrator.RK4:  # one compiled call: PID + RK4, all sub-steps, all agents
             pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim, sub,
                              *plant_arrays(self.vehicle), _NO_WIND if wind is None else wind, wind is not None)
-        else:
+        else:  # SciPy RK45 per sub-step; one solver for the run, the step size carried (RK45Plant)
+            plant = self.__dict__.get("_rk45_plant")
+            if plant is None:
+                from .dynamics.integrators import RK45Plant
+
+                plant = self._rk45_plant = RK45Plant(self.vehicle)
             for _ in range(sub):
                 torque = pid_step(states, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim)
-                states = np.ascontiguousarray(
-                    plant_step(states, PlantInputs(thrust, torque, wind), dt_in, self.vehicle, self.integrator))
+                states = plant_step(states, PlantInputs(thrust, torque, wind), dt_in, self.vehicle, self.integrator,
+                                    plant)
         self.states = states
         for agent, row in zip(agents, integral):
             agent.pid.integral[:] = row

@@ -1,8 +1,14 @@
 """Plant integrators: advance all agents over one interval with inputs held (zero-order hold).
 
-``rk45`` is SciPy's ``solve_ivp`` Dormand-Prince, the paper's ode45, with tight tolerances.
+``rk45`` is SciPy's Dormand-Prince 5(4) (``scipy.integrate.RK45``, what ``solve_ivp(method=
+"RK45")`` runs), the paper's ode45, with tight tolerances (rtol 1e-8, atol 1e-10).
 ``rk4`` is a fixed-step classical Runge-Kutta step, much cheaper and accurate to ~1e-9 m
 over a 4 ms interval for these dynamics.
+
+For rk45 the simulator keeps one :class:`RK45Plant` for the whole run: SciPy's solver object is
+built once and restarted at every interval, and each interval's first trial step is the step
+size the previous interval's last accepted step proposed (as in one continuous ode45 run). The
+stand-alone :func:`step_rk45` starts from scratch every call and equals ``solve_ivp`` bit for bit.
 
 Both evaluate eqs. (1)-(3) with the compiled kernel of :mod:`.compiled` (checked against the
 NumPy reference :func:`~.rigid_body.swarm_derivative` in the tests); :func:`step_rk4_numpy`
@@ -15,7 +21,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import RK45
 
 from .compiled import derivative_into, plant_arrays, rk4
 from .rigid_body import swarm_derivative
@@ -43,26 +49,123 @@ class PlantInputs:
 
 RK45_RTOL = 1e-8
 RK45_ATOL = 1e-10
+_EMPTY_WIND = np.zeros((0, 3))
+
+
+class _RestartableRK45(RK45):
+    """SciPy's RK45, unchanged, that can start a new initial-value problem without being rebuilt.
+
+    :meth:`restart` sets exactly what ``OdeSolver.__init__`` and ``RungeKutta.__init__`` set for a
+    new problem (t, y, t_bound, direction, status, t_old, y_old, h_previous, nfev, f = f(t0, y0),
+    h_abs = first_step as ``validate_first_step`` checks it) and keeps what does not depend on it
+    (the wrapped RHS, rtol/atol, max_step, the stage array K, the error exponent). Stepping is
+    SciPy's own ``step``. Built against SciPy 1.17's attributes; ``tests/test_rk45_plant.py``
+    checks that a restarted solver equals a new one bit for bit (with rejected steps too).
+    """
+
+    def restart(self, y0: np.ndarray, t_bound: float, first_step: float) -> None:
+        if not 0.0 < first_step <= t_bound:
+            raise ValueError(f"first_step {first_step} not in (0, {t_bound}]")
+        self.t = 0.0
+        self.y = y0
+        self.t_bound = t_bound
+        self.direction = np.sign(t_bound)  # t_bound > 0
+        self.status = "running"
+        self.t_old = None
+        self.y_old = None
+        self.h_previous = None
+        self.nfev = 0
+        self.f = self.fun(0.0, y0)
+        self.h_abs = first_step
+
+
+class RK45Plant:
+    """SciPy RK45 over consecutive intervals of the plant, inputs held over each (ode45, eqs. 1-3).
+
+    :meth:`step` integrates (N, 12) states over [0, dt] with rtol 1e-8, atol 1e-10, like
+    ``solve_ivp(rhs, (0, dt), y, method="RK45")``, with two differences in cost, not method:
+
+    - one SciPy ``RK45`` object is reused (restarted, see :class:`_RestartableRK45`) instead of
+      ``solve_ivp`` building a solver and an ``OdeResult`` per interval;
+    - with ``carry_step`` (the default) the first trial step of an interval is the step size
+      SciPy proposed after the previous interval's last accepted step (``h_abs``), capped at dt,
+      instead of ``select_initial_step``'s estimate (one RHS evaluation and three norms, and on
+      ~1-20 % of the intervals here a needlessly small first step, so two steps). This is what a
+      continuous ode45 run over many intervals does; the error control is SciPy's, unchanged, so
+      a too-large trial step is rejected and shrunk as usual. The very first interval (and every
+      interval with ``carry_step=False``) uses SciPy's own initial step selection, and then the
+      result equals ``solve_ivp`` bit for bit.
+
+    Measured on Case 1 (3 agents, 4 ms intervals): solve_ivp needs 1 step (8 RHS evaluations) on
+    98.9 % of the intervals and 2 steps (14) on the rest; with the carried step it is 1 step, 7
+    evaluations, on all but a few. Per interval ~75 µs -> ~37 µs, almost all of it now SciPy's
+    ``step`` (~30 µs of small NumPy operations around 6 compiled RHS calls of ~1 µs).
+    Results: one interval agrees with ``solve_ivp`` to ~1e-13 m (both are within the tolerance of
+    the exact solution); the Case 1/2 Table V figures move by < 1e-6 relative.
+
+    The state is the solver and ``h_next`` (s), the carried step; ``intervals`` and
+    ``evaluations`` count the intervals and RHS evaluations so far.
+    """
+
+    def __init__(self, vehicle: Vehicle, *, carry_step: bool = True) -> None:
+        self.vehicle = vehicle
+        self.carry_step = carry_step
+        self.h_next: float | None = None
+        self.intervals = 0
+        self.evaluations = 0
+        self._solver: _RestartableRK45 | None = None
+        self._shape: tuple[int, int] | None = None
+        self._rhs = None
+        # the inputs held over the current interval: thrust (N,), torque (N, 3), wind, has_wind
+        self._held: list = [None, None, _EMPTY_WIND, False]
+
+    def _rhs_for(self, shape: tuple[int, int]):
+        """f(t, y) of the stacked (N*12,) state, reading the held inputs (eqs. 1-3, compiled)."""
+        held = self._held
+        mass, gravity, inertia, drag = plant_arrays(self.vehicle)
+
+        def rhs(_t: float, y: np.ndarray) -> np.ndarray:
+            out = np.empty(shape)
+            derivative_into(y.reshape(shape), held[0], held[1], mass, gravity, inertia, drag, held[2], held[3], out)
+            return out.ravel()
+
+        return rhs
+
+    def step(self, states: np.ndarray, inputs: PlantInputs, dt: float) -> np.ndarray:
+        """Integrate (N, 12) states over dt (s) with ``inputs`` held; a new (N, 12) array."""
+        shape = states.shape
+        held = self._held
+        held[0] = np.ascontiguousarray(inputs.thrust, dtype=float)
+        held[1] = np.ascontiguousarray(inputs.torque, dtype=float)
+        if inputs.wind is None:
+            held[2], held[3] = _EMPTY_WIND, False
+        else:
+            held[2], held[3] = np.ascontiguousarray(inputs.wind, dtype=float), True
+        y0 = np.array(states, dtype=float).reshape(-1)  # a copy: the solver keeps y0 as its state
+        dt = float(dt)
+        solver = self._solver
+        if shape != self._shape:
+            solver = self._solver = None
+            self._rhs, self._shape = self._rhs_for(shape), shape
+        if solver is not None and self.carry_step and self.h_next is not None and dt > 0.0:
+            solver.restart(y0, dt, min(self.h_next, dt))
+        else:  # SciPy's initial step selection, as solve_ivp
+            solver = self._solver = _RestartableRK45(self._rhs, 0.0, y0, dt, rtol=RK45_RTOL, atol=RK45_ATOL)
+        while solver.status == "running":
+            solver.step()
+        if solver.status != "finished":  # pragma: no cover - RK45 on a smooth 4 ms interval does not fail
+            raise RuntimeError("plant integration failed: RK45 step size too small")
+        if solver.h_previous is not None:  # at least one step was taken (dt > 0)
+            self.h_next = float(solver.h_abs)
+        self.intervals += 1
+        self.evaluations += solver.nfev
+        return solver.y.reshape(shape)
 
 
 def step_rk45(states: np.ndarray, inputs: PlantInputs, dt: float, vehicle: Vehicle) -> np.ndarray:
-    """Integrate (N, 12) states over dt with solve_ivp RK45 (ode45), inputs held."""
-    shape = states.shape
-    thrust = np.ascontiguousarray(inputs.thrust, dtype=float)
-    torque = np.ascontiguousarray(inputs.torque, dtype=float)
-    has_wind = inputs.wind is not None
-    wind = np.ascontiguousarray(inputs.wind, dtype=float) if has_wind else np.zeros((0, 3))
-    mass, gravity, inertia, drag = plant_arrays(vehicle)
-
-    def rhs(_t: float, y: np.ndarray) -> np.ndarray:
-        out = np.empty(shape)
-        derivative_into(y.reshape(shape), thrust, torque, mass, gravity, inertia, drag, wind, has_wind, out)
-        return out.ravel()
-
-    sol = solve_ivp(rhs, (0.0, dt), states.ravel(), method="RK45", rtol=RK45_RTOL, atol=RK45_ATOL)
-    if not sol.success:  # pragma: no cover - RK45 on a smooth 4 ms interval does not fail
-        raise RuntimeError(f"plant integration failed: {sol.message}")
-    return sol.y[:, -1].reshape(shape)
+    """Integrate (N, 12) states over dt with SciPy's RK45 (ode45), inputs held, from scratch
+    (SciPy's initial step selection): the same numbers as ``solve_ivp(..., method="RK45")``."""
+    return RK45Plant(vehicle, carry_step=False).step(states, inputs, dt)
 
 
 def step_rk4(states: np.ndarray, inputs: PlantInputs, dt: float, vehicle: Vehicle) -> np.ndarray:
@@ -87,7 +190,14 @@ STEPPERS = {Integrator.RK45: step_rk45, Integrator.RK4: step_rk4}
 
 
 def plant_step(
-    states: np.ndarray, inputs: PlantInputs, dt: float, vehicle: Vehicle, method: Integrator
+    states: np.ndarray, inputs: PlantInputs, dt: float, vehicle: Vehicle, method: Integrator,
+    rk45: RK45Plant | None = None,
 ) -> np.ndarray:
-    """Advance all agents by dt with the chosen integrator."""
+    """Advance all agents by dt with the chosen integrator. For rk45, ``rk45`` (an
+    :class:`RK45Plant` for ``vehicle``, kept across calls) carries the step size from call to call;
+    without it each call starts from scratch (:func:`step_rk45`)."""
+    if rk45 is not None and method is Integrator.RK45:
+        if rk45.vehicle is not vehicle:
+            raise ValueError("the RK45Plant was made for another vehicle")
+        return rk45.step(states, inputs, dt)
     return STEPPERS[Integrator(method)](states, inputs, dt, vehicle)
