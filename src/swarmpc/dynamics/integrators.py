@@ -58,7 +58,7 @@ class _RestartableRK45(RK45):
     :meth:`restart` sets exactly what ``OdeSolver.__init__`` and ``RungeKutta.__init__`` set for a
     new problem (t, y, t_bound, direction, status, t_old, y_old, h_previous, nfev, f = f(t0, y0),
     h_abs = first_step as ``validate_first_step`` checks it) and keeps what does not depend on it
-    (the wrapped RHS, rtol/atol, max_step, the stage array K, the error exponent). Stepping is
+    (the RHS, rtol/atol, max_step, the stage array K, the error exponent). Stepping is
     SciPy's own ``step``. Built against SciPy 1.17's attributes; ``tests/test_rk45_plant.py``
     checks that a restarted solver equals a new one bit for bit (with rejected steps too).
     """
@@ -83,28 +83,30 @@ class RK45Plant:
     """SciPy RK45 over consecutive intervals of the plant, inputs held over each (ode45, eqs. 1-3).
 
     :meth:`step` integrates (N, 12) states over [0, dt] with rtol 1e-8, atol 1e-10, like
-    ``solve_ivp(rhs, (0, dt), y, method="RK45")``, with two differences in cost, not method:
+    ``solve_ivp(rhs, (0, dt), y, method="RK45")``: the same SciPy code takes the steps; what
+    differs is the cost around it, and the first trial step:
 
     - one SciPy ``RK45`` object is reused (restarted, see :class:`_RestartableRK45`) instead of
-      ``solve_ivp`` building a solver and an ``OdeResult`` per interval;
+      ``solve_ivp`` validating its arguments and building a solver and an ``OdeResult`` per
+      interval; its stages call the compiled RHS (eqs. 1-3, :func:`.compiled.derivative_into`)
+      directly instead of through ``OdeSolver``'s counting and ``np.asarray`` wrappers;
     - with ``carry_step`` (the default) the first trial step of an interval is the step size
       SciPy proposed after the previous interval's last accepted step (``h_abs``), capped at dt,
-      instead of ``select_initial_step``'s estimate (one RHS evaluation and three norms, and on
-      ~1-20 % of the intervals here a needlessly small first step, so two steps). This is what a
-      continuous ode45 run over many intervals does; the error control is SciPy's, unchanged, so
-      a too-large trial step is rejected and shrunk as usual. The very first interval (and every
-      interval with ``carry_step=False``) uses SciPy's own initial step selection, and then the
-      result equals ``solve_ivp`` bit for bit.
+      instead of ``select_initial_step``'s estimate (one RHS evaluation and three norms; and on
+      1 % (Case 1) to 18 % (Case 2) of the intervals a needlessly small first step, so two steps).
+      This is what one continuous ode45 run over many intervals does; the error control is
+      SciPy's, unchanged, so a too-large trial step is rejected and shrunk as usual. The first
+      interval (and every interval with ``carry_step=False``) uses SciPy's own initial step
+      selection, and then the result equals ``solve_ivp``'s bit for bit.
 
-    Measured on Case 1 (3 agents, 4 ms intervals): solve_ivp needs 1 step (8 RHS evaluations) on
-    98.9 % of the intervals and 2 steps (14) on the rest; with the carried step it is 1 step, 7
-    evaluations, on all but a few. Per interval ~75 µs -> ~37 µs, almost all of it now SciPy's
-    ``step`` (~30 µs of small NumPy operations around 6 compiled RHS calls of ~1 µs).
-    Results: one interval agrees with ``solve_ivp`` to ~1e-13 m (both are within the tolerance of
-    the exact solution); the Case 1/2 Table V figures move by < 1e-6 relative.
+    Measured on 4 ms intervals of Case 1 (3 agents): solve_ivp took 8.07 RHS evaluations per
+    interval (1 step on 98.9 %, 2 on the rest) and ~75 µs; here it is 7.00 (one step: f(t0) and
+    6 stages) and ~34 µs, nearly all of it SciPy's ``step`` (~25 µs of small NumPy operations,
+    6 RHS calls of ~1 µs). One interval agrees with solve_ivp to ~3e-14 (m, rad, m/s, rad/s;
+    random states, any carried step); the Case 1/2 Table V figures move by ~2e-10 relative.
 
-    The state is the solver and ``h_next`` (s), the carried step; ``intervals`` and
-    ``evaluations`` count the intervals and RHS evaluations so far.
+    State: the solver and ``h_next`` (s), the carried step; ``intervals`` and ``evaluations``
+    count the intervals and RHS evaluations so far.
     """
 
     def __init__(self, vehicle: Vehicle, *, carry_step: bool = True) -> None:
@@ -116,15 +118,18 @@ class RK45Plant:
         self._solver: _RestartableRK45 | None = None
         self._shape: tuple[int, int] | None = None
         self._rhs = None
+        self._calls = [0]
         # the inputs held over the current interval: thrust (N,), torque (N, 3), wind, has_wind
         self._held: list = [None, None, _EMPTY_WIND, False]
 
     def _rhs_for(self, shape: tuple[int, int]):
-        """f(t, y) of the stacked (N*12,) state, reading the held inputs (eqs. 1-3, compiled)."""
-        held = self._held
+        """f(t, y) of the stacked (N*12,) state, reading the held inputs (eqs. 1-3, compiled);
+        it counts its calls in ``self._calls`` and returns a new float64 (N*12,) array."""
+        held, calls = self._held, self._calls
         mass, gravity, inertia, drag = plant_arrays(self.vehicle)
 
         def rhs(_t: float, y: np.ndarray) -> np.ndarray:
+            calls[0] += 1
             out = np.empty(shape)
             derivative_into(y.reshape(shape), held[0], held[1], mass, gravity, inertia, drag, held[2], held[3], out)
             return out.ravel()
@@ -151,6 +156,9 @@ class RK45Plant:
             solver.restart(y0, dt, min(self.h_next, dt))
         else:  # SciPy's initial step selection, as solve_ivp
             solver = self._solver = _RestartableRK45(self._rhs, 0.0, y0, dt, rtol=RK45_RTOL, atol=RK45_ATOL)
+            # the stages call the RHS directly, not through OdeSolver's wrappers (an nfev counter and
+            # np.asarray of what is already a float64 (n,) array): ~2.5 µs of ~37 per interval
+            solver.fun = self._rhs
         while solver.status == "running":
             solver.step()
         if solver.status != "finished":  # pragma: no cover - RK45 on a smooth 4 ms interval does not fail
@@ -158,7 +166,7 @@ class RK45Plant:
         if solver.h_previous is not None:  # at least one step was taken (dt > 0)
             self.h_next = float(solver.h_abs)
         self.intervals += 1
-        self.evaluations += solver.nfev
+        self.evaluations = self._calls[0]
         return solver.y.reshape(shape)
 
 
