@@ -167,3 +167,27 @@ def test_closed_loop_with_carried_step_matches_from_scratch():
     np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-8)
     assert a._rk45_plant.intervals == 150 * sc.attitude.rate_multiple
     assert a._rk45_plant.evaluations < 7.1 * a._rk45_plant.intervals < b._rk45_plant.evaluations
+
+
+def test_without_restart_the_same_numbers(monkeypatch):
+    """Where SciPy's solver could not be restarted, a new one per interval with first_step = the
+    carried step gives the same numbers bit for bit (so restart is only a saving)."""
+    rng = np.random.default_rng(11)
+    states, inputs = random_case(rng, 3, max_angle=0.8, wind=True)
+    veh = Vehicle(drag=0.1)
+
+    def run():
+        plant, s, out = RK45Plant(veh), states.copy(), []
+        for k in range(40):
+            torque = inputs.torque * np.cos(0.3 * k)  # inputs change from interval to interval
+            s = plant.step(s, PlantInputs(inputs.thrust, torque, inputs.wind), DT if k % 9 else 5 * DT)
+            out.append((s.copy(), plant.h_next, plant.evaluations))
+        return plant, out
+
+    restarted, a = run()
+    assert restarted._restartable
+    monkeypatch.setattr(_RestartableRK45, "can_restart", classmethod(lambda cls, solver: False))
+    rebuilt, b = run()
+    assert not rebuilt._restartable
+    for (sa, ha, ea), (sb, hb, eb) in zip(a, b):
+        assert np.array_equal(sa, sb) and ha == hb and ea == eb

@@ -60,8 +60,17 @@ class _RestartableRK45(RK45):
     h_abs = first_step as ``validate_first_step`` checks it) and keeps what does not depend on it
     (the RHS, rtol/atol, max_step, the stage array K, the error exponent). Stepping is
     SciPy's own ``step``. Built against SciPy 1.17's attributes; ``tests/test_rk45_plant.py``
-    checks that a restarted solver equals a new one bit for bit (with rejected steps too).
+    checks that a restarted solver equals a new one bit for bit (with rejected steps too). If a
+    SciPy version lacks one of these attributes, :class:`RK45Plant` builds a new solver per
+    interval instead (public API, ``first_step``; the same numbers, slower).
     """
+
+    STATE = ("t", "y", "t_bound", "direction", "status", "t_old", "y_old", "h_previous", "nfev", "f", "h_abs")
+
+    @classmethod
+    def can_restart(cls, solver: RK45) -> bool:
+        """Whether ``solver`` has every attribute :meth:`restart` sets (SciPy's private layout)."""
+        return all(hasattr(solver, name) for name in cls.STATE)
 
     def restart(self, y0: np.ndarray, t_bound: float, first_step: float) -> None:
         if not 0.0 < first_step <= t_bound:
@@ -118,6 +127,7 @@ class RK45Plant:
         self._solver: _RestartableRK45 | None = None
         self._shape: tuple[int, int] | None = None
         self._rhs = None
+        self._restartable = False
         self._calls = [0]
         # the inputs held over the current interval: thrust (N,), torque (N, 3), wind, has_wind
         self._held: list = [None, None, _EMPTY_WIND, False]
@@ -149,13 +159,16 @@ class RK45Plant:
         y0 = np.array(states, dtype=float).reshape(-1)  # a copy: the solver keeps y0 as its state
         dt = float(dt)
         solver = self._solver
-        if shape != self._shape:
+        if shape != self._shape:  # another number of agents: a new problem, nothing carried
             solver = self._solver = None
-            self._rhs, self._shape = self._rhs_for(shape), shape
-        if solver is not None and self.carry_step and self.h_next is not None and dt > 0.0:
+            self._rhs, self._shape, self.h_next = self._rhs_for(shape), shape, None
+        carry = self.carry_step and self.h_next is not None and dt > 0.0
+        if carry and solver is not None and self._restartable:
             solver.restart(y0, dt, min(self.h_next, dt))
-        else:  # SciPy's initial step selection, as solve_ivp
-            solver = self._solver = _RestartableRK45(self._rhs, 0.0, y0, dt, rtol=RK45_RTOL, atol=RK45_ATOL)
+        else:  # a new solver: SciPy's initial step selection as in solve_ivp, or the carried step
+            solver = self._solver = _RestartableRK45(self._rhs, 0.0, y0, dt, rtol=RK45_RTOL, atol=RK45_ATOL,
+                                                     first_step=min(self.h_next, dt) if carry else None)
+            self._restartable = _RestartableRK45.can_restart(solver)
             # the stages call the RHS directly, not through OdeSolver's wrappers (an nfev counter and
             # np.asarray of what is already a float64 (n,) array): ~2.5 µs of ~37 per interval
             solver.fun = self._rhs
@@ -163,8 +176,8 @@ class RK45Plant:
             solver.step()
         if solver.status != "finished":  # pragma: no cover - RK45 on a smooth 4 ms interval does not fail
             raise RuntimeError("plant integration failed: RK45 step size too small")
-        if solver.h_previous is not None:  # at least one step was taken (dt > 0)
-            self.h_next = float(solver.h_abs)
+        if solver.t_old is not None and dt > 0.0:  # at least one step was taken
+            self.h_next = float(solver.h_abs) if hasattr(solver, "h_abs") else None
         self.intervals += 1
         self.evaluations = self._calls[0]
         return solver.y.reshape(shape)
