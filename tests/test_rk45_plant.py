@@ -7,6 +7,8 @@ right-hand side :func:`swarm_derivative` (eqs. 1-3), independent of the compiled
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.integrate import RK45, solve_ivp
@@ -150,6 +152,9 @@ def test_plant_bookkeeping_shapes_and_zero_interval():
     assert np.array_equal(plant.step(one, one_in, DT), solve_ivp_step(one, one_in, DT, TABLE_I))
     with pytest.raises(ValueError):
         plant_step(one, one_in, DT, Vehicle(mass=2.0), Integrator.RK45, plant)
+    evals = plant.evaluations  # through plant_step (enum or string, an equal vehicle) the step is carried
+    plant_step(one, one_in, DT, dataclasses.replace(TABLE_I), "rk45", plant)
+    assert plant.intervals == 5 and plant.evaluations == evals + 7
 
 
 def test_closed_loop_with_carried_step_matches_from_scratch():

@@ -217,8 +217,8 @@ def plant_step(
     """Advance all agents by dt with the chosen integrator. For rk45, ``rk45`` (an
     :class:`RK45Plant` for ``vehicle``, kept across calls) carries the step size from call to call;
     without it each call starts from scratch (:func:`step_rk45`)."""
-    if rk45 is not None and method is Integrator.RK45:
-        if rk45.vehicle is not vehicle:
+    if rk45 is not None and method == Integrator.RK45:  # the enum or "rk45"
+        if rk45.vehicle is not vehicle and rk45.vehicle != vehicle:
             raise ValueError("the RK45Plant was made for another vehicle")
         return rk45.step(states, inputs, dt)
     return STEPPERS[Integrator(method)](states, inputs, dt, vehicle)
