@@ -9,6 +9,7 @@ points at given times, holding the first point before and the last point after).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
@@ -42,6 +43,8 @@ def waypoint_spline(times: np.ndarray, points: np.ndarray) -> CubicHermiteSpline
 #: The last evaluations of each reference configuration (the agents following it ask for the same
 #: times at each step): id(config) -> (config, {(what, bytes of t): read-only array}).
 _SHARED: dict[int, tuple[object, dict]] = {}
+#: The last grid evaluation of each configuration: id(config) -> (config, (t0, dt, n), pos, vel).
+_GRID: dict[int, tuple] = {}
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,24 @@ class Reference:
 
         pos, vel = self._shared("pv", t, both)
         return pos + self._offset, vel
+
+    def on_grid(self, t0: float, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``position_velocity(t0 + dt * arange(n))`` (row 0 at t0 exactly), with the evaluation
+        shared by every agent following the same configuration and keyed by (t0, dt, n) instead
+        of the bytes of t: the controllers ask for their reference on the control-step grid."""
+        c = self.config
+        key = (float(t0), float(dt), int(n))
+        entry = _GRID.get(id(c))
+        if entry is None or entry[0] is not c or entry[1] != key:
+            t = t0 + dt * _steps(n)
+            trig = _spiral_trig(c, t) if isinstance(c, SpiralReference) else None
+            pos, vel = self._position(t, trig), self._velocity(t, trig)
+            vel.setflags(write=False)
+            pos.setflags(write=False)
+            if len(_GRID) >= 64:
+                _GRID.clear()
+            entry = _GRID[id(c)] = (c, key, pos, vel)
+        return entry[2] + self._offset, entry[3]
 
     def _shared(self, kind: str, t: np.ndarray, compute) -> np.ndarray:
         """``compute()`` (read-only), or the same from an earlier call for the same configuration and
@@ -143,6 +164,14 @@ class Reference:
                 out[inside] = self._spline(t[inside], 1)
             return out
         raise TypeError(f"unknown reference {type(c).__name__}")
+
+
+@lru_cache(maxsize=16)
+def _steps(n: int) -> np.ndarray:
+    """0.0, 1.0, .., n - 1 (read-only)."""
+    out = np.arange(n, dtype=float)
+    out.setflags(write=False)
+    return out
 
 
 def _columns(x: np.ndarray, y: np.ndarray, z) -> np.ndarray:

@@ -108,11 +108,11 @@ class Simulation:
                 agent.fail(self.states[i])
             sensed, mask = self.world.sense_obstacles(positions[i], t, detection)
             neighbours = self.world.sense_agents(i, positions, velocities, detection)
-            obs = Observation(k, t, self.states[i].copy(), sensed, neighbours)
+            obs = Observation(k, t, self.states[i].copy(), sensed, neighbours, velocities[i])
             cmd = agent.update(obs, self.transport.receive(i))
             if not agent.failed:  # a failed agent is silent
                 self.transport.publish(agent.message(obs))
-            self._rec["reference"][k, i] = agent.reference.position(t)[0]  # offsets; a failed agent's hold
+            self._rec["reference"][k, i] = cmd.reference  # offsets; a failed agent's hold
             self._record(k, i, cmd, mask)
         if k < self.scenario.steps:
             self._advance_plant(self.world.wind_at(k, positions, velocities))

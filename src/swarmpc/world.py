@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .coordination.avoidance import SensedAgent, SensedObstacle
+from .coordination.avoidance import SensedAgents, SensedObstacle
 from .coordination.constraints import row_norms
 from .dynamics.wind import WindField
 from .scenario import Scenario
@@ -49,12 +49,11 @@ class World:
 
     def sense_agents(
         self, agent: int, positions: np.ndarray, velocities: np.ndarray, detection_range: float
-    ) -> tuple[SensedAgent, ...]:
+    ) -> SensedAgents:
         """Other vehicles closer than d_thres, as a range sensor would report them."""
         near = np.flatnonzero(row_norms(positions - positions[agent])[:, 0] < detection_range)
         near = near[near != agent]
-        pos, vel, r = positions[near], velocities[near], self.agent_radius  # copies: rows of its own
-        return tuple([SensedAgent(j, pos[n], vel[n], r) for n, j in enumerate(near.tolist())])
+        return SensedAgents(near, positions[near], velocities[near], self.agent_radius)  # copies: rows of its own
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
         """(N, 3) inertial wind at each agent for this control step, or None in still air."""

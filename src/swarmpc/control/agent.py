@@ -14,7 +14,8 @@ from ..coordination.avoidance import (
     MAX_PLAN_AGE,
     Braking,
     DeviationBound,
-    SensedAgent,
+    NO_AGENTS,
+    SensedAgents,
     SensedObstacle,
     Tightening,
     braking_planes,
@@ -41,13 +42,15 @@ from .setpoints import attitude_setpoint, virtual_from_attitude
 @dataclass(frozen=True)
 class Observation:
     """What an agent measures at step k: its state (12,), and the obstacles and other vehicles its
-    sensor reports within the detection range."""
+    sensor reports within the detection range. ``velocity`` (3,) is its inertial velocity
+    v_I = R v_B (eq. 1a) of ``state``, if the sensor reports it (else the agent computes it)."""
 
     step: int
     time: float
     state: np.ndarray
     obstacles: tuple[SensedObstacle, ...] = ()
-    neighbours: tuple[SensedAgent, ...] = ()
+    neighbours: SensedAgents = NO_AGENTS
+    velocity: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,7 @@ class AgentCommand:
 
     thrust: f_t(k), N. virtual: (2,) [u_x, u_y](k). setpoint: (3,) [phi_d, theta_d, psi_d], rad.
     plan: (Hp+1, 3) positions, row 0 measured, rows 1.. predicted (altitude plan for z).
+    reference: (3,) the agent's reference position p_d(t_k) (with its offset), m.
     """
 
     thrust: float
@@ -67,6 +71,7 @@ class AgentCommand:
     n_agent_rows: int
     n_obstacle_rows: int
     plan_steps: dict[int, int] = field(default_factory=dict)  # neighbour -> step s of the plan pair its planes used
+    reference: np.ndarray | None = None
 
 
 #: Braking rows assume this fraction of the hover thrust (the altitude MPC may lower the thrust).
@@ -89,7 +94,7 @@ class AgentController:
         self.reference = Reference(scenario.reference, offset=scenario.agents[agent_id].offset)
         self.hp_z = scenario.altitude_mpc.prediction_horizon
         self.hp = scenario.planar_mpc.prediction_horizon
-        self._ref_steps = np.arange(1, max(self.hp_z, self.hp) + 1)  # both MPCs' reference times, in steps
+        self._ref_len = max(self.hp_z, self.hp) + 1  # reference at k..k+max(Hp_z, Hp): record, both MPCs
         self._shift = np.minimum(np.arange(2, self.hp + 2), self.hp)  # _linearization_points: rows 2..Hp, last held
         self._velocity: tuple[Observation, np.ndarray] | None = None  # update's v_I, for message
         self.thrust = vehicle.hover_thrust  # f_t(k-1): start at hover thrust
@@ -125,7 +130,7 @@ class AgentController:
         Also returns, per neighbour covered by a separating plane, the step of the plan pair used."""
         av, r = self.scenario.avoidance, self.vehicle.radius
         if av.formulation is Formulation.PAPER:
-            unheard = tuple(n for n in obs.neighbours if n.agent not in inbox)
+            unheard = obs.neighbours.without(inbox)
             keep = KeepOuts.concat(
                 [
                     neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin),
@@ -135,7 +140,7 @@ class AgentController:
             )
             return keep, HalfSpaces.empty(), {}
         planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
-        unplanned = tuple(n for n in obs.neighbours if n.agent not in covered)
+        unplanned = obs.neighbours.without(covered)
         sensed = sensed_agent_keepouts(unplanned, self.hp, self.ts, r, self.tightening, self.deviation)
         parts = [planes, obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening), linearize(sensed, around)]
         if av.braking_rows and self.plan is not None:
@@ -150,11 +155,10 @@ class AgentController:
     def update(self, obs: Observation, inbox: dict[int, PlanMessage]) -> AgentCommand:
         """One MPC step: altitude first, then x-y with this step's thrust (Sec. III-D)."""
         state = obs.state
-        vel = inertial_velocities(state[None, :])[0]
-        self._velocity = (obs, vel)
-        # the references at k+1..k+max(Hp_z, Hp) once; each MPC takes its first Hp (elementwise in t)
-        t_ref = obs.time + self.ts * self._ref_steps
-        ref_p, ref_v = self.reference.position_velocity(t_ref)
+        vel = self._inertial_velocity(obs)
+        # the references at k..k+max(Hp_z, Hp) once; row 0 is recorded, each MPC takes the next Hp
+        ref_p, ref_v = self.reference.on_grid(obs.time, self.ts, self._ref_len)
+        ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
         hz, hp = self.hp_z, self.hp
         alt = self.altitude.update(
             state[S.Z], vel[2], state[S.PHI], state[S.THETA], self.thrust, ref_p[:hz, 2], ref_v[:hz, 2],
@@ -197,14 +201,22 @@ class AgentController:
             altitude=alt, planar=pl,
             n_agent_rows=int(np.count_nonzero(keep.kind == 0) + np.count_nonzero(half.kind == 0)),
             n_obstacle_rows=int(np.count_nonzero(keep.kind == 1) + np.count_nonzero(half.kind == 1)),
-            plan_steps=plan_steps,
+            plan_steps=plan_steps, reference=ref_now,
         )
 
     def message(self, obs: Observation) -> PlanMessage:
         """The plan to broadcast after :meth:`update`."""
-        seen = self._velocity
-        vel = seen[1] if seen is not None and seen[0] is obs else inertial_velocities(obs.state[None, :])[0]
+        vel = self._inertial_velocity(obs)
         return self._remember(PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius))
+
+    def _inertial_velocity(self, obs: Observation) -> np.ndarray:
+        """v_I of the observation: as reported, or computed once (``update`` and ``message`` share it)."""
+        if obs.velocity is not None:
+            return obs.velocity
+        seen = self._velocity
+        if seen is None or seen[0] is not obs:
+            seen = self._velocity = (obs, inertial_velocities(obs.state[None, :])[0])
+        return seen[1]
 
     def _remember(self, message: PlanMessage) -> PlanMessage:
         """Keep the broadcast (and the last few) for planes built from delayed neighbour plans."""

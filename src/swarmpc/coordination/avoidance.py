@@ -14,6 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from .constraints import HalfSpaces, KeepOuts, Kind, linearize, unit_rows
+from .compiled import separating_rows, tangent_rows
 from .messages import PlanMessage
 
 
@@ -26,6 +27,38 @@ class SensedAgent:
     position: np.ndarray
     velocity: np.ndarray
     radius: float
+
+
+@dataclass(frozen=True)
+class SensedAgents:
+    """The other vehicles a range sensor reports, stacked: indices agents (n,), positions (n, 3) m,
+    velocities (n, 3) m/s (arrays of its own), common radius r_ag m. Iterating gives one
+    :class:`SensedAgent` each; the safe formulation only needs those without a usable plan."""
+
+    agents: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    radius: float
+
+    def __len__(self) -> int:
+        return self.agents.shape[0]
+
+    def __iter__(self):
+        pos, vel, r = self.positions, self.velocities, self.radius
+        return (SensedAgent(j, pos[n], vel[n], r) for n, j in enumerate(self.agents.tolist()))
+
+    def without(self, known) -> "SensedAgents":
+        """Those whose index is not in ``known`` (a dict or set of agent indices)."""
+        if not self.agents.shape[0]:
+            return self
+        keep = [j not in known for j in self.agents.tolist()]
+        if all(keep):
+            return self
+        idx = np.flatnonzero(keep)
+        return SensedAgents(self.agents[idx], self.positions[idx], self.velocities[idx], self.radius)
+
+
+NO_AGENTS = SensedAgents(np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
 
 
 @dataclass(frozen=True)
@@ -128,41 +161,48 @@ def separating_planes(
     Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
-    rows = slice(first_step - 1, horizon)
-    mine, theirs, own_r, msg_r, signs, ages = [], [], [], [], [], []
+    first = first_step - 1
+    own_plans, own_r, slots = [], [], {}  # the own plans of the steps s used (usually one)
+    theirs, slot, msg_r, senders, ages = [], [], [], [], []
     covered: dict[int, int] = {}
     for msg in inbox.values():  # one pass collects; the rows of all neighbours are computed at once
-        own = own_history.get(msg.step)
-        age = step - 1 - msg.step
-        if own is None or age > MAX_PLAN_AGE:
+        s = msg.step
+        age = step - 1 - s
+        if age > MAX_PLAN_AGE:
             continue
-        mine.append(own.positions_at(step, horizon)[0][rows])  # cached per message: one own plan per s
-        theirs.append(msg.positions_at(step, horizon)[0][rows])
-        own_r.append(own.radius)
+        q = slots.get(s)
+        if q is None:
+            own = own_history.get(s)
+            q = slots[s] = -1 if own is None else len(own_plans)
+            if own is not None:
+                own_plans.append(own.positions_at(step, horizon)[0])  # cached per message
+                own_r.append(own.radius)
+                me = own.sender
+        if q < 0:
+            continue
+        theirs.append(msg.positions_at(step, horizon)[0])
+        slot.append(q)
         msg_r.append(msg.radius)
-        signs.append(1.0 if own.sender < msg.sender else -1.0)
+        senders.append(msg.sender)
         ages.append(age)
-        covered[msg.sender] = msg.step
-    if not mine:
+        covered[msg.sender] = s
+    if not theirs:
         return HalfSpaces.empty(), covered
-    p, m = len(mine), horizon + 1 - first_step
-    steps, eps, kind, lead = _plane_layout(tight, first_step, horizon, p)
-    own_pos, other = np.concatenate(mine), np.concatenate(theirs)  # (p m, 3)
-    own_r, msg_r = np.array(own_r), np.array(msg_r)
-    share = msg_r / (own_r + msg_r)
-    extra = own_r + deviation.since(np.array(ages))
-
-    def fallback() -> np.ndarray:  # coincident plans: a deterministic normal both agents derive (by index order)
-        out = np.zeros_like(own_pos)
-        out[:, 0] = np.repeat(signs, m)
-        return out
-
-    diff = own_pos - other
-    normal = unit_rows(diff, fallback)
-    gap = np.einsum("ij,ij->i", normal, diff)
-    # n.split + r_i + eps + deviation, split = other + n * gap * r_j / (r_i + r_j)
-    offset = np.einsum("ij,ij->i", normal, other) + gap * np.repeat(share, m) + np.repeat(extra, m) + eps
+    steps, eps, kind, lead = _plane_layout(tight, first_step, horizon, len(theirs))
+    normal, offset = separating_rows(
+        np.array(own_plans), np.array(slot), np.array(own_r), np.concatenate(theirs), np.array(msg_r),
+        np.array(senders), me, np.array(ages), tight_steps(tight, first_step, horizon), first,
+        deviation.a_max, deviation.ts, deviation.cap,
+    )
     return HalfSpaces(steps, normal, offset, kind, lead), covered
+
+
+@lru_cache(maxsize=256)
+def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:
+    """eps(h) for h = first_step..horizon (read-only)."""
+    out = tight.at(np.arange(first_step, horizon + 1))
+    out.setflags(write=False)
+    return out
 
 
 @lru_cache(maxsize=256)
@@ -195,18 +235,19 @@ class DeviationBound:
 
 
 def sensed_agent_keepouts(
-    sensed: tuple[SensedAgent, ...], horizon: int, ts: float, radius: float, tight: Tightening,
+    sensed: SensedAgents, horizon: int, ts: float, radius: float, tight: Tightening,
     deviation: DeviationBound,
 ) -> KeepOuts:
     """Neighbours known only from sensing: keep-out spheres around their constant-velocity
     prediction, grown by the distance they can deviate from it (``deviation``) and tightened."""
-    parts = []
+    n = len(sensed)
+    if not n:
+        return KeepOuts.empty()
     steps = np.arange(1, horizon + 1)
-    for other in sensed:
-        centers = other.position + np.outer(steps * ts, other.velocity)
-        dist = radius + other.radius + tight.at(steps) + deviation.since(steps)
-        parts.append(KeepOuts(steps, centers, dist, np.full(horizon, Kind.AGENT, dtype=int)))
-    return KeepOuts.concat(parts)
+    centers = sensed.positions[:, None, :] + (steps * ts)[None, :, None] * sensed.velocities[:, None, :]
+    dist = radius + sensed.radius + tight.at(steps) + deviation.since(steps)
+    return KeepOuts(np.tile(steps, n), centers.reshape(n * horizon, 3), np.tile(dist, n),
+                    np.full(n * horizon, Kind.AGENT, dtype=int))
 
 
 def obstacle_planes(

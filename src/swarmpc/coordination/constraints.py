@@ -14,6 +14,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from .compiled import tangent_rows
+
 
 class Kind(IntEnum):
     AGENT = 0  #: collision avoidance between agents, eq. (20)
@@ -102,9 +104,7 @@ def linearize(keepouts: KeepOuts, around: np.ndarray) -> HalfSpaces:
     """Tangent half-spaces of the keep-outs seen from ``around`` (Hp, 3): row h uses around[h-1]."""
     if not len(keepouts):
         return HalfSpaces.empty()
-    points = around[keepouts.step - 1]
-    normal = unit_rows(points - keepouts.center, lambda: np.tile([1.0, 0.0, 0.0], (len(keepouts), 1)))
-    offset = np.einsum("ij,ij->i", normal, keepouts.center) + keepouts.distance
+    normal, offset = tangent_rows(around[keepouts.step - 1], keepouts.center, keepouts.distance)  # compiled
     return HalfSpaces(keepouts.step, normal, offset, keepouts.kind)
 
 

@@ -1,0 +1,179 @@
+"""The compiled avoidance rows, the stacked sensing and the grid reference against the NumPy code
+they replaced (kept here as the reference).
+
+The compiled rows sum the three-term dots left to right, NumPy's einsum may not (it pairs terms
+for SIMD), so rows agree to rounding, not to the bit: compared at 1e-12 relative (1e-12 absolute
+for entries near zero)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmpc.coordination.avoidance import (
+    MAX_PLAN_AGE,
+    NO_AGENTS,
+    DeviationBound,
+    SensedAgent,
+    SensedAgents,
+    Tightening,
+    sensed_agent_keepouts,
+    separating_planes,
+)
+from swarmpc.coordination.compiled import separating_rows, tangent_rows
+from swarmpc.coordination.constraints import KeepOuts, Kind, linearize
+from swarmpc.coordination.messages import PlanMessage
+from swarmpc.reference import Reference
+from swarmpc.scenario import load_scenario
+
+TIGHT = Tightening(0.02, 0.004, 5)
+DEV = DeviationBound(4.0, 0.02)
+
+
+def close(a, b):
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def _unit_rows_old(vectors, fallback):
+    norms = np.linalg.norm(vectors, axis=1, keepdims=True)
+    safe = norms[:, 0] > 1e-9
+    out = fallback / np.maximum(np.linalg.norm(fallback, axis=1, keepdims=True), 1e-12)
+    out[safe] = vectors[safe] / norms[safe]
+    return out
+
+
+def separating_planes_old(step, own_history, inbox, horizon, tight, deviation, first_step=2):
+    """The NumPy implementation before the compiled kernel (ca36226)."""
+    rows = slice(first_step - 1, horizon)
+    mine, theirs, own_r, msg_r, signs, ages, covered = [], [], [], [], [], [], {}
+    for msg in inbox.values():
+        own = own_history.get(msg.step)
+        age = step - 1 - msg.step
+        if own is None or age > MAX_PLAN_AGE:
+            continue
+        mine.append(own.positions_at(step, horizon)[0][rows])
+        theirs.append(msg.positions_at(step, horizon)[0][rows])
+        own_r.append(own.radius)
+        msg_r.append(msg.radius)
+        signs.append(1.0 if own.sender < msg.sender else -1.0)
+        ages.append(age)
+        covered[msg.sender] = msg.step
+    if not mine:
+        return None, covered
+    m = horizon + 1 - first_step
+    steps = np.arange(first_step, horizon + 1)
+    own_pos, other = np.concatenate(mine), np.concatenate(theirs)
+    own_r, msg_r = np.array(own_r), np.array(msg_r)
+    share = msg_r / (own_r + msg_r)
+    extra = own_r + deviation.since(np.array(ages))
+    fb = np.zeros_like(own_pos)
+    fb[:, 0] = np.repeat(signs, m)
+    diff = own_pos - other
+    normal = _unit_rows_old(diff, fb)
+    gap = np.einsum("ij,ij->i", normal, diff)
+    eps = np.tile(tight.at(steps), len(mine))
+    offset = np.einsum("ij,ij->i", normal, other) + gap * np.repeat(share, m) + np.repeat(extra, m) + eps
+    return (np.tile(steps, len(mine)), normal, offset), covered
+
+
+def _plan(rng, hp, around=None):
+    base = rng.normal(size=3) if around is None else around
+    return base + np.cumsum(rng.normal(scale=0.05, size=(hp + 1, 3)), axis=0)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_separating_planes_match_the_numpy_code(seed):
+    rng = np.random.default_rng(seed)
+    hp, me, step = int(rng.integers(3, 41)), int(rng.integers(0, 6)), 20
+    history = {s: PlanMessage(me, s, s * 0.02, _plan(rng, hp), np.zeros(3), 0.15 + 0.05 * rng.random())
+               for s in range(step - 1 - MAX_PLAN_AGE - 1, step) if rng.random() > 0.15}
+    inbox = {}
+    for j in range(int(rng.integers(0, 12))):
+        if j == me:
+            continue
+        s = step - 1 - int(rng.integers(0, MAX_PLAN_AGE + 3)) if rng.random() < 0.4 else step - 1
+        own = history.get(s)
+        plan = _plan(rng, hp)
+        if own is not None and rng.random() < 0.2:  # coincident rows: the fallback normal
+            plan = own.positions.copy()
+            plan[::2] += 0.01
+        inbox[j] = PlanMessage(j, s, s * 0.02, plan, np.zeros(3), 0.15 + 0.05 * rng.random())
+    planes, covered = separating_planes(step, history, inbox, hp, TIGHT, DEV)
+    ref, covered_ref = separating_planes_old(step, history, inbox, hp, TIGHT, DEV)
+    assert covered == covered_ref
+    if ref is None:
+        assert len(planes) == 0
+        return
+    np.testing.assert_array_equal(planes.step, ref[0])
+    close(planes.normal, ref[1])
+    close(planes.offset, ref[2])
+    assert np.all(planes.kind == Kind.AGENT) and np.all(planes.lead == 0.0)
+
+
+def test_separating_rows_fallback_normal_by_index_order():
+    own = np.zeros((1, 4, 3))
+    other = np.zeros((8, 3))
+    normal, offset = separating_rows(own, np.array([0, 0]), np.array([0.2]), other, np.array([0.2, 0.2]),
+                                     np.array([1, 5]), 3, np.array([0, 0]), np.full(3, 0.01), 1, 4.0, 0.02, 0.3)
+    np.testing.assert_array_equal(normal[:3], np.tile([-1.0, 0.0, 0.0], (3, 1)))  # 3 > 1
+    np.testing.assert_array_equal(normal[3:], np.tile([1.0, 0.0, 0.0], (3, 1)))  # 3 < 5
+    close(offset, np.full(6, 0.21))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_linearize_matches_the_numpy_code(seed):
+    rng = np.random.default_rng(seed)
+    hp, m = 40, int(rng.integers(1, 60))
+    around = rng.normal(size=(hp, 3))
+    steps = rng.integers(1, hp + 1, size=m)
+    centers = rng.normal(size=(m, 3))
+    centers[0] = around[steps[0] - 1]  # degenerate: (1, 0, 0)
+    keep = KeepOuts(steps, centers, rng.random(m), np.full(m, Kind.OBSTACLE))
+    hs = linearize(keep, around)
+    normal = _unit_rows_old(around[steps - 1] - centers, np.tile([1.0, 0.0, 0.0], (m, 1)))
+    close(hs.normal, normal)
+    close(hs.offset, np.einsum("ij,ij->i", normal, centers) + keep.distance)
+    np.testing.assert_array_equal(hs.step, steps)
+    n2, o2 = tangent_rows(around[steps - 1], centers, keep.distance)
+    np.testing.assert_array_equal(n2, hs.normal)
+    np.testing.assert_array_equal(o2, hs.offset)
+
+
+def test_sensed_agents_and_their_keepouts():
+    rng = np.random.default_rng(3)
+    pos, vel = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    sensed = SensedAgents(np.array([0, 2, 3, 7, 9]), pos, vel, 0.2)
+    assert len(sensed) == 5 and len(NO_AGENTS) == 0
+    items = list(sensed)
+    assert [a.agent for a in items] == [0, 2, 3, 7, 9] and isinstance(items[0], SensedAgent)
+    np.testing.assert_array_equal(items[3].position, pos[3])
+    assert sensed.without({}) is sensed and len(sensed.without({0: 1, 2: 1, 3: 1, 7: 1, 9: 1})) == 0
+    rest = sensed.without({2: 5, 9: 5, 4: 1})
+    np.testing.assert_array_equal(rest.agents, [0, 3, 7])
+    np.testing.assert_array_equal(rest.velocities, vel[[0, 2, 3]])  # rows of agents 0, 3, 7
+    hp, ts, r = 8, 0.02, 0.2
+    keep = sensed_agent_keepouts(rest, hp, ts, r, TIGHT, DEV)
+    steps = np.arange(1, hp + 1)
+    for n, other in enumerate(rest):  # the per-agent code before
+        rows = slice(n * hp, (n + 1) * hp)
+        np.testing.assert_array_equal(keep.center[rows], other.position + np.outer(steps * ts, other.velocity))
+        np.testing.assert_array_equal(keep.distance[rows], r + other.radius + TIGHT.at(steps) + DEV.since(steps))
+        np.testing.assert_array_equal(keep.step[rows], steps)
+    assert np.all(keep.kind == Kind.AGENT)
+    assert len(sensed_agent_keepouts(NO_AGENTS, hp, ts, r, TIGHT, DEV)) == 0
+
+
+@pytest.mark.parametrize("name", ["case1", "case2", "hover", "lemniscate", "waypoints"])
+def test_reference_on_grid_is_position_velocity_of_the_grid(name):
+    sc = load_scenario(name)
+    ref = Reference(sc.reference, offset=(0.5, -0.25, 0.125))
+    for t0 in (0.0, 0.3, 7.25, 100.0):
+        p, v = ref.on_grid(t0, sc.dt, 41)
+        t = t0 + sc.dt * np.arange(41)
+        pe, ve = ref.position_velocity(t)
+        np.testing.assert_allclose(p, pe, rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(v, ve, rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(p[0], ref.position(t0)[0], rtol=1e-14, atol=1e-14)
+        p2, _ = ref.on_grid(t0, sc.dt, 41)  # the shared evaluation, a fresh offset sum
+        np.testing.assert_array_equal(p2, p)
+        assert p2 is not p
