@@ -20,7 +20,7 @@ from swarmpc.coordination.avoidance import (
     sensed_agent_keepouts,
     separating_planes,
 )
-from swarmpc.coordination.compiled import separating_rows, tangent_rows
+from swarmpc.coordination.compiled import tangent_rows
 from swarmpc.coordination.constraints import KeepOuts, Kind, linearize
 from swarmpc.coordination.messages import PlanMessage
 from swarmpc.reference import Reference
@@ -110,14 +110,30 @@ def test_separating_planes_match_the_numpy_code(seed):
     assert np.all(planes.kind == Kind.AGENT) and np.all(planes.lead == 0.0)
 
 
-def test_separating_rows_fallback_normal_by_index_order():
-    own = np.zeros((1, 4, 3))
-    other = np.zeros((8, 3))
-    normal, offset = separating_rows(own, np.array([0, 0]), np.array([0.2]), other, np.array([0.2, 0.2]),
-                                     np.array([1, 5]), 3, np.array([0, 0]), np.full(3, 0.01), 1, 4.0, 0.02, 0.3)
-    np.testing.assert_array_equal(normal[:3], np.tile([-1.0, 0.0, 0.0], (3, 1)))  # 3 > 1
-    np.testing.assert_array_equal(normal[3:], np.tile([1.0, 0.0, 0.0], (3, 1)))  # 3 < 5
-    close(offset, np.full(6, 0.21))
+def test_separating_planes_fallback_normal_by_index_order():
+    plan = np.zeros((5, 3))
+    history = {9: PlanMessage(3, 9, 0.18, plan, np.zeros(3), 0.2)}
+    inbox = {j: PlanMessage(j, 9, 0.18, plan, np.zeros(3), 0.2) for j in (1, 5)}
+    planes, covered = separating_planes(10, history, inbox, 4, Tightening(0.01, 0.0, 1), DeviationBound(4.0, 0.02))
+    assert covered == {1: 9, 5: 9}
+    np.testing.assert_array_equal(planes.normal[:3], np.tile([-1.0, 0.0, 0.0], (3, 1)))  # 3 > 1
+    np.testing.assert_array_equal(planes.normal[3:], np.tile([1.0, 0.0, 0.0], (3, 1)))  # 3 < 5
+    close(planes.offset, np.full(6, 0.21))
+
+
+@pytest.mark.parametrize("lengths", [(2, 2, 2), (5, 2, 7), (3, 9, 4), (6, 6, 1)])
+def test_separating_planes_with_plans_of_other_lengths(lengths):
+    """Plans of any length (the stacked kernel's general layout), extrapolated or held past the end."""
+    rng = np.random.default_rng(sum(lengths))
+    own_len, *theirs = lengths
+    history = {s: PlanMessage(2, s, 0.0, rng.normal(size=(own_len, 3)), np.zeros(3), 0.2) for s in (17, 18)}
+    inbox = {j: PlanMessage(j, 18 - j % 2, 0.0, rng.normal(size=(n, 3)), np.zeros(3), 0.25)
+             for j, n in zip((0, 5), theirs)}
+    planes, covered = separating_planes(19, history, inbox, 6, TIGHT, DEV)
+    ref, covered_ref = separating_planes_old(19, history, inbox, 6, TIGHT, DEV)
+    assert covered == covered_ref == {0: 18, 5: 17}
+    close(planes.normal, ref[1])
+    close(planes.offset, ref[2])
 
 
 @pytest.mark.parametrize("seed", range(6))

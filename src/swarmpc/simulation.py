@@ -14,6 +14,7 @@ afterwards. Per control step k:
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -34,6 +35,20 @@ from .world import World
 _STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
 _FALLBACK = {"none": 0, "soft": 1, "hold": 2}
 _NO_WIND = np.zeros((0, 3))
+
+
+@dataclass(frozen=True)
+class _Recording:
+    """The recorded signals, allocated for all K+1 steps: (K+1, N, ...) arrays (as in the result)."""
+
+    states: np.ndarray
+    reference: np.ndarray
+    thrust: np.ndarray
+    virtual: np.ndarray
+    setpoint: np.ndarray
+    plans: np.ndarray
+    sensed: np.ndarray
+    plan_steps: np.ndarray
 
 
 def vehicle_of(scenario: Scenario) -> Vehicle:
@@ -76,16 +91,16 @@ class Simulation:
     def _allocate(self) -> None:
         steps, n, m = self.scenario.steps + 1, self.n, self.world.radii.size
         hp = self.scenario.planar_mpc.prediction_horizon
-        self._rec = {
-            "states": np.zeros((steps, n, STATE_DIM)),
-            "reference": np.zeros((steps, n, 3)),
-            "thrust": np.zeros((steps, n)),
-            "virtual": np.zeros((steps, n, 2)),
-            "setpoint": np.zeros((steps, n, 3)),
-            "plans": np.zeros((steps, n, hp + 1, 3)),
-            "sensed": np.zeros((steps, n, m), dtype=bool),
-            "plan_steps": np.full((steps, n, n), -1, dtype=np.int32),
-        }
+        self._rec = _Recording(
+            states=np.zeros((steps, n, STATE_DIM)),
+            reference=np.zeros((steps, n, 3)),
+            thrust=np.zeros((steps, n)),
+            virtual=np.zeros((steps, n, 2)),
+            setpoint=np.zeros((steps, n, 3)),
+            plans=np.zeros((steps, n, hp + 1, 3)),
+            sensed=np.zeros((steps, n, m), dtype=bool),
+            plan_steps=np.full((steps, n, n), -1, dtype=np.int32),
+        )
         self._log = SolverLog.allocate(steps, n)
 
     @property
@@ -100,19 +115,20 @@ class Simulation:
         """One control step k: observe, solve, publish, record, then advance the plant (k < K)."""
         k, t = self.k, self.time
         detection = self.scenario.avoidance.detection_range
-        self._rec["states"][k] = self.states
-        positions = self.states[:, POS]
-        velocities = inertial_velocities(self.states)
+        states = self.states
+        self._rec.states[k] = states
+        positions = states[:, POS]
+        velocities = inertial_velocities(states)
+        neighbours = self.world.sense_all_agents(positions, velocities, detection)
+        transport, failures = self.transport, self._failures
         for i, agent in enumerate(self.agents):
-            if not agent.failed and self._failures.get(i, np.inf) <= t + 1e-9:
-                agent.fail(self.states[i])
+            if failures and not agent.failed and failures.get(i, np.inf) <= t + 1e-9:
+                agent.fail(states[i])
             sensed, mask = self.world.sense_obstacles(positions[i], t, detection)
-            neighbours = self.world.sense_agents(i, positions, velocities, detection)
-            obs = Observation(k, t, self.states[i].copy(), sensed, neighbours, velocities[i])
-            cmd = agent.update(obs, self.transport.receive(i))
+            obs = Observation(k, t, states[i].copy(), sensed, neighbours[i], velocities[i])
+            cmd = agent.update(obs, transport.receive(i))
             if not agent.failed:  # a failed agent is silent
-                self.transport.publish(agent.message(obs))
-            self._rec["reference"][k, i] = cmd.reference  # offsets; a failed agent's hold
+                transport.publish(agent.message(obs))
             self._record(k, i, cmd, mask)
         if k < self.scenario.steps:
             self._advance_plant(self.world.wind_at(k, positions, velocities))
@@ -121,13 +137,17 @@ class Simulation:
 
     def _record(self, k: int, i: int, cmd, mask: np.ndarray) -> None:
         rec, log = self._rec, self._log
-        rec["thrust"][k, i] = cmd.thrust
-        for j, s in cmd.plan_steps.items():
-            rec["plan_steps"][k, i, j] = s
-        rec["virtual"][k, i] = cmd.virtual
-        rec["setpoint"][k, i] = cmd.setpoint
-        rec["plans"][k, i] = cmd.plan
-        rec["sensed"][k, i] = mask
+        rec.reference[k, i] = cmd.reference  # offsets; a failed agent's hold
+        rec.thrust[k, i] = cmd.thrust
+        if cmd.plan_steps:
+            row = rec.plan_steps[k, i]
+            for j, s in cmd.plan_steps.items():
+                row[j] = s
+        rec.virtual[k, i] = cmd.virtual
+        rec.setpoint[k, i] = cmd.setpoint
+        rec.plans[k, i] = cmd.plan
+        if mask.size:
+            rec.sensed[k, i] = mask
         log.altitude_status[k, i] = _STATUS[cmd.altitude.status]
         log.altitude_fallback[k, i] = _FALLBACK[cmd.altitude.fallback.value]
         log.altitude_time[k, i] = cmd.altitude.solve_time
@@ -197,15 +217,13 @@ class Simulation:
 
     def result(self, wall_time_s: float = float("nan")) -> SimulationResult:
         steps = self.k
-        rec = {key: val[:steps] for key, val in self._rec.items()}
+        rec = {f.name: getattr(self._rec, f.name)[:steps] for f in fields(_Recording)}
         t = np.arange(steps) * self.scenario.dt
         log = SolverLog(*(getattr(self._log, f)[:steps] for f in self._log.__dataclass_fields__))
         res = SimulationResult(
-            scenario=self.scenario, t=t, states=rec["states"], reference=rec["reference"], thrust=rec["thrust"],
-            virtual=rec["virtual"], setpoint=rec["setpoint"], plans=rec["plans"],
+            scenario=self.scenario, t=t, **rec,
             obstacle_centers=np.stack([self.world.centers(tk) for tk in t]).reshape(steps, -1, 3),
-            obstacle_radii=self.world.radii,
-            sensed=rec["sensed"], solver=log, wall_time_s=wall_time_s, plan_steps=rec["plan_steps"],
+            obstacle_radii=self.world.radii, solver=log, wall_time_s=wall_time_s,
         )
         res.metrics.update(compute_metrics(res))
         return res

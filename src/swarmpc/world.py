@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .coordination.avoidance import SensedAgents, SensedObstacle
+from .coordination.avoidance import NO_AGENTS, SensedAgents, SensedObstacle
 from .coordination.constraints import row_norms
 from .dynamics.wind import WindField
 from .scenario import Scenario
+
+#: agents up to which :meth:`World.sense_all_agents` computes one (N, N) distance matrix
+_MATRIX_UP_TO = 400
+_NO_MASK = np.zeros(0, dtype=bool)
+_NO_MASK.setflags(write=False)
 
 
 class World:
@@ -38,7 +43,7 @@ class World:
     ) -> tuple[tuple[SensedObstacle, ...], np.ndarray]:
         """Obstacles whose centre is closer than d_thres (eq. 21's activation), and the mask (M,)."""
         if not self.radii.size:
-            return (), np.zeros(0, dtype=bool)
+            return (), _NO_MASK
         centers = self.centers(t)
         mask = row_norms(centers - position)[:, 0] < detection_range
         sensed = tuple(
@@ -54,6 +59,23 @@ class World:
         near = np.flatnonzero(row_norms(positions - positions[agent])[:, 0] < detection_range)
         near = near[near != agent]
         return SensedAgents(near, positions[near], velocities[near], self.agent_radius)  # copies: rows of its own
+
+    def sense_all_agents(
+        self, positions: np.ndarray, velocities: np.ndarray, detection_range: float
+    ) -> list[SensedAgents]:
+        """:meth:`sense_agents` for every agent (index i of the list), the distances of up to
+        ``_MATRIX_UP_TO`` agents as one matrix."""
+        n = positions.shape[0]
+        if n > _MATRIX_UP_TO:
+            return [self.sense_agents(i, positions, velocities, detection_range) for i in range(n)]
+        diff = positions[None, :, :] - positions[:, None, :]  # [i, j] = p_j - p_i
+        near = np.sqrt(np.add.reduce(diff * diff, axis=2)) < detection_range
+        np.fill_diagonal(near, False)
+        r, out = self.agent_radius, []
+        for row in near:
+            idx = np.nonzero(row)[0]
+            out.append(SensedAgents(idx, positions[idx], velocities[idx], r) if idx.size else NO_AGENTS)
+        return out
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
         """(N, 3) inertial wind at each agent for this control step, or None in still air."""

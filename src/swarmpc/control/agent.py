@@ -25,7 +25,7 @@ from ..coordination.avoidance import (
     sensed_agent_keepouts,
     separating_planes,
 )
-from ..coordination.constraints import HalfSpaces, KeepOuts, linearize
+from ..coordination.constraints import HalfSpaces, KeepOuts, Kind, linearize
 from ..coordination.messages import PlanMessage
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
@@ -172,7 +172,8 @@ class AgentController:
             keep, half, plan_steps = KeepOuts.empty(), HalfSpaces.empty(), {}
         else:
             keep, half, plan_steps = self.constraints(obs, inbox, around)
-        realised = np.array(virtual_from_attitude(state[S.PHI], state[S.THETA], state[S.PSI]))
+        phi, theta, psi = state[S.PHI], state[S.THETA], state[S.PSI]
+        realised = np.array(virtual_from_attitude(phi, theta, psi))
         if self.scenario.planar_mpc.thrust_compensation:
             # Decide in hover-thrust units (u_n = u f_t / (m g)), so the x-y model's gain
             # -Ts f_t/m is the constant -Ts g and plans stay valid when the thrust changes;
@@ -185,22 +186,23 @@ class AgentController:
             )
             self.virtual_nominal = pl.u
             bound = self.scenario.planar_mpc.input_bound
-            applied = np.clip(pl.u * (hover / thrust), -bound, bound)
+            scale = hover / thrust
+            applied = np.array([min(max(u * scale, -bound), bound) for u in pl.u.tolist()])  # np.clip, on 2 floats
         else:
             pl = self.planar.update(
                 state[POS][:2], vel[:2], thrust, self.virtual, ref_p, ref_v, z_plan, keep, half, around, realised,
             )
             applied = pl.u
-        phi_d, theta_d = attitude_setpoint(applied[0], applied[1], state[S.PSI])
+        u_x, u_y = applied.tolist()
+        phi_d, theta_d = attitude_setpoint(u_x, u_y, psi)
         self.thrust, self.virtual = thrust, applied
         self.setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
         self.plan = np.empty((pl.positions.shape[0] + 1, 3))
         self.plan[0], self.plan[1:] = state[POS], pl.positions
+        n_agent, n_obstacle = _count_rows(keep, half)
         return AgentCommand(
-            thrust=thrust, virtual=applied.copy(), setpoint=self.setpoint.copy(), plan=self.plan,
-            altitude=alt, planar=pl,
-            n_agent_rows=int(np.count_nonzero(keep.kind == 0) + np.count_nonzero(half.kind == 0)),
-            n_obstacle_rows=int(np.count_nonzero(keep.kind == 1) + np.count_nonzero(half.kind == 1)),
+            thrust=thrust, virtual=np.array([u_x, u_y]), setpoint=np.array([phi_d, theta_d, 0.0]), plan=self.plan,
+            altitude=alt, planar=pl, n_agent_rows=n_agent, n_obstacle_rows=n_obstacle,
             plan_steps=plan_steps, reference=ref_now,
         )
 
@@ -238,6 +240,16 @@ class AgentController:
         """Inner loop: torques (3,) for the current set-point."""
         rates = euler_rates(state[None, :])[0]
         return self.pid.update(state[ANG], rates, self.setpoint)
+
+
+def _count_rows(keep: KeepOuts, half: HalfSpaces) -> tuple[int, int]:
+    """Rows of kind AGENT and of kind OBSTACLE among both row sets."""
+    agent = obstacle = 0
+    for rows in (keep, half):
+        if rows.step.shape[0]:
+            kinds = np.bincount(rows.kind, minlength=2)
+            agent, obstacle = agent + int(kinds[Kind.AGENT]), obstacle + int(kinds[Kind.OBSTACLE])
+    return agent, obstacle
 
 
 def _fit_horizon(values: np.ndarray, horizon: int) -> np.ndarray:

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
 
 def virtual_from_attitude(phi: float, theta: float, psi: float) -> tuple[float, float]:
     """(u_x, u_y) of eqs. (11a)-(11b) realised by the attitude (phi, theta, psi)."""
-    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    return float(cf * cp * st + sf * sp), float(cf * sp * st - cp * sf)
+    cf, sf, st = math.cos(phi), math.sin(phi), math.sin(theta)  # scalars: libm, not NumPy's ufuncs
+    cp, sp = math.cos(psi), math.sin(psi)
+    return cf * cp * st + sf * sp, cf * sp * st - cp * sf
 
 
 def attitude_setpoint(u_x: float, u_y: float, psi: float) -> tuple[float, float]:
@@ -24,12 +24,13 @@ def attitude_setpoint(u_x: float, u_y: float, psi: float) -> tuple[float, float]
     At psi = 0 this is theta_d = asin(u_x / c_phi_d) (eq. 12 as printed) and phi_d = -asin(u_y);
     the paper's (13) prints +asin(u_y), which drives a +y reference to -y (NOTES.md).
     """
-    cp, sp = np.cos(psi), np.sin(psi)
-    phi = float(np.arcsin(_clip1(sp * u_x - cp * u_y)))
-    theta = float(np.arcsin(_clip1((cp * u_x + sp * u_y) / np.cos(phi))))
+    cp, sp = math.cos(psi), math.sin(psi)
+    phi = math.asin(_clip1(sp * u_x - cp * u_y))
+    theta = math.asin(_clip1((cp * u_x + sp * u_y) / math.cos(phi)))
     return phi, theta
 
 
-def _clip1(x):
-    """np.clip(x, -1, 1) for a scalar (NaN stays NaN), without the array machinery."""
+def _clip1(x) -> float:
+    """np.clip(x, -1, 1) for a scalar (NaN stays NaN), as a Python float."""
+    x = float(x)
     return x if -1.0 <= x <= 1.0 or x != x else (1.0 if x > 1.0 else -1.0)

@@ -52,9 +52,11 @@ class SensedAgents:
         if not self.agents.shape[0]:
             return self
         keep = [j not in known for j in self.agents.tolist()]
+        if not any(keep):  # the usual case in the safe formulation: every neighbour has a plan
+            return NO_AGENTS
         if all(keep):
             return self
-        idx = np.flatnonzero(keep)
+        idx = np.nonzero(keep)[0]
         return SensedAgents(self.agents[idx], self.positions[idx], self.velocities[idx], self.radius)
 
 
@@ -161,40 +163,37 @@ def separating_planes(
     Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
-    first = first_step - 1
-    own_plans, own_r, slots = [], [], {}  # the own plans of the steps s used (usually one)
-    theirs, slot, msg_r, senders, ages = [], [], [], [], []
-    covered: dict[int, int] = {}
-    for msg in inbox.values():  # one pass collects; the rows of all neighbours are computed at once
-        s = msg.step
-        age = step - 1 - s
-        if age > MAX_PLAN_AGE:
-            continue
-        q = slots.get(s)
-        if q is None:
-            own = own_history.get(s)
-            q = slots[s] = -1 if own is None else len(own_plans)
-            if own is not None:
-                own_plans.append(own.positions_at(step, horizon)[0])  # cached per message
-                own_r.append(own.radius)
-                me = own.sender
-        if q < 0:
-            continue
-        theirs.append(msg.positions_at(step, horizon)[0])
-        slot.append(q)
-        msg_r.append(msg.radius)
-        senders.append(msg.sender)
-        ages.append(age)
-        covered[msg.sender] = s
-    if not theirs:
-        return HalfSpaces.empty(), covered
-    steps, eps, kind, lead = _plane_layout(tight, first_step, horizon, len(theirs))
-    normal, offset = separating_rows(
-        np.array(own_plans), np.array(slot), np.array(own_r), np.concatenate(theirs), np.array(msg_r),
-        np.array(senders), me, np.array(ages), tight_steps(tight, first_step, horizon), first,
+    if not inbox:
+        return HalfSpaces.empty(), {}
+    msgs = list(inbox.values())
+    msg_steps = [msg.step for msg in msgs]
+    own = [own_history[s] for s in set(msg_steps) if s in own_history]  # usually the one of s = k-1
+    if not own:
+        return HalfSpaces.empty(), {}
+    plans, start, length = _stacked([msg.positions for msg in msgs])
+    own_plans, own_start, own_length = _stacked([o.positions for o in own])
+    senders = [msg.sender for msg in msgs]
+    used, normal, offset = separating_rows(
+        plans, start, length, np.array(msg_steps), np.array([msg.radius for msg in msgs]), np.array(senders),
+        own_plans, own_start, own_length, np.array([o.step for o in own]), np.array([o.radius for o in own]),
+        own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE, tight_steps(tight, first_step, horizon),
         deviation.a_max, deviation.ts, deviation.cap,
     )
+    covered = {j: s for j, s, ok in zip(senders, msg_steps, used.tolist()) if ok}
+    if not covered:
+        return HalfSpaces.empty(), covered
+    steps, _, kind, lead = _plane_layout(tight, first_step, horizon, len(covered))
     return HalfSpaces(steps, normal, offset, kind, lead), covered
+
+
+def _stacked(plans: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plans stacked into one (rows, 3) array, with each plan's first row and length."""
+    out = np.concatenate(plans)
+    n, rows = len(plans), plans[0].shape[0]
+    if out.shape[0] == n * rows:  # plans of one length (the usual case)
+        return out, np.arange(0, n * rows, rows), np.full(n, rows)
+    length = np.array([p.shape[0] for p in plans])
+    return out, np.concatenate(([0], np.cumsum(length)[:-1])), length
 
 
 @lru_cache(maxsize=256)
