@@ -193,3 +193,95 @@ def test_reference_on_grid_is_position_velocity_of_the_grid(name):
         p2, _ = ref.on_grid(t0, sc.dt, 41)  # the shared evaluation, a fresh offset sum
         np.testing.assert_array_equal(p2, p)
         assert p2 is not p
+
+
+def obstacle_planes_old(sensed, around, ts, radius, tight):
+    """avoidance.obstacle_planes before the kernel (ca36226): keep-outs, tightened, linearised."""
+    horizon = around.shape[0]
+    steps = np.arange(1, horizon + 1)
+    centers = np.concatenate([o.center + np.outer(steps * ts, o.velocity) for o in sensed])
+    dist = np.concatenate([np.full(horizon, o.radius + radius + 0.0) for o in sensed])
+    steps = np.tile(steps, len(sensed))
+    dist = dist + tight.at(steps)
+    points = around[steps - 1]
+    normal = _unit_rows_old(points - centers, np.tile([1.0, 0.0, 0.0], (len(steps), 1)))
+    return steps, normal, np.einsum("ij,ij->i", normal, centers) + dist
+
+
+def braking_planes_old(sensed, tail, horizon, ts, radius, tight, braking):
+    """avoidance.braking_planes before the kernel (ca36226)."""
+    vel = (tail[2] - tail[1]) / ts
+    vel[2] = 0.0
+    speed = float(np.hypot(vel[0], vel[1]))
+    if speed < 1e-3:
+        return None
+    prev = (tail[1] - tail[0]) / ts
+    accel = float((vel[:2] - prev[:2]) @ vel[:2]) / (ts * speed)
+    tau = braking.distance(speed, accel) / speed
+    segment = tau * vel
+    centers = np.array([o.center + horizon * ts * o.velocity for o in sensed])
+    dist = np.array([o.radius for o in sensed]) + radius + float(tight.at(np.array([horizon]))[0])
+    along = np.clip((centers - tail[2]) @ segment / float(segment @ segment), 0.0, 1.0)
+    away = tail[2] + along[:, None] * segment - centers
+    centred = np.hypot(away[:, 0], away[:, 1]) < 1e-6
+    away[centred] = np.array([-vel[1], vel[0], 0.0]) / speed
+    normal = _unit_rows_old(away, np.tile([1.0, 0.0, 0.0], (len(sensed), 1)))
+    offset = np.einsum("ij,ij->i", normal, centers) + dist
+    m = len(sensed)
+    return np.vstack((normal, normal)), np.concatenate((offset, offset)), np.concatenate((np.full(m, tau), np.zeros(m)))
+
+
+def _obstacles(rng, m):
+    from swarmpc.coordination.avoidance import SensedObstacle
+    return tuple(SensedObstacle(rng.normal(scale=2.0, size=3), 0.3 + rng.random(),
+                                rng.normal(size=3) * (rng.random() < 0.5)) for _ in range(m))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_obstacle_and_braking_planes_match_the_numpy_code(seed):
+    from swarmpc.coordination.avoidance import Braking, Kind, braking_planes, obstacle_planes
+
+    rng = np.random.default_rng(seed)
+    hp, ts, r = 40, 0.02, 0.2
+    sensed = _obstacles(rng, int(rng.integers(1, 4)))
+    around = rng.normal(size=(hp, 3))
+    around[3] = sensed[0].center + 4 * ts * sensed[0].velocity  # on a centre: the fallback normal
+    hs = obstacle_planes(sensed, around, ts, r, TIGHT)
+    steps, normal, offset = obstacle_planes_old(sensed, around, ts, r, TIGHT)
+    np.testing.assert_array_equal(hs.step, steps)
+    close(hs.normal, normal)
+    close(hs.offset, offset)
+    assert np.all(hs.kind == Kind.OBSTACLE) and np.all(hs.lead == 0.0)
+    braking = Braking(decel=7.0, jerk=100.0, lag=0.1)
+    tail = np.cumsum(rng.normal(scale=0.05, size=(3, 3)), axis=0)
+    if seed == 0:  # a segment straight through the first centre's vertical
+        tail[:, 1] = tail[:, 0] = np.array([-0.04, -0.02, 0.0])
+        sensed = (type(sensed[0])(np.array([0.1, 0.1, 0.5]), 0.5, np.zeros(3)),) + sensed[1:]
+    hs = braking_planes(sensed, tail, hp, ts, r, TIGHT, braking)
+    ref = braking_planes_old(sensed, tail.copy(), hp, ts, r, TIGHT, braking)
+    close(hs.normal, ref[0])
+    close(hs.offset, ref[1])
+    close(hs.lead, ref[2])
+    np.testing.assert_array_equal(hs.step, np.full(2 * len(sensed), hp))
+    assert np.all(hs.kind == Kind.BRAKING)
+    still = np.zeros((3, 3))
+    assert len(braking_planes(sensed, still, hp, ts, r, TIGHT, braking)) == 0
+    assert braking_planes_old(sensed, still, hp, ts, r, TIGHT, braking) is None
+
+
+@pytest.mark.parametrize("n", [1, 3, 7, 8, 40])
+def test_sense_all_agents_is_sense_agents_per_agent(n):
+    from swarmpc.bench import grid_scenario
+    from swarmpc.world import World
+
+    world = World(grid_scenario(n, 5))
+    rng = np.random.default_rng(n)
+    pos, vel = rng.uniform(-4, 4, size=(n, 3)), rng.normal(size=(n, 3))
+    pos[-1] = pos[0] + [3.0, 0.0, 0.0]  # exactly at the range: not sensed (strict <)
+    for got, i in zip(world.sense_all_agents(pos, vel, 3.0), range(n)):
+        want = world.sense_agents(i, pos, vel, 3.0)
+        np.testing.assert_array_equal(got.agents, want.agents)
+        np.testing.assert_array_equal(got.positions, want.positions)
+        np.testing.assert_array_equal(got.velocities, want.velocities)
+        assert got.radius == want.radius or not len(got)
+        assert not np.shares_memory(got.positions, pos) and not np.shares_memory(got.velocities, vel)

@@ -68,13 +68,22 @@ class World:
         n = positions.shape[0]
         if n > _MATRIX_UP_TO:
             return [self.sense_agents(i, positions, velocities, detection_range) for i in range(n)]
-        diff = positions[None, :, :] - positions[:, None, :]  # [i, j] = p_j - p_i
-        near = np.sqrt(np.add.reduce(diff * diff, axis=2)) < detection_range
+        if n < 8:
+            diff = positions[None, :, :] - positions[:, None, :]  # [i, j] = p_j - p_i
+            square = np.add.reduce(diff * diff, axis=2)
+        else:  # per coordinate (the same sums, ((dx^2 + dy^2) + dz^2), without the strided reduction)
+            x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
+            dx, dy, dz = x[None, :] - x[:, None], y[None, :] - y[:, None], z[None, :] - z[:, None]
+            square = dx * dx + dy * dy + dz * dz
+        near = np.sqrt(square) < detection_range
         np.fill_diagonal(near, False)
-        r, out = self.agent_radius, []
-        for row in near:
-            idx = np.nonzero(row)[0]
-            out.append(SensedAgents(idx, positions[idx], velocities[idx], r) if idx.size else NO_AGENTS)
+        sensor, seen = np.nonzero(near)  # row-major: sensor ascending, seen ascending per sensor
+        ends = np.cumsum(np.count_nonzero(near, axis=1)).tolist()
+        pos, vel, r = positions[seen], velocities[seen], self.agent_radius  # gathered once for all agents
+        out, a = [], 0
+        for b in ends:  # each agent gets copies of its own rows
+            out.append(SensedAgents(seen[a:b].copy(), pos[a:b].copy(), vel[a:b].copy(), r) if b > a else NO_AGENTS)
+            a = b
         return out
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:

@@ -141,6 +141,8 @@ class AgentController:
             return keep, HalfSpaces.empty(), {}
         planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
         unplanned = obs.neighbours.without(covered)
+        if not len(unplanned) and not obs.obstacles:  # the usual case: planes only
+            return KeepOuts.empty(), planes, covered
         sensed = sensed_agent_keepouts(unplanned, self.hp, self.ts, r, self.tightening, self.deviation)
         parts = [planes, obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening), linearize(sensed, around)]
         if av.braking_rows and self.plan is not None:

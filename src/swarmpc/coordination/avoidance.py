@@ -13,8 +13,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from .constraints import HalfSpaces, KeepOuts, Kind, linearize, unit_rows
-from .compiled import separating_rows, tangent_rows
+from .constraints import HalfSpaces, KeepOuts, Kind
+from .compiled import braking_rows, obstacle_rows, separating_rows
 from .messages import PlanMessage
 
 
@@ -191,9 +191,18 @@ def _stacked(plans: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarra
     out = np.concatenate(plans)
     n, rows = len(plans), plans[0].shape[0]
     if out.shape[0] == n * rows:  # plans of one length (the usual case)
-        return out, np.arange(0, n * rows, rows), np.full(n, rows)
+        return (out, *_uniform_layout(n, rows))
     length = np.array([p.shape[0] for p in plans])
     return out, np.concatenate(([0], np.cumsum(length)[:-1])), length
+
+
+@lru_cache(maxsize=256)
+def _uniform_layout(n: int, rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """First rows and lengths of n stacked plans of ``rows`` rows each (read-only)."""
+    start, length = np.arange(0, n * rows, rows), np.full(n, rows)
+    start.setflags(write=False)
+    length.setflags(write=False)
+    return start, length
 
 
 @lru_cache(maxsize=256)
@@ -257,11 +266,26 @@ def obstacle_planes(
     if not sensed:
         return HalfSpaces.empty()
     horizon = around.shape[0]
-    keep = obstacle_keepouts(sensed, horizon, ts, radius, 0.0)
-    if not len(keep):
-        return HalfSpaces.empty()
-    keep = KeepOuts(keep.step, keep.center, keep.distance + tight.at(keep.step), keep.kind)
-    return linearize(keep, around)
+    normal, offset = obstacle_rows(*_stacked_obstacles(sensed), radius, ts, tight_steps(tight, 1, horizon), around)
+    steps, kind, lead = _obstacle_layout(horizon, len(sensed))
+    return HalfSpaces(steps, normal, offset, kind, lead)
+
+
+def _stacked_obstacles(sensed: tuple[SensedObstacle, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres (M, 3), velocities (M, 3) and radii (M,) of the sensed obstacles."""
+    return (np.array([o.center for o in sensed], dtype=float).reshape(-1, 3),
+            np.array([o.velocity for o in sensed], dtype=float).reshape(-1, 3),
+            np.array([o.radius for o in sensed], dtype=float))
+
+
+@lru_cache(maxsize=64)
+def _obstacle_layout(horizon: int, count: int) -> tuple[np.ndarray, ...]:
+    """Steps 1..horizon per obstacle, kind OBSTACLE, no lead (read-only)."""
+    layout = (np.tile(np.arange(1, horizon + 1), count), np.full(horizon * count, Kind.OBSTACLE, dtype=int),
+              np.zeros(horizon * count))
+    for arr in layout:
+        arr.setflags(write=False)
+    return layout
 
 
 @dataclass(frozen=True)
@@ -309,33 +333,16 @@ def braking_planes(
     The look-ahead tau is fixed per step, so the row stays linear; it is re-estimated every step.
     The plane is tangent to the sphere at the point nearest to the segment's point closest to the
     centre: a segment passing through the sphere gets a plane along it, which steers sideways.
+    The arithmetic is compiled (``compiled.braking_rows``; the look-ahead as :meth:`Braking.distance`).
     """
     if not sensed:
         return HalfSpaces.empty()
-    vel = (tail[2] - tail[1]) / ts
-    vel[2] = 0.0
-    speed = float(np.hypot(vel[0], vel[1]))
-    if speed < 1e-3:
+    eps_end = float(tight_steps(tight, horizon, horizon)[0])
+    tau, normal, offset = braking_rows(np.ascontiguousarray(tail, dtype=float), *_stacked_obstacles(sensed), radius,
+                                       ts, horizon, eps_end, braking.decel, braking.jerk, braking.lag, CENTRED)
+    if tau != tau:  # NaN: (nearly) standing, no rows
         return HalfSpaces.empty()
-    prev = (tail[1] - tail[0]) / ts
-    accel = float((vel[:2] - prev[:2]) @ vel[:2]) / (ts * speed)
-    tau = braking.distance(speed, accel) / speed
-    segment = tau * vel
-    t_end = horizon * ts
-    centers = np.array([o.center + t_end * o.velocity for o in sensed])
-    dist = np.array([o.radius for o in sensed]) + radius + float(tight.at(np.array([horizon]))[0])
-    along = np.clip((centers - tail[2]) @ segment / float(segment @ segment), 0.0, 1.0)
-    nearest = tail[2] + along[:, None] * segment
-    # A segment through the centre's vertical passes on the left (a deterministic sideways
-    # normal): any unit normal gives a valid half-space (it excludes the sphere), but one from a
-    # horizontal offset below CENTRED would be (near) vertical, which x-y moves cannot meet.
-    away = nearest - centers
-    centred = np.hypot(away[:, 0], away[:, 1]) < CENTRED
-    away[centred] = np.array([-vel[1], vel[0], 0.0]) / speed
-    normal = unit_rows(away, lambda: np.tile([1.0, 0.0, 0.0], (len(sensed), 1)))
-    offset = np.einsum("ij,ij->i", normal, centers) + dist
     m = len(sensed)
-    return HalfSpaces(
-        np.full(2 * m, horizon), np.vstack((normal, normal)), np.concatenate((offset, offset)),
-        np.full(2 * m, Kind.BRAKING, dtype=int), np.concatenate((np.full(m, tau), np.zeros(m))),
-    )
+    lead = np.zeros(2 * m)
+    lead[:m] = tau
+    return HalfSpaces(np.full(2 * m, horizon), normal, offset, np.full(2 * m, Kind.BRAKING, dtype=int), lead)
