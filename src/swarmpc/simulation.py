@@ -139,9 +139,12 @@ class Simulation:
         rec, log = self._rec, self._log
         rec.reference[k, i] = cmd.reference  # offsets; a failed agent's hold
         rec.thrust[k, i] = cmd.thrust
-        if cmd.plan_steps:
+        used = cmd.plan_steps
+        if len(used) > 8:
+            rec.plan_steps[k, i, list(used)] = list(used.values())
+        elif used:
             row = rec.plan_steps[k, i]
-            for j, s in cmd.plan_steps.items():
+            for j, s in used.items():
                 row[j] = s
         rec.virtual[k, i] = cmd.virtual
         rec.setpoint[k, i] = cmd.setpoint

@@ -251,11 +251,30 @@ def sensed_agent_keepouts(
     n = len(sensed)
     if not n:
         return KeepOuts.empty()
+    times, eps, drift = _sensed_layout(horizon, ts, tight, deviation)
+    centers = sensed.positions[:, None, :] + times[None, :, None] * sensed.velocities[:, None, :]
+    dist = radius + sensed.radius + eps + drift
+    steps, kind = _rows_layout(horizon, n, Kind.AGENT)
+    return KeepOuts(steps, centers.reshape(n * horizon, 3), np.tile(dist, n), kind)
+
+
+@lru_cache(maxsize=64)
+def _sensed_layout(horizon: int, ts: float, tight: Tightening, deviation: DeviationBound) -> tuple[np.ndarray, ...]:
+    """h ts, eps(h) and the drift bound at h = 1..horizon (read-only)."""
     steps = np.arange(1, horizon + 1)
-    centers = sensed.positions[:, None, :] + (steps * ts)[None, :, None] * sensed.velocities[:, None, :]
-    dist = radius + sensed.radius + tight.at(steps) + deviation.since(steps)
-    return KeepOuts(np.tile(steps, n), centers.reshape(n * horizon, 3), np.tile(dist, n),
-                    np.full(n * horizon, Kind.AGENT, dtype=int))
+    layout = (steps * ts, tight.at(steps), deviation.since(steps))
+    for arr in layout:
+        arr.setflags(write=False)
+    return layout
+
+
+@lru_cache(maxsize=256)
+def _rows_layout(horizon: int, count: int, kind: Kind) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 1..horizon tiled ``count`` times and the kind of every row (read-only)."""
+    layout = np.tile(np.arange(1, horizon + 1), count), np.full(horizon * count, kind, dtype=int)
+    for arr in layout:
+        arr.setflags(write=False)
+    return layout
 
 
 def obstacle_planes(
@@ -267,8 +286,8 @@ def obstacle_planes(
         return HalfSpaces.empty()
     horizon = around.shape[0]
     normal, offset = obstacle_rows(*_stacked_obstacles(sensed), radius, ts, tight_steps(tight, 1, horizon), around)
-    steps, kind, lead = _obstacle_layout(horizon, len(sensed))
-    return HalfSpaces(steps, normal, offset, kind, lead)
+    steps, kind = _rows_layout(horizon, len(sensed), Kind.OBSTACLE)
+    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]))
 
 
 def _stacked_obstacles(sensed: tuple[SensedObstacle, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -278,14 +297,12 @@ def _stacked_obstacles(sensed: tuple[SensedObstacle, ...]) -> tuple[np.ndarray, 
             np.array([o.radius for o in sensed], dtype=float))
 
 
-@lru_cache(maxsize=64)
-def _obstacle_layout(horizon: int, count: int) -> tuple[np.ndarray, ...]:
-    """Steps 1..horizon per obstacle, kind OBSTACLE, no lead (read-only)."""
-    layout = (np.tile(np.arange(1, horizon + 1), count), np.full(horizon * count, Kind.OBSTACLE, dtype=int),
-              np.zeros(horizon * count))
-    for arr in layout:
-        arr.setflags(write=False)
-    return layout
+@lru_cache(maxsize=256)
+def _zeros(n: int) -> np.ndarray:
+    """n zeros (read-only): the look-ahead of plain position rows."""
+    out = np.zeros(n)
+    out.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True)

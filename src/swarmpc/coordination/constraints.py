@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from enum import IntEnum
+from functools import lru_cache
 
 import numpy as np
 
@@ -41,15 +42,21 @@ class _Rows:
 
     @classmethod
     def concat(cls, parts: list):
-        parts = [p for p in parts if len(p)]
+        parts = [p for p in parts if p.step.shape[0]]
         if not parts:
             return cls.empty()
         if len(parts) == 1:
             return parts[0]
-        return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)})
+        return cls(*[np.concatenate([getattr(p, name) for p in parts]) for name in _field_names(cls)])
 
     def __len__(self) -> int:
-        return int(self.step.size)
+        return self.step.shape[0]
+
+
+@lru_cache(maxsize=None)
+def _field_names(cls) -> tuple[str, ...]:
+    """The dataclass fields of a row set class, in order."""
+    return tuple(f.name for f in fields(cls))
 
 
 @dataclass(frozen=True)
