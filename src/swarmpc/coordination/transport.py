@@ -86,11 +86,12 @@ class LinkModelTransport:
         for msg in pending:  # positions at the end of this publish round
             self._last_position[msg.sender] = np.asarray(msg.positions[0], dtype=float)
         self._in_flight.append((self.round + self.delay_steps, self._deliveries(pending)))
+        inboxes = self._inbox
         while self._in_flight and self._in_flight[0][0] <= self.round:
             for msg, receivers in self._in_flight.popleft()[1]:
                 sender, step = msg.sender, msg.step
                 for i in receivers:
-                    box = self._inbox[i]
+                    box = inboxes[i]
                     old = box.get(sender)
                     if old is None or step >= old.step:
                         box[sender] = msg
@@ -129,7 +130,9 @@ class LinkModelTransport:
             out = keep & ~reach
             self.dropped_range += int(out.sum())
             keep &= reach
-        return [(msg, np.flatnonzero(row).tolist()) for msg, row in zip(pending, keep)]
+        receivers = np.nonzero(keep)[1].tolist()  # row-major: per message, receivers ascending
+        ends = np.cumsum(np.count_nonzero(keep, axis=1)).tolist()
+        return [(msg, receivers[a:b]) for msg, a, b in zip(pending, [0] + ends[:-1], ends)]
 
     def _receivers(self, msg: PlanMessage) -> list[int]:
         """Agents that will get ``msg``: all others, minus those out of range or lost."""
