@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
 from .scenario.schema import (
@@ -96,9 +97,13 @@ class Reference:
         key = (float(t0), float(dt), int(n))
         entry = _GRID.get(id(c))
         if entry is None or entry[0] is not c or entry[1] != key:
-            t = t0 + dt * _steps(n)
-            trig = _spiral_trig(c, t) if isinstance(c, SpiralReference) else None
-            pos, vel = self._position(t, trig), self._velocity(t, trig)
+            if isinstance(c, SpiralReference):  # compiled: the same formulas per time
+                pos, vel = _spiral_grid(float(t0), float(dt), int(n), float(c.center[0]), float(c.center[1]),
+                                        float(c.radius), float(c.z0), float(c.climb_rate), float(c.omega),
+                                        float(c.phase))
+            else:
+                t = t0 + dt * _steps(n)
+                pos, vel = self._position(t), self._velocity(t)
             vel.setflags(write=False)
             pos.setflags(write=False)
             if len(_GRID) >= 64:
@@ -179,6 +184,20 @@ def _columns(x: np.ndarray, y: np.ndarray, z) -> np.ndarray:
     out = np.empty((x.size, 3))
     out[:, 0], out[:, 1], out[:, 2] = x, y, z
     return out
+
+
+@njit(cache=True)
+def _spiral_grid(t0, dt, n, cx, cy, radius, z0, climb, omega, phase):
+    """A spiral's positions and velocities (n, 3) at t0 + dt j, j = 0..n-1, as ``_position`` /
+    ``_velocity`` evaluate them (scalar libm cos/sin instead of NumPy's array loops: an ulp or so)."""
+    pos, vel = np.empty((n, 3)), np.empty((n, 3))
+    for j in range(n):
+        t = t0 + dt * float(j)
+        ang = omega * t + phase
+        cos, sin = np.cos(ang), np.sin(ang)
+        pos[j, 0], pos[j, 1], pos[j, 2] = cx + radius * cos, cy + radius * sin, z0 + climb * t
+        vel[j, 0], vel[j, 1], vel[j, 2] = -radius * omega * sin, radius * omega * cos, climb
+    return pos, vel
 
 
 def _spiral_trig(c: SpiralReference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -6,6 +6,8 @@ vehicles within the detection range d_thres), through :class:`~swarmpc.control.a
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .coordination.avoidance import NO_AGENTS, SensedAgents, SensedObstacle
@@ -17,6 +19,14 @@ from .scenario import Scenario
 _MATRIX_UP_TO = 400
 _NO_MASK = np.zeros(0, dtype=bool)
 _NO_MASK.setflags(write=False)
+
+
+@lru_cache(maxsize=8)
+def _others(n: int) -> np.ndarray:
+    """(n, n) True off the diagonal (read-only): an agent does not sense itself."""
+    out = ~np.eye(n, dtype=bool)
+    out.setflags(write=False)
+    return out
 
 
 class World:
@@ -68,18 +78,22 @@ class World:
         n = positions.shape[0]
         if n > _MATRIX_UP_TO:
             return [self.sense_agents(i, positions, velocities, detection_range) for i in range(n)]
-        if n < 8:
+        r = self.agent_radius
+        if n < 8:  # few agents: per row (cheaper than gathering and splitting)
             diff = positions[None, :, :] - positions[:, None, :]  # [i, j] = p_j - p_i
-            square = np.add.reduce(diff * diff, axis=2)
-        else:  # per coordinate (the same sums, ((dx^2 + dy^2) + dz^2), without the strided reduction)
-            x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
-            dx, dy, dz = x[None, :] - x[:, None], y[None, :] - y[:, None], z[None, :] - z[:, None]
-            square = dx * dx + dy * dy + dz * dz
-        near = np.sqrt(square) < detection_range
-        np.fill_diagonal(near, False)
+            near = (np.sqrt(np.add.reduce(diff * diff, axis=2)) < detection_range) & _others(n)
+            out = []
+            for row in near:
+                idx = np.nonzero(row)[0]
+                out.append(SensedAgents(idx, positions[idx], velocities[idx], r) if idx.size else NO_AGENTS)
+            return out
+        # per coordinate (the same sums, ((dx^2 + dy^2) + dz^2), without the strided reduction)
+        x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
+        dx, dy, dz = x[None, :] - x[:, None], y[None, :] - y[:, None], z[None, :] - z[:, None]
+        near = (np.sqrt(dx * dx + dy * dy + dz * dz) < detection_range) & _others(n)
         sensor, seen = np.nonzero(near)  # row-major: sensor ascending, seen ascending per sensor
         ends = np.cumsum(np.count_nonzero(near, axis=1)).tolist()
-        pos, vel, r = positions[seen], velocities[seen], self.agent_radius  # gathered once for all agents
+        pos, vel = positions[seen], velocities[seen]  # gathered once for all agents
         out, a = [], 0
         for b in ends:  # each agent gets copies of its own rows
             out.append(SensedAgents(seen[a:b].copy(), pos[a:b].copy(), vel[a:b].copy(), r) if b > a else NO_AGENTS)
