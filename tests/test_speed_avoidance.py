@@ -285,3 +285,22 @@ def test_sense_all_agents_is_sense_agents_per_agent(n):
         np.testing.assert_array_equal(got.velocities, want.velocities)
         assert got.radius == want.radius or not len(got)
         assert not np.shares_memory(got.positions, pos) and not np.shares_memory(got.velocities, vel)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sensed_planes_are_the_linearised_sensed_keepouts(seed):
+    from swarmpc.coordination.avoidance import sensed_planes
+
+    rng = np.random.default_rng(seed)
+    n, hp, ts, r = int(rng.integers(1, 6)), 40, 0.02, 0.2
+    sensed = SensedAgents(np.arange(n), rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), 0.25)
+    around = rng.normal(size=(hp, 3))
+    around[0] = sensed.positions[0] + ts * sensed.velocities[0]  # on a centre: the fallback normal
+    hs = sensed_planes(sensed, around, ts, r, TIGHT, DEV)
+    ref = linearize(sensed_agent_keepouts(sensed, hp, ts, r, TIGHT, DEV), around)
+    np.testing.assert_array_equal(hs.step, ref.step)
+    np.testing.assert_array_equal(hs.kind, ref.kind)
+    close(hs.normal, ref.normal)
+    close(hs.offset, ref.offset)
+    np.testing.assert_array_equal(hs.normal[0], [1.0, 0.0, 0.0])
+    assert len(sensed_planes(NO_AGENTS, around, ts, r, TIGHT, DEV)) == 0

@@ -23,9 +23,10 @@ from ..coordination.avoidance import (
     obstacle_keepouts,
     obstacle_planes,
     sensed_agent_keepouts,
+    sensed_planes,
     separating_planes,
 )
-from ..coordination.constraints import HalfSpaces, KeepOuts, Kind, linearize
+from ..coordination.constraints import HalfSpaces, KeepOuts, Kind
 from ..coordination.messages import PlanMessage
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
@@ -143,8 +144,8 @@ class AgentController:
         unplanned = obs.neighbours.without(covered)
         if not len(unplanned) and not obs.obstacles:  # the usual case: planes only
             return KeepOuts.empty(), planes, covered
-        sensed = sensed_agent_keepouts(unplanned, self.hp, self.ts, r, self.tightening, self.deviation)
-        parts = [planes, obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening), linearize(sensed, around)]
+        parts = [planes, obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening),
+                 sensed_planes(unplanned, around, self.ts, r, self.tightening, self.deviation)]
         if av.braking_rows and self.plan is not None:
             parts.append(braking_planes(obs.obstacles, self.plan[-3:], self.hp, self.ts, r, self.tightening, self.braking))
         return KeepOuts.empty(), HalfSpaces.concat(parts), covered

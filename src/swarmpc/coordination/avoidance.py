@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from .constraints import HalfSpaces, KeepOuts, Kind
-from .compiled import braking_rows, obstacle_rows, separating_rows
+from .compiled import braking_rows, obstacle_rows, sensed_rows, separating_rows
 from .messages import PlanMessage
 
 
@@ -256,6 +256,22 @@ def sensed_agent_keepouts(
     dist = radius + sensed.radius + eps + drift
     steps, kind = _rows_layout(horizon, n, Kind.AGENT)
     return KeepOuts(steps, centers.reshape(n * horizon, 3), np.tile(dist, n), kind)
+
+
+def sensed_planes(
+    sensed: SensedAgents, around: np.ndarray, ts: float, radius: float, tight: Tightening, deviation: DeviationBound,
+) -> HalfSpaces:
+    """Safe formulation: :func:`sensed_agent_keepouts` linearised around the own previous plan
+    ``around`` (Hp, 3) (``constraints.linearize``), in one compiled pass."""
+    n = len(sensed)
+    if not n:
+        return HalfSpaces.empty()
+    horizon = around.shape[0]
+    times, eps, drift = _sensed_layout(horizon, ts, tight, deviation)
+    radii = np.full(n, radius + sensed.radius)
+    normal, offset = sensed_rows(sensed.positions, sensed.velocities, radii, times, eps, drift, around)
+    steps, kind = _rows_layout(horizon, n, Kind.AGENT)
+    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]))
 
 
 @lru_cache(maxsize=64)

@@ -73,6 +73,12 @@ def separating_rows(plans, start, length, msg_step, msg_r, senders, own, own_sta
                     break
     normal = np.empty((count * m, 3))
     offset = np.empty(count * m)
+    mine = np.empty((q, m, 3))  # the own plans at the rows' times, once per plan step s
+    for b in range(q):
+        shift = step - own_step[b]
+        for h in range(m):
+            mine[b, h, 0], mine[b, h, 1], mine[b, h, 2] = _plan_point(own, own_start[b], own_length[b],
+                                                                      shift + first + h + 1)
     row = 0
     for a in range(p):
         b = pair[a]
@@ -85,7 +91,7 @@ def separating_rows(plans, start, length, msg_step, msg_r, senders, own, own_sta
         sign = 1.0 if me < senders[a] else -1.0
         shift = step - msg_step[a]  # the same for both plans
         for h in range(m):
-            ix, iy, iz = _plan_point(own, own_start[b], own_length[b], shift + first + h + 1)
+            ix, iy, iz = mine[b, h, 0], mine[b, h, 1], mine[b, h, 2]
             ox, oy, oz = _plan_point(plans, start[a], length[a], shift + first + h + 1)
             dx, dy, dz = ix - ox, iy - oy, iz - oz
             norm = np.sqrt(dx * dx + dy * dy + dz * dz)
@@ -188,3 +194,24 @@ def braking_rows(tail, center0, velocity, radii, radius, ts, horizon, eps_end, d
             normal[i, 0], normal[i, 1], normal[i, 2] = nx, ny, nz
             offset[i] = off
     return tau, normal, offset
+
+
+@njit(cache=True)
+def sensed_rows(positions, velocities, radii, times, eps, drift, around):
+    """Tangent planes of the keep-out spheres of vehicles known only from sensing (``avoidance.
+    sensed_agent_keepouts`` linearised by ``constraints.linearize``): vehicle a at h = 1..H is
+    predicted at positions[a] + times[h-1] velocities[a] with radius radii[a] + eps[h-1] +
+    drift[h-1], seen from around[h-1]. Returns normal (n H, 3), offset (n H), vehicle-major."""
+    n, horizon = positions.shape[0], around.shape[0]
+    normal = np.empty((n * horizon, 3))
+    offset = np.empty(n * horizon)
+    for a in range(n):
+        for h in range(horizon):
+            t = times[h]
+            cx, cy, cz = positions[a, 0] + t * velocities[a, 0], positions[a, 1] + t * velocities[a, 1], \
+                positions[a, 2] + t * velocities[a, 2]
+            i = a * horizon + h
+            nx, ny, nz = _unit(around[h, 0] - cx, around[h, 1] - cy, around[h, 2] - cz, 1.0, 0.0, 0.0)
+            normal[i, 0], normal[i, 1], normal[i, 2] = nx, ny, nz
+            offset[i] = (nx * cx + ny * cy + nz * cz) + (radii[a] + eps[h] + drift[h])
+    return normal, offset
