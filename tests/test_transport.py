@@ -172,3 +172,18 @@ def test_delay_loss_and_range_together_are_reproducible():
     for k in range(len(a)):
         for i in range(5):
             assert all(step <= k - 1 - 1 - 2 for step in a[k][i].values())  # never earlier than the delay
+
+
+@pytest.mark.parametrize("n", [3, 6])
+def test_an_older_plan_arriving_later_does_not_replace_a_newer_one(n):
+    """Inboxes keep the newest plan by step even if a transport is fed steps out of order
+    (the delivery skips the comparison only when nothing delivered before is newer)."""
+    t = InProcessTransport(n)
+    plan = np.zeros((4, 3))
+    for step, expect in ((5, 5), (3, 5), (5, 5), (7, 7)):
+        t.publish(PlanMessage(0, step, 0.0, plan, np.zeros(3), 0.2))
+        t.end_step()
+        assert all(t.receive(i)[0].step == expect for i in range(1, n))
+    t.publish(PlanMessage(1, 2, 0.0, plan, np.zeros(3), 0.2))  # another sender's first, older than 7
+    t.end_step()
+    assert t.receive(0)[1].step == 2 and t.receive(2)[0].step == 7

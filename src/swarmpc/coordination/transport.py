@@ -71,6 +71,7 @@ class LinkModelTransport:
         self._in_flight: deque[tuple[int, list[tuple[int, PlanMessage]]]] = deque()  # (due round, [(receiver, msg)])
         self._inbox: list[dict[int, PlanMessage]] = [{} for _ in range(n_agents)]
         self._last_position: list[np.ndarray | None] = [None] * n_agents
+        self._newest = -math.inf  # the newest step of any delivered message (every inbox holds older or equal)
         self.sent = 0  # (message, receiver) pairs attempted
         self.dropped_range = 0
         self.dropped_loss = 0
@@ -88,13 +89,24 @@ class LinkModelTransport:
         self._in_flight.append((self.round + self.delay_steps, self._deliveries(pending)))
         inboxes = self._inbox
         while self._in_flight and self._in_flight[0][0] <= self.round:
-            for msg, receivers in self._in_flight.popleft()[1]:
-                sender, step = msg.sender, msg.step
-                for i in receivers:
-                    box = inboxes[i]
-                    old = box.get(sender)
-                    if old is None or step >= old.step:
-                        box[sender] = msg
+            batch = self._in_flight.popleft()[1]
+            if not batch:
+                continue
+            steps = [msg.step for msg, _ in batch]
+            if min(steps) >= self._newest:  # nothing delivered so far is newer: no comparisons needed
+                for msg, receivers in batch:
+                    sender = msg.sender
+                    for i in receivers:
+                        inboxes[i][sender] = msg
+            else:
+                for msg, receivers in batch:
+                    sender, step = msg.sender, msg.step
+                    for i in receivers:
+                        box = inboxes[i]
+                        old = box.get(sender)
+                        if old is None or step >= old.step:
+                            box[sender] = msg
+            self._newest = max(self._newest, max(steps))
         self.round += 1
 
     def _deliveries(self, pending: list[PlanMessage]) -> list[tuple[PlanMessage, list[int]]]:
