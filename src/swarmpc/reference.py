@@ -9,8 +9,10 @@ points at given times, holding the first point before and the last point after).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
 from .scenario.schema import (
@@ -42,6 +44,8 @@ def waypoint_spline(times: np.ndarray, points: np.ndarray) -> CubicHermiteSpline
 #: The last evaluations of each reference configuration (the agents following it ask for the same
 #: times at each step): id(config) -> (config, {(what, bytes of t): read-only array}).
 _SHARED: dict[int, tuple[object, dict]] = {}
+#: The last grid evaluation of each configuration: id(config) -> (config, (t0, dt, n), pos, vel).
+_GRID: dict[int, tuple] = {}
 
 
 @dataclass(frozen=True)
@@ -84,6 +88,28 @@ class Reference:
 
         pos, vel = self._shared("pv", t, both)
         return pos + self._offset, vel
+
+    def on_grid(self, t0: float, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``position_velocity(t0 + dt * arange(n))`` (row 0 at t0 exactly), with the evaluation
+        shared by every agent following the same configuration and keyed by (t0, dt, n) instead
+        of the bytes of t: the controllers ask for their reference on the control-step grid."""
+        c = self.config
+        key = (float(t0), float(dt), int(n))
+        entry = _GRID.get(id(c))
+        if entry is None or entry[0] is not c or entry[1] != key:
+            if isinstance(c, SpiralReference):  # compiled: the same formulas per time
+                pos, vel = _spiral_grid(float(t0), float(dt), int(n), float(c.center[0]), float(c.center[1]),
+                                        float(c.radius), float(c.z0), float(c.climb_rate), float(c.omega),
+                                        float(c.phase))
+            else:
+                t = t0 + dt * _steps(n)
+                pos, vel = self._position(t), self._velocity(t)
+            vel.setflags(write=False)
+            pos.setflags(write=False)
+            if len(_GRID) >= 64:
+                _GRID.clear()
+            entry = _GRID[id(c)] = (c, key, pos, vel)
+        return entry[2] + self._offset, entry[3]
 
     def _shared(self, kind: str, t: np.ndarray, compute) -> np.ndarray:
         """``compute()`` (read-only), or the same from an earlier call for the same configuration and
@@ -145,11 +171,33 @@ class Reference:
         raise TypeError(f"unknown reference {type(c).__name__}")
 
 
+@lru_cache(maxsize=16)
+def _steps(n: int) -> np.ndarray:
+    """0.0, 1.0, .., n - 1 (read-only)."""
+    out = np.arange(n, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
 def _columns(x: np.ndarray, y: np.ndarray, z) -> np.ndarray:
     """(T, 3) from three columns (z may be a scalar, broadcast), as np.column_stack made it."""
     out = np.empty((x.size, 3))
     out[:, 0], out[:, 1], out[:, 2] = x, y, z
     return out
+
+
+@njit(cache=True)
+def _spiral_grid(t0, dt, n, cx, cy, radius, z0, climb, omega, phase):
+    """A spiral's positions and velocities (n, 3) at t0 + dt j, j = 0..n-1, as ``_position`` /
+    ``_velocity`` evaluate them (scalar libm cos/sin instead of NumPy's array loops: an ulp or so)."""
+    pos, vel = np.empty((n, 3)), np.empty((n, 3))
+    for j in range(n):
+        t = t0 + dt * float(j)
+        ang = omega * t + phase
+        cos, sin = np.cos(ang), np.sin(ang)
+        pos[j, 0], pos[j, 1], pos[j, 2] = cx + radius * cos, cy + radius * sin, z0 + climb * t
+        vel[j, 0], vel[j, 1], vel[j, 2] = -radius * omega * sin, radius * omega * cos, climb
+    return pos, vel
 
 
 def _spiral_trig(c: SpiralReference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -6,12 +6,27 @@ vehicles within the detection range d_thres), through :class:`~swarmpc.control.a
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
-from .coordination.avoidance import SensedAgent, SensedObstacle
+from .coordination.avoidance import NO_AGENTS, SensedAgents, SensedObstacle
 from .coordination.constraints import row_norms
 from .dynamics.wind import WindField
 from .scenario import Scenario
+
+#: agents up to which :meth:`World.sense_all_agents` computes one (N, N) distance matrix
+_MATRIX_UP_TO = 400
+_NO_MASK = np.zeros(0, dtype=bool)
+_NO_MASK.setflags(write=False)
+
+
+@lru_cache(maxsize=8)
+def _others(n: int) -> np.ndarray:
+    """(n, n) True off the diagonal (read-only): an agent does not sense itself."""
+    out = ~np.eye(n, dtype=bool)
+    out.setflags(write=False)
+    return out
 
 
 class World:
@@ -38,7 +53,7 @@ class World:
     ) -> tuple[tuple[SensedObstacle, ...], np.ndarray]:
         """Obstacles whose centre is closer than d_thres (eq. 21's activation), and the mask (M,)."""
         if not self.radii.size:
-            return (), np.zeros(0, dtype=bool)
+            return (), _NO_MASK
         centers = self.centers(t)
         mask = row_norms(centers - position)[:, 0] < detection_range
         sensed = tuple(
@@ -49,12 +64,41 @@ class World:
 
     def sense_agents(
         self, agent: int, positions: np.ndarray, velocities: np.ndarray, detection_range: float
-    ) -> tuple[SensedAgent, ...]:
+    ) -> SensedAgents:
         """Other vehicles closer than d_thres, as a range sensor would report them."""
         near = np.flatnonzero(row_norms(positions - positions[agent])[:, 0] < detection_range)
         near = near[near != agent]
-        pos, vel, r = positions[near], velocities[near], self.agent_radius  # copies: rows of its own
-        return tuple([SensedAgent(j, pos[n], vel[n], r) for n, j in enumerate(near.tolist())])
+        return SensedAgents(near, positions[near], velocities[near], self.agent_radius)  # copies: rows of its own
+
+    def sense_all_agents(
+        self, positions: np.ndarray, velocities: np.ndarray, detection_range: float
+    ) -> list[SensedAgents]:
+        """:meth:`sense_agents` for every agent (index i of the list), the distances of up to
+        ``_MATRIX_UP_TO`` agents as one matrix."""
+        n = positions.shape[0]
+        if n > _MATRIX_UP_TO:
+            return [self.sense_agents(i, positions, velocities, detection_range) for i in range(n)]
+        r = self.agent_radius
+        if n < 8:  # few agents: per row (cheaper than gathering and splitting)
+            diff = positions[None, :, :] - positions[:, None, :]  # [i, j] = p_j - p_i
+            near = (np.sqrt(np.add.reduce(diff * diff, axis=2)) < detection_range) & _others(n)
+            out = []
+            for row in near:
+                idx = np.nonzero(row)[0]
+                out.append(SensedAgents(idx, positions[idx], velocities[idx], r) if idx.size else NO_AGENTS)
+            return out
+        # per coordinate (the same sums, ((dx^2 + dy^2) + dz^2), without the strided reduction)
+        x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
+        dx, dy, dz = x[None, :] - x[:, None], y[None, :] - y[:, None], z[None, :] - z[:, None]
+        near = (np.sqrt(dx * dx + dy * dy + dz * dz) < detection_range) & _others(n)
+        sensor, seen = np.nonzero(near)  # row-major: sensor ascending, seen ascending per sensor
+        ends = np.cumsum(np.count_nonzero(near, axis=1)).tolist()
+        pos, vel = positions[seen], velocities[seen]  # gathered once for all agents
+        out, a = [], 0
+        for b in ends:  # each agent gets copies of its own rows
+            out.append(SensedAgents(seen[a:b].copy(), pos[a:b].copy(), vel[a:b].copy(), r) if b > a else NO_AGENTS)
+            a = b
+        return out
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
         """(N, 3) inertial wind at each agent for this control step, or None in still air."""

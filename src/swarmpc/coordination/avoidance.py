@@ -13,7 +13,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from .constraints import HalfSpaces, KeepOuts, Kind, linearize, unit_rows
+from .constraints import HalfSpaces, KeepOuts, Kind
+from .compiled import braking_rows, obstacle_rows, sensed_rows, separating_rows
 from .messages import PlanMessage
 
 
@@ -26,6 +27,40 @@ class SensedAgent:
     position: np.ndarray
     velocity: np.ndarray
     radius: float
+
+
+@dataclass(frozen=True)
+class SensedAgents:
+    """The other vehicles a range sensor reports, stacked: indices agents (n,), positions (n, 3) m,
+    velocities (n, 3) m/s (arrays of its own), common radius r_ag m. Iterating gives one
+    :class:`SensedAgent` each; the safe formulation only needs those without a usable plan."""
+
+    agents: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    radius: float
+
+    def __len__(self) -> int:
+        return self.agents.shape[0]
+
+    def __iter__(self):
+        pos, vel, r = self.positions, self.velocities, self.radius
+        return (SensedAgent(j, pos[n], vel[n], r) for n, j in enumerate(self.agents.tolist()))
+
+    def without(self, known) -> "SensedAgents":
+        """Those whose index is not in ``known`` (a dict or set of agent indices)."""
+        if not self.agents.shape[0]:
+            return self
+        keep = [j not in known for j in self.agents.tolist()]
+        if not any(keep):  # the usual case in the safe formulation: every neighbour has a plan
+            return NO_AGENTS
+        if all(keep):
+            return self
+        idx = np.nonzero(keep)[0]
+        return SensedAgents(self.agents[idx], self.positions[idx], self.velocities[idx], self.radius)
+
+
+NO_AGENTS = SensedAgents(np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
 
 
 @dataclass(frozen=True)
@@ -128,41 +163,54 @@ def separating_planes(
     Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
-    rows = slice(first_step - 1, horizon)
-    mine, theirs, own_r, msg_r, signs, ages = [], [], [], [], [], []
-    covered: dict[int, int] = {}
-    for msg in inbox.values():  # one pass collects; the rows of all neighbours are computed at once
-        own = own_history.get(msg.step)
-        age = step - 1 - msg.step
-        if own is None or age > MAX_PLAN_AGE:
-            continue
-        mine.append(own.positions_at(step, horizon)[0][rows])  # cached per message: one own plan per s
-        theirs.append(msg.positions_at(step, horizon)[0][rows])
-        own_r.append(own.radius)
-        msg_r.append(msg.radius)
-        signs.append(1.0 if own.sender < msg.sender else -1.0)
-        ages.append(age)
-        covered[msg.sender] = msg.step
-    if not mine:
+    if not inbox:
+        return HalfSpaces.empty(), {}
+    msgs = list(inbox.values())
+    msg_steps = [msg.step for msg in msgs]
+    own = [own_history[s] for s in set(msg_steps) if s in own_history]  # usually the one of s = k-1
+    if not own:
+        return HalfSpaces.empty(), {}
+    plans, start, length = _stacked([msg.positions for msg in msgs])
+    own_plans, own_start, own_length = _stacked([o.positions for o in own])
+    senders = [msg.sender for msg in msgs]
+    used, normal, offset = separating_rows(
+        plans, start, length, np.array(msg_steps), np.array([msg.radius for msg in msgs]), np.array(senders),
+        own_plans, own_start, own_length, np.array([o.step for o in own]), np.array([o.radius for o in own]),
+        own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE, tight_steps(tight, first_step, horizon),
+        deviation.a_max, deviation.ts, deviation.cap,
+    )
+    covered = {j: s for j, s, ok in zip(senders, msg_steps, used.tolist()) if ok}
+    if not covered:
         return HalfSpaces.empty(), covered
-    p, m = len(mine), horizon + 1 - first_step
-    steps, eps, kind, lead = _plane_layout(tight, first_step, horizon, p)
-    own_pos, other = np.concatenate(mine), np.concatenate(theirs)  # (p m, 3)
-    own_r, msg_r = np.array(own_r), np.array(msg_r)
-    share = msg_r / (own_r + msg_r)
-    extra = own_r + deviation.since(np.array(ages))
-
-    def fallback() -> np.ndarray:  # coincident plans: a deterministic normal both agents derive (by index order)
-        out = np.zeros_like(own_pos)
-        out[:, 0] = np.repeat(signs, m)
-        return out
-
-    diff = own_pos - other
-    normal = unit_rows(diff, fallback)
-    gap = np.einsum("ij,ij->i", normal, diff)
-    # n.split + r_i + eps + deviation, split = other + n * gap * r_j / (r_i + r_j)
-    offset = np.einsum("ij,ij->i", normal, other) + gap * np.repeat(share, m) + np.repeat(extra, m) + eps
+    steps, _, kind, lead = _plane_layout(tight, first_step, horizon, len(covered))
     return HalfSpaces(steps, normal, offset, kind, lead), covered
+
+
+def _stacked(plans: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plans stacked into one (rows, 3) array, with each plan's first row and length."""
+    out = np.concatenate(plans)
+    n, rows = len(plans), plans[0].shape[0]
+    if out.shape[0] == n * rows:  # plans of one length (the usual case)
+        return (out, *_uniform_layout(n, rows))
+    length = np.array([p.shape[0] for p in plans])
+    return out, np.concatenate(([0], np.cumsum(length)[:-1])), length
+
+
+@lru_cache(maxsize=256)
+def _uniform_layout(n: int, rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """First rows and lengths of n stacked plans of ``rows`` rows each (read-only)."""
+    start, length = np.arange(0, n * rows, rows), np.full(n, rows)
+    start.setflags(write=False)
+    length.setflags(write=False)
+    return start, length
+
+
+@lru_cache(maxsize=256)
+def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:
+    """eps(h) for h = first_step..horizon (read-only)."""
+    out = tight.at(np.arange(first_step, horizon + 1))
+    out.setflags(write=False)
+    return out
 
 
 @lru_cache(maxsize=256)
@@ -195,18 +243,54 @@ class DeviationBound:
 
 
 def sensed_agent_keepouts(
-    sensed: tuple[SensedAgent, ...], horizon: int, ts: float, radius: float, tight: Tightening,
+    sensed: SensedAgents, horizon: int, ts: float, radius: float, tight: Tightening,
     deviation: DeviationBound,
 ) -> KeepOuts:
     """Neighbours known only from sensing: keep-out spheres around their constant-velocity
     prediction, grown by the distance they can deviate from it (``deviation``) and tightened."""
-    parts = []
+    n = len(sensed)
+    if not n:
+        return KeepOuts.empty()
+    times, eps, drift = _sensed_layout(horizon, ts, tight, deviation)
+    centers = sensed.positions[:, None, :] + times[None, :, None] * sensed.velocities[:, None, :]
+    dist = radius + sensed.radius + eps + drift
+    steps, kind = _rows_layout(horizon, n, Kind.AGENT)
+    return KeepOuts(steps, centers.reshape(n * horizon, 3), np.tile(dist, n), kind)
+
+
+def sensed_planes(
+    sensed: SensedAgents, around: np.ndarray, ts: float, radius: float, tight: Tightening, deviation: DeviationBound,
+) -> HalfSpaces:
+    """Safe formulation: :func:`sensed_agent_keepouts` linearised around the own previous plan
+    ``around`` (Hp, 3) (``constraints.linearize``), in one compiled pass."""
+    n = len(sensed)
+    if not n:
+        return HalfSpaces.empty()
+    horizon = around.shape[0]
+    times, eps, drift = _sensed_layout(horizon, ts, tight, deviation)
+    radii = np.full(n, radius + sensed.radius)
+    normal, offset = sensed_rows(sensed.positions, sensed.velocities, radii, times, eps, drift, around)
+    steps, kind = _rows_layout(horizon, n, Kind.AGENT)
+    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]))
+
+
+@lru_cache(maxsize=64)
+def _sensed_layout(horizon: int, ts: float, tight: Tightening, deviation: DeviationBound) -> tuple[np.ndarray, ...]:
+    """h ts, eps(h) and the drift bound at h = 1..horizon (read-only)."""
     steps = np.arange(1, horizon + 1)
-    for other in sensed:
-        centers = other.position + np.outer(steps * ts, other.velocity)
-        dist = radius + other.radius + tight.at(steps) + deviation.since(steps)
-        parts.append(KeepOuts(steps, centers, dist, np.full(horizon, Kind.AGENT, dtype=int)))
-    return KeepOuts.concat(parts)
+    layout = (steps * ts, tight.at(steps), deviation.since(steps))
+    for arr in layout:
+        arr.setflags(write=False)
+    return layout
+
+
+@lru_cache(maxsize=256)
+def _rows_layout(horizon: int, count: int, kind: Kind) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 1..horizon tiled ``count`` times and the kind of every row (read-only)."""
+    layout = np.tile(np.arange(1, horizon + 1), count), np.full(horizon * count, kind, dtype=int)
+    for arr in layout:
+        arr.setflags(write=False)
+    return layout
 
 
 def obstacle_planes(
@@ -217,11 +301,24 @@ def obstacle_planes(
     if not sensed:
         return HalfSpaces.empty()
     horizon = around.shape[0]
-    keep = obstacle_keepouts(sensed, horizon, ts, radius, 0.0)
-    if not len(keep):
-        return HalfSpaces.empty()
-    keep = KeepOuts(keep.step, keep.center, keep.distance + tight.at(keep.step), keep.kind)
-    return linearize(keep, around)
+    normal, offset = obstacle_rows(*_stacked_obstacles(sensed), radius, ts, tight_steps(tight, 1, horizon), around)
+    steps, kind = _rows_layout(horizon, len(sensed), Kind.OBSTACLE)
+    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]))
+
+
+def _stacked_obstacles(sensed: tuple[SensedObstacle, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres (M, 3), velocities (M, 3) and radii (M,) of the sensed obstacles."""
+    return (np.array([o.center for o in sensed], dtype=float).reshape(-1, 3),
+            np.array([o.velocity for o in sensed], dtype=float).reshape(-1, 3),
+            np.array([o.radius for o in sensed], dtype=float))
+
+
+@lru_cache(maxsize=256)
+def _zeros(n: int) -> np.ndarray:
+    """n zeros (read-only): the look-ahead of plain position rows."""
+    out = np.zeros(n)
+    out.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True)
@@ -269,33 +366,16 @@ def braking_planes(
     The look-ahead tau is fixed per step, so the row stays linear; it is re-estimated every step.
     The plane is tangent to the sphere at the point nearest to the segment's point closest to the
     centre: a segment passing through the sphere gets a plane along it, which steers sideways.
+    The arithmetic is compiled (``compiled.braking_rows``; the look-ahead as :meth:`Braking.distance`).
     """
     if not sensed:
         return HalfSpaces.empty()
-    vel = (tail[2] - tail[1]) / ts
-    vel[2] = 0.0
-    speed = float(np.hypot(vel[0], vel[1]))
-    if speed < 1e-3:
+    eps_end = float(tight_steps(tight, horizon, horizon)[0])
+    tau, normal, offset = braking_rows(np.ascontiguousarray(tail, dtype=float), *_stacked_obstacles(sensed), radius,
+                                       ts, horizon, eps_end, braking.decel, braking.jerk, braking.lag, CENTRED)
+    if tau != tau:  # NaN: (nearly) standing, no rows
         return HalfSpaces.empty()
-    prev = (tail[1] - tail[0]) / ts
-    accel = float((vel[:2] - prev[:2]) @ vel[:2]) / (ts * speed)
-    tau = braking.distance(speed, accel) / speed
-    segment = tau * vel
-    t_end = horizon * ts
-    centers = np.array([o.center + t_end * o.velocity for o in sensed])
-    dist = np.array([o.radius for o in sensed]) + radius + float(tight.at(np.array([horizon]))[0])
-    along = np.clip((centers - tail[2]) @ segment / float(segment @ segment), 0.0, 1.0)
-    nearest = tail[2] + along[:, None] * segment
-    # A segment through the centre's vertical passes on the left (a deterministic sideways
-    # normal): any unit normal gives a valid half-space (it excludes the sphere), but one from a
-    # horizontal offset below CENTRED would be (near) vertical, which x-y moves cannot meet.
-    away = nearest - centers
-    centred = np.hypot(away[:, 0], away[:, 1]) < CENTRED
-    away[centred] = np.array([-vel[1], vel[0], 0.0]) / speed
-    normal = unit_rows(away, lambda: np.tile([1.0, 0.0, 0.0], (len(sensed), 1)))
-    offset = np.einsum("ij,ij->i", normal, centers) + dist
     m = len(sensed)
-    return HalfSpaces(
-        np.full(2 * m, horizon), np.vstack((normal, normal)), np.concatenate((offset, offset)),
-        np.full(2 * m, Kind.BRAKING, dtype=int), np.concatenate((np.full(m, tau), np.zeros(m))),
-    )
+    lead = np.zeros(2 * m)
+    lead[:m] = tau
+    return HalfSpaces(np.full(2 * m, horizon), normal, offset, np.full(2 * m, Kind.BRAKING, dtype=int), lead)

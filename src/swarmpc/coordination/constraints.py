@@ -11,8 +11,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from enum import IntEnum
+from functools import lru_cache
 
 import numpy as np
+
+from .compiled import tangent_rows
 
 
 class Kind(IntEnum):
@@ -39,15 +42,21 @@ class _Rows:
 
     @classmethod
     def concat(cls, parts: list):
-        parts = [p for p in parts if len(p)]
+        parts = [p for p in parts if p.step.shape[0]]
         if not parts:
             return cls.empty()
         if len(parts) == 1:
             return parts[0]
-        return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)})
+        return cls(*[np.concatenate([getattr(p, name) for p in parts]) for name in _field_names(cls)])
 
     def __len__(self) -> int:
-        return int(self.step.size)
+        return self.step.shape[0]
+
+
+@lru_cache(maxsize=None)
+def _field_names(cls) -> tuple[str, ...]:
+    """The dataclass fields of a row set class, in order."""
+    return tuple(f.name for f in fields(cls))
 
 
 @dataclass(frozen=True)
@@ -102,9 +111,7 @@ def linearize(keepouts: KeepOuts, around: np.ndarray) -> HalfSpaces:
     """Tangent half-spaces of the keep-outs seen from ``around`` (Hp, 3): row h uses around[h-1]."""
     if not len(keepouts):
         return HalfSpaces.empty()
-    points = around[keepouts.step - 1]
-    normal = unit_rows(points - keepouts.center, lambda: np.tile([1.0, 0.0, 0.0], (len(keepouts), 1)))
-    offset = np.einsum("ij,ij->i", normal, keepouts.center) + keepouts.distance
+    normal, offset = tangent_rows(around[keepouts.step - 1], keepouts.center, keepouts.distance)  # compiled
     return HalfSpaces(keepouts.step, normal, offset, keepouts.kind)
 
 
