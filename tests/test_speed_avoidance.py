@@ -304,3 +304,40 @@ def test_sensed_planes_are_the_linearised_sensed_keepouts(seed):
     close(hs.offset, ref.offset)
     np.testing.assert_array_equal(hs.normal[0], [1.0, 0.0, 0.0])
     assert len(sensed_planes(NO_AGENTS, around, ts, r, TIGHT, DEV)) == 0
+
+
+@pytest.mark.parametrize("name,formulation", [("case2", "safe"), ("lossy_comms", "safe"), ("case2", "paper"),
+                                              ("lossy_comms", "paper")])
+def test_avoidance_row_counts_are_the_kind_counts(name, formulation):
+    """AgentController.constraints counts the AGENT and OBSTACLE rows from its parts (no bincount
+    of the stacked rows): the same numbers as counting the kinds."""
+    from swarmpc.bench import truncated
+    from swarmpc.simulation import Simulation
+
+    sc = load_scenario(name)
+    data = sc.model_dump(mode="json")
+    data["avoidance"]["formulation"] = formulation
+    from swarmpc.scenario import parse_scenario
+
+    sim = Simulation(truncated(parse_scenario(data, "test"), 220), integrator="rk4")  # case2 senses from 161
+    seen = {"rows": 0, "obstacle": 0, "unplanned": 0}
+    for agent in sim.agents:
+        inner = agent.constraints
+
+        def check(obs, inbox, around, inner=inner):
+            rows = inner(obs, inbox, around)
+            for part in (rows.keep, rows.half):
+                assert part.kind.dtype.kind == "i"
+            assert rows.n_agent == np.count_nonzero(rows.keep.kind == Kind.AGENT) + np.count_nonzero(
+                rows.half.kind == Kind.AGENT)
+            assert rows.n_obstacle == np.count_nonzero(rows.keep.kind == Kind.OBSTACLE) + np.count_nonzero(
+                rows.half.kind == Kind.OBSTACLE)
+            seen["rows"] += rows.n_agent
+            seen["obstacle"] += rows.n_obstacle
+            seen["unplanned"] += len(obs.neighbours.without(rows.plan_steps if rows.plan_steps else inbox))
+            return rows
+
+        agent.constraints = check
+    sim.run()
+    assert seen["rows"] > 0 and (name != "case2" or seen["obstacle"] > 0)
+    assert name != "lossy_comms" or seen["unplanned"] > 0

@@ -7,6 +7,7 @@ nothing else. ``update`` runs once per MPC step, ``attitude_torque`` once per in
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from ..coordination.avoidance import (
     sensed_planes,
     separating_planes,
 )
-from ..coordination.constraints import HalfSpaces, KeepOuts, Kind
+from ..coordination.constraints import HalfSpaces, KeepOuts
 from ..coordination.messages import PlanMessage
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
@@ -73,6 +74,17 @@ class AgentCommand:
     n_obstacle_rows: int
     plan_steps: dict[int, int] = field(default_factory=dict)  # neighbour -> step s of the plan pair its planes used
     reference: np.ndarray | None = None
+
+
+class AvoidanceRows(NamedTuple):
+    """One step's avoidance rows (:meth:`AgentController.constraints`): keep-outs (paper formulation)
+    or half-spaces (safe), the plan step s used per neighbour, and the rows of kind AGENT and OBSTACLE."""
+
+    keep: KeepOuts
+    half: HalfSpaces
+    plan_steps: dict[int, int]
+    n_agent: int
+    n_obstacle: int
 
 
 #: Braking rows assume this fraction of the hover thrust (the altitude MPC may lower the thrust).
@@ -122,33 +134,30 @@ class AgentController:
             return position + np.outer(np.arange(1, hp + 1) * self.ts, velocity)
         return self.plan[self._shift]  # plans have Hp + 1 rows (handshake and update)
 
-    def constraints(
-        self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray
-    ) -> tuple[KeepOuts, HalfSpaces, dict[int, int]]:
+    def constraints(self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray) -> AvoidanceRows:
         """Avoidance rows for this step: keep-out spheres (paper, eqs. 20-21, linearised by the
         planar MPC) or separating and tangent planes (safe formulation). Neighbours without a usable
         plan (lost, delayed, failed) but within sensing range are kept out as moving spheres.
         Also returns, per neighbour covered by a separating plane, the step of the plan pair used."""
         av, r = self.scenario.avoidance, self.vehicle.radius
         if av.formulation is Formulation.PAPER:
-            unheard = obs.neighbours.without(inbox)
-            keep = KeepOuts.concat(
-                [
-                    neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin),
-                    obstacle_keepouts(obs.obstacles, self.hp, self.ts, r, av.margin),
-                    sensed_agent_keepouts(unheard, self.hp, self.ts, r, self.tightening, self.deviation),
-                ]
-            )
-            return keep, HalfSpaces.empty(), {}
+            agents = neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin)
+            obstacles = obstacle_keepouts(obs.obstacles, self.hp, self.ts, r, av.margin)
+            unheard = sensed_agent_keepouts(obs.neighbours.without(inbox), self.hp, self.ts, r, self.tightening,
+                                            self.deviation)
+            keep = KeepOuts.concat([agents, obstacles, unheard])
+            return AvoidanceRows(keep, HalfSpaces.empty(), {}, len(agents) + len(unheard), len(obstacles))
         planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
         unplanned = obs.neighbours.without(covered)
         if not len(unplanned) and not obs.obstacles:  # the usual case: planes only
-            return KeepOuts.empty(), planes, covered
-        parts = [planes, obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening),
-                 sensed_planes(unplanned, around, self.ts, r, self.tightening, self.deviation)]
+            return AvoidanceRows(KeepOuts.empty(), planes, covered, len(planes), 0)
+        obstacles = obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening)
+        sensed = sensed_planes(unplanned, around, self.ts, r, self.tightening, self.deviation)
+        parts = [planes, obstacles, sensed]
         if av.braking_rows and self.plan is not None:
             parts.append(braking_planes(obs.obstacles, self.plan[-3:], self.hp, self.ts, r, self.tightening, self.braking))
-        return KeepOuts.empty(), HalfSpaces.concat(parts), covered
+        return AvoidanceRows(KeepOuts.empty(), HalfSpaces.concat(parts), covered, len(planes) + len(sensed),
+                             len(obstacles))
 
     def fail(self, state: np.ndarray) -> None:
         """From now on: silent, and holding the position it has (a hover at it), avoiding nothing."""
@@ -172,9 +181,9 @@ class AgentController:
         around = self._linearization_points(state[POS], vel)
         around[:, 2] = z_plan
         if self.failed:
-            keep, half, plan_steps = KeepOuts.empty(), HalfSpaces.empty(), {}
+            keep, half, plan_steps, n_agent, n_obstacle = KeepOuts.empty(), HalfSpaces.empty(), {}, 0, 0
         else:
-            keep, half, plan_steps = self.constraints(obs, inbox, around)
+            keep, half, plan_steps, n_agent, n_obstacle = self.constraints(obs, inbox, around)
         phi, theta, psi = state[S.PHI], state[S.THETA], state[S.PSI]
         realised = np.array(virtual_from_attitude(phi, theta, psi))
         if self.scenario.planar_mpc.thrust_compensation:
@@ -202,7 +211,6 @@ class AgentController:
         self.setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
         self.plan = np.empty((pl.positions.shape[0] + 1, 3))
         self.plan[0], self.plan[1:] = state[POS], pl.positions
-        n_agent, n_obstacle = _count_rows(keep, half)
         return AgentCommand(
             thrust=thrust, virtual=np.array([u_x, u_y]), setpoint=np.array([phi_d, theta_d, 0.0]), plan=self.plan,
             altitude=alt, planar=pl, n_agent_rows=n_agent, n_obstacle_rows=n_obstacle,
@@ -243,16 +251,6 @@ class AgentController:
         """Inner loop: torques (3,) for the current set-point."""
         rates = euler_rates(state[None, :])[0]
         return self.pid.update(state[ANG], rates, self.setpoint)
-
-
-def _count_rows(keep: KeepOuts, half: HalfSpaces) -> tuple[int, int]:
-    """Rows of kind AGENT and of kind OBSTACLE among both row sets."""
-    agent = obstacle = 0
-    for rows in (keep, half):
-        if rows.step.shape[0]:
-            kinds = np.bincount(rows.kind, minlength=2)
-            agent, obstacle = agent + int(kinds[Kind.AGENT]), obstacle + int(kinds[Kind.OBSTACLE])
-    return agent, obstacle
 
 
 def _fit_horizon(values: np.ndarray, horizon: int) -> np.ndarray:
