@@ -10,7 +10,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .coordination.avoidance import NO_AGENTS, SensedAgents, SensedObstacle
+from .coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from .coordination.constraints import row_norms
 from .dynamics.wind import WindField
 from .scenario import Scenario

@@ -15,9 +15,6 @@ from ..coordination.avoidance import (
     MAX_PLAN_AGE,
     Braking,
     DeviationBound,
-    NO_AGENTS,
-    SensedAgents,
-    SensedObstacle,
     Tightening,
     braking_planes,
     neighbour_keepouts,
@@ -29,6 +26,7 @@ from ..coordination.avoidance import (
 )
 from ..coordination.constraints import HalfSpaces, KeepOuts
 from ..coordination.messages import PlanMessage
+from ..coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
 from ..dynamics.vehicle import Vehicle

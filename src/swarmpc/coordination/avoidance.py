@@ -13,63 +13,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from .constraints import HalfSpaces, KeepOuts, Kind
 from .compiled import braking_rows, obstacle_rows, sensed_rows, separating_rows
+from .constraints import HalfSpaces, KeepOuts, Kind
 from .messages import PlanMessage
-
-
-@dataclass(frozen=True)
-class SensedAgent:
-    """Another vehicle as a range sensor reports it: index, position (3,) m, velocity (3,) m/s,
-    radius r_ag m. Used when no usable plan from it has arrived (loss, delay, failure)."""
-
-    agent: int
-    position: np.ndarray
-    velocity: np.ndarray
-    radius: float
-
-
-@dataclass(frozen=True)
-class SensedAgents:
-    """The other vehicles a range sensor reports, stacked: indices agents (n,), positions (n, 3) m,
-    velocities (n, 3) m/s (arrays of its own), common radius r_ag m. Iterating gives one
-    :class:`SensedAgent` each; the safe formulation only needs those without a usable plan."""
-
-    agents: np.ndarray
-    positions: np.ndarray
-    velocities: np.ndarray
-    radius: float
-
-    def __len__(self) -> int:
-        return self.agents.shape[0]
-
-    def __iter__(self):
-        pos, vel, r = self.positions, self.velocities, self.radius
-        return (SensedAgent(j, pos[n], vel[n], r) for n, j in enumerate(self.agents.tolist()))
-
-    def without(self, known) -> "SensedAgents":
-        """Those whose index is not in ``known`` (a dict or set of agent indices)."""
-        if not self.agents.shape[0]:
-            return self
-        keep = [j not in known for j in self.agents.tolist()]
-        if not any(keep):  # the usual case in the safe formulation: every neighbour has a plan
-            return NO_AGENTS
-        if all(keep):
-            return self
-        idx = np.nonzero(keep)[0]
-        return SensedAgents(self.agents[idx], self.positions[idx], self.velocities[idx], self.radius)
-
-
-NO_AGENTS = SensedAgents(np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
-
-
-@dataclass(frozen=True)
-class SensedObstacle:
-    """An obstacle as an agent's sensor reports it: centre (3,) m, radius r_obs m, velocity (3,) m/s."""
-
-    center: np.ndarray
-    radius: float
-    velocity: np.ndarray
+from .sensing import NO_AGENTS, SensedAgent, SensedAgents, SensedObstacle  # noqa: F401 (re-exported)
 
 
 def neighbour_keepouts(
