@@ -118,7 +118,11 @@ def separating_planes(
     if not own:
         return HalfSpaces.empty(), {}
     plans, start, length = _stacked([msg.positions for msg in msgs])
-    own_plans, own_start, own_length = _stacked([o.positions for o in own])
+    if len(own) == 1:  # one own plan (ideal links, or one common delay): no stacking
+        own_plans = own[0].positions
+        own_start, own_length = _uniform_layout(1, own_plans.shape[0])
+    else:
+        own_plans, own_start, own_length = _stacked([o.positions for o in own])
     senders = [msg.sender for msg in msgs]
     used, normal, offset = separating_rows(
         plans, start, length, np.array(msg_steps), np.array([msg.radius for msg in msgs]), np.array(senders),
@@ -126,7 +130,10 @@ def separating_planes(
         own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE, tight_steps(tight, first_step, horizon),
         deviation.a_max, deviation.ts, deviation.cap,
     )
-    covered = {j: s for j, s, ok in zip(senders, msg_steps, used.tolist()) if ok}
+    if used.all():
+        covered = dict(zip(senders, msg_steps))
+    else:
+        covered = {j: s for j, s, ok in zip(senders, msg_steps, used.tolist()) if ok}
     if not covered:
         return HalfSpaces.empty(), covered
     steps, _, kind, lead = _plane_layout(tight, first_step, horizon, len(covered))
