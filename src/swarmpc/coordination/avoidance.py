@@ -13,63 +13,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from .constraints import HalfSpaces, KeepOuts, Kind
 from .compiled import braking_rows, obstacle_rows, sensed_rows, separating_rows
+from .constraints import HalfSpaces, KeepOuts, Kind
 from .messages import PlanMessage
-
-
-@dataclass(frozen=True)
-class SensedAgent:
-    """Another vehicle as a range sensor reports it: index, position (3,) m, velocity (3,) m/s,
-    radius r_ag m. Used when no usable plan from it has arrived (loss, delay, failure)."""
-
-    agent: int
-    position: np.ndarray
-    velocity: np.ndarray
-    radius: float
-
-
-@dataclass(frozen=True)
-class SensedAgents:
-    """The other vehicles a range sensor reports, stacked: indices agents (n,), positions (n, 3) m,
-    velocities (n, 3) m/s (arrays of its own), common radius r_ag m. Iterating gives one
-    :class:`SensedAgent` each; the safe formulation only needs those without a usable plan."""
-
-    agents: np.ndarray
-    positions: np.ndarray
-    velocities: np.ndarray
-    radius: float
-
-    def __len__(self) -> int:
-        return self.agents.shape[0]
-
-    def __iter__(self):
-        pos, vel, r = self.positions, self.velocities, self.radius
-        return (SensedAgent(j, pos[n], vel[n], r) for n, j in enumerate(self.agents.tolist()))
-
-    def without(self, known) -> "SensedAgents":
-        """Those whose index is not in ``known`` (a dict or set of agent indices)."""
-        if not self.agents.shape[0]:
-            return self
-        keep = [j not in known for j in self.agents.tolist()]
-        if not any(keep):  # the usual case in the safe formulation: every neighbour has a plan
-            return NO_AGENTS
-        if all(keep):
-            return self
-        idx = np.nonzero(keep)[0]
-        return SensedAgents(self.agents[idx], self.positions[idx], self.velocities[idx], self.radius)
-
-
-NO_AGENTS = SensedAgents(np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
-
-
-@dataclass(frozen=True)
-class SensedObstacle:
-    """An obstacle as an agent's sensor reports it: centre (3,) m, radius r_obs m, velocity (3,) m/s."""
-
-    center: np.ndarray
-    radius: float
-    velocity: np.ndarray
+from .sensing import NO_AGENTS, SensedAgent, SensedAgents, SensedObstacle  # noqa: F401 (re-exported)
 
 
 def neighbour_keepouts(
@@ -171,7 +118,11 @@ def separating_planes(
     if not own:
         return HalfSpaces.empty(), {}
     plans, start, length = _stacked([msg.positions for msg in msgs])
-    own_plans, own_start, own_length = _stacked([o.positions for o in own])
+    if len(own) == 1:  # one own plan (ideal links, or one common delay): no stacking
+        own_plans = own[0].positions
+        own_start, own_length = _uniform_layout(1, own_plans.shape[0])
+    else:
+        own_plans, own_start, own_length = _stacked([o.positions for o in own])
     senders = [msg.sender for msg in msgs]
     used, normal, offset = separating_rows(
         plans, start, length, np.array(msg_steps), np.array([msg.radius for msg in msgs]), np.array(senders),
@@ -179,7 +130,10 @@ def separating_planes(
         own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE, tight_steps(tight, first_step, horizon),
         deviation.a_max, deviation.ts, deviation.cap,
     )
-    covered = {j: s for j, s, ok in zip(senders, msg_steps, used.tolist()) if ok}
+    if used.all():
+        covered = dict(zip(senders, msg_steps))
+    else:
+        covered = {j: s for j, s, ok in zip(senders, msg_steps, used.tolist()) if ok}
     if not covered:
         return HalfSpaces.empty(), covered
     steps, _, kind, lead = _plane_layout(tight, first_step, horizon, len(covered))
