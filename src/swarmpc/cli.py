@@ -73,8 +73,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else _default_out(scenario.name)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder; expected a folder path")
-    sim = Simulation(scenario)
-    result = sim.run(progress=not args.quiet)
+    sim = Simulation(scenario, workers=args.workers)
+    try:
+        result = sim.run(progress=not args.quiet)
+    finally:
+        sim.fleet.close()
 
     def write(folder: Path) -> None:
         result.save(folder)
@@ -248,6 +251,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--workers", type=_positive_int,
+                   help="processes for the agents' controllers (default: [simulation] workers, 1); same results")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("list", help="list the built-in scenarios")

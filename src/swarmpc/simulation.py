@@ -18,7 +18,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .control.agent import AgentController, Observation
+from .control.agent import Observation
+from .control.attitude import AttitudePID
 from .control.qp import QPStatus
 from .coordination.transport import LinkModelTransport, Transport
 from .dynamics.compiled import plant_arrays
@@ -30,6 +31,7 @@ from .inner_loop import pid_rk4_substeps, pid_step
 from .metrics import compute_metrics
 from .result import SimulationResult, SolverLog
 from .scenario import Scenario
+from .hosts import AgentInput, Fleet
 from .world import World
 
 _STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
@@ -69,6 +71,7 @@ class Simulation:
         solver: str | None = None,
         integrator: str | None = None,
         transport: Transport | None = None,
+        workers: int | None = None,
     ) -> None:
         self.scenario = scenario
         self.vehicle = vehicle_of(scenario)
@@ -77,15 +80,23 @@ class Simulation:
         n = len(scenario.agents)
         self.n = n
         self.transport = transport or LinkModelTransport(n, scenario.communication)
-        self.agents = [AgentController(i, scenario, self.vehicle, self.solver) for i in range(n)]
+        self.fleet = Fleet(scenario, self.vehicle, self.solver, workers or scenario.simulation.workers)
+        self.agents = self.fleet.local  # the controllers in this process (all of them with one worker)
         self.world = World(scenario)
         self._failures = {f.agent: f.time for f in scenario.failures}
         self.states = np.zeros((n, STATE_DIM))
         self.states[:, POS] = np.array([a.start for a in scenario.agents], dtype=float)
         self.k = 0
         self._allocate()
-        for i, agent in enumerate(self.agents):  # handshake: every agent announces where it is
-            self.transport.publish(agent.initial_message(self.states[i]))
+        pid = AttitudePID(scenario.attitude, scenario.dt / scenario.attitude.rate_multiple)  # one tuning for all
+        self._pid = (*(np.tile(g, (n, 1)) for g in (pid.kp, pid.ki, pid.kd)), pid.dt, pid.integral_limit,
+                     pid.torque_limit)
+        self._integral = np.zeros((n, 3))  # the attitude PIDs' integral states (the inner loop runs here)
+        self._thrust = np.array([a.thrust for a in self.agents] + [self.vehicle.hover_thrust] * (n - len(self.agents)))
+        self._setpoint = np.zeros((n, 3))
+        self._published = self.fleet.handshake(self.states)  # every agent announces where it is
+        for msg in self._published:
+            self.transport.publish(msg)
         self.transport.end_step()
 
     def _allocate(self) -> None:
@@ -120,16 +131,23 @@ class Simulation:
         positions = states[:, POS]
         velocities = inertial_velocities(states)
         neighbours = self.world.sense_all_agents(positions, velocities, detection)
-        transport, failures = self.transport, self._failures
-        for i, agent in enumerate(self.agents):
-            if failures and not agent.failed and failures.get(i, np.inf) <= t + 1e-9:
-                agent.fail(states[i])
+        transport, failures, failed = self.transport, self._failures, self.fleet.failed
+        inputs, masks = [], []
+        for i in range(self.n):
             sensed, mask = self.world.sense_obstacles(positions[i], t, detection)
             obs = Observation(k, t, states[i].copy(), sensed, neighbours[i], velocities[i])
-            cmd = agent.update(obs, transport.receive(i))
-            if not agent.failed:  # a failed agent is silent
-                transport.publish(agent.message(obs))
-            self._record(k, i, cmd, mask)
+            fail = bool(failures) and not failed[i] and failures.get(i, np.inf) <= t + 1e-9
+            inputs.append(AgentInput(i, obs, transport.receive(i), fail))
+            masks.append(mask)
+        delay = getattr(transport, "delay_steps", None)  # plans older than this can no longer arrive
+        outputs = self.fleet.step(inputs, self._published, None if delay is None else k - 2 - delay)
+        self._published = []
+        for i, (cmd, msg) in enumerate(outputs):  # publish in agent order, as every agent in turn would
+            if msg is not None:  # a failed agent is silent
+                transport.publish(msg)
+                self._published.append(msg)
+            self._thrust[i], self._setpoint[i] = cmd.thrust, cmd.setpoint
+            self._record(k, i, cmd, masks[i])
         if k < self.scenario.steps:
             self._advance_plant(self.world.wind_at(k, positions, velocities))
         self.transport.end_step()
@@ -162,30 +180,18 @@ class Simulation:
         log.agent_rows[k, i] = cmd.n_agent_rows
         log.obstacle_rows[k, i] = cmd.n_obstacle_rows
 
-    def _pid_arrays(self) -> tuple:
-        """The agents' PID gains stacked (N, 3) and the shared dt, limits (computed once)."""
-        cached = getattr(self, "_pid_cache", None)
-        if cached is None:
-            pids = [a.pid for a in self.agents]
-            gains = tuple(np.array([getattr(p, g) for p in pids], dtype=float) for g in ("kp", "ki", "kd"))
-            first = pids[0]
-            cached = self._pid_cache = (*gains, float(first.dt), float(first.integral_limit), float(first.torque_limit))
-        return cached
-
     def _advance_plant(self, wind: np.ndarray | None = None) -> None:
         """The inner loop (see :mod:`.inner_loop`): every agent's PID and the plant, ``rate_multiple``
         times with inputs held (and ``wind`` (N, 3) m/s, if given, held over the control step).
-        The arithmetic is batched over agents; each agent's PID integral is read from its
-        controller and written back, so it stays that agent's state. With rk45 one
+        The arithmetic is batched over agents, on the vehicles' side: the simulator holds each
+        agent's PID integral, its latest thrust and set-point (the controllers may run in other
+        processes, see :mod:`.hosts`); the local controllers' PIDs get their integrals back. With rk45 one
         :class:`~.dynamics.integrators.RK45Plant` serves the whole run: each sub-step starts with
         the step size the previous one proposed (as one continuous ode45 run would)."""
         sub = self.scenario.attitude.rate_multiple
         dt_in = self.scenario.dt / sub
-        agents = self.agents
-        thrust = np.array([a.thrust for a in agents], dtype=float)
-        setpoints = np.array([a.setpoint for a in agents], dtype=float)
-        integral = np.array([a.pid.integral for a in agents], dtype=float)
-        kp, ki, kd, dt_pid, i_lim, t_lim = self._pid_arrays()
+        thrust, setpoints, integral = self._thrust, self._setpoint, self._integral
+        kp, ki, kd, dt_pid, i_lim, t_lim = self._pid
         states = np.array(self.states, dtype=float, order="C")
         if wind is not None:
             wind = np.ascontiguousarray(wind, dtype=float).reshape(self.n, 3)
@@ -203,8 +209,8 @@ class Simulation:
                 states = plant_step(states, PlantInputs(thrust, torque, wind), dt_in, self.vehicle, self.integrator,
                                     plant)
         self.states = states
-        for agent, row in zip(agents, integral):
-            agent.pid.integral[:] = row
+        for agent in self.agents:
+            agent.pid.integral[:] = integral[agent.id]
         if not np.all(np.isfinite(self.states)):
             raise FloatingPointError(f"plant state became non-finite at step {self.k}")
 
@@ -223,6 +229,7 @@ class Simulation:
         wall = time.perf_counter() - t0
         if bar is not None:
             bar.close()
+        self.fleet.close()  # the run is over: stop any worker processes
         return self.result(wall)
 
     def result(self, wall_time_s: float = float("nan")) -> SimulationResult:

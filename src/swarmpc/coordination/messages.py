@@ -47,6 +47,12 @@ class PlanMessage:
             hit = cache[key] = self._positions_at(step, horizon)
         return hit
 
+    def __getstate__(self) -> dict:
+        """Pickled (sent to a worker process) without the cache of :meth:`positions_at`."""
+        state = dict(self.__dict__)
+        state.pop("_at", None)
+        return state
+
     def _positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         last = self.positions.shape[0] - 1
         index, covered, extra, coef = _extrapolation(step - self.step, horizon, last)

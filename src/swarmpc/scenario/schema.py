@@ -245,10 +245,13 @@ class AttitudeConfig(Strict):
 
 
 class SimulationConfig(Strict):
-    """integrator: plant integration, "rk45" (ode45, faithful) or "rk4" (fast). solver: "daqp" or "slsqp"."""
+    """integrator: plant integration, "rk45" (ode45, faithful) or "rk4" (fast). solver: "daqp" or "slsqp".
+    workers: processes the agents' controllers run in (1: all in the simulator's; results are the
+    same for any number, see swarmpc.hosts)."""
 
     integrator: IntegratorKind = IntegratorKind.RK45
     solver: SolverKind = SolverKind.DAQP
+    workers: Annotated[int, Field(ge=1, le=64)] = 1
 
 
 class Scenario(Strict):

@@ -1,0 +1,185 @@
+"""Where the agents' controllers run: all in this process, or shared with worker processes.
+
+An agent's controller needs, at step k, only its :class:`~.control.agent.Observation` and its
+inbox (the plans the transport delivered), and it returns an
+:class:`~.control.agent.AgentCommand` and the plan it broadcasts. A :class:`Fleet` hosts the
+controllers of agents ``0..N-1``: the first block in this process, the others in ``workers - 1``
+worker processes (one block each, contiguous agent ids), so that one run uses several cores.
+Each agent lives in one place for the whole run (its MPCs' state, its warm starts, its own
+history of sent plans), so the results are the same as with every agent in this process:
+the simulator still senses, delivers and publishes in agent order.
+
+What travels to a worker per step is what the agent's computer would get from its sensors and
+its radio: its observations, the plans published at the previous step (each once), and which
+plan each of its agents holds from each sender (by (sender, step)). The worker keeps the plans
+it was sent, so a plan is sent once however many of its agents hold it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import traceback
+from dataclasses import dataclass
+
+from .control.agent import AgentCommand, AgentController, Observation
+from .coordination.messages import PlanMessage
+from .dynamics.vehicle import Vehicle
+from .scenario import Scenario
+
+
+@dataclass(frozen=True)
+class AgentInput:
+    """One agent's input at one step: its observation, its inbox (sender -> plan, in the order
+    the transport filled it, which decides the order of its QP rows) and whether it fails now.
+    To a worker the inbox travels as the keys (sender, step) of its plans."""
+
+    agent: int
+    observation: Observation
+    inbox: dict[int, PlanMessage] | tuple[tuple[int, int], ...]
+    fail: bool = False
+
+    def as_keys(self) -> "AgentInput":
+        inbox = self.inbox
+        keys = tuple((sender, msg.step) for sender, msg in inbox.items()) if isinstance(inbox, dict) else inbox
+        return AgentInput(self.agent, self.observation, keys, self.fail)
+
+
+class _Block:
+    """The controllers of a contiguous block of agents, and the plans they may hold (by key)."""
+
+    def __init__(self, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range) -> None:
+        self.agents = {i: AgentController(i, scenario, vehicle, solver) for i in ids}
+        self.plans: dict[tuple[int, int], PlanMessage] = {}  # what a worker was sent, by (sender, step)
+        self._keep_from: int | None = None
+
+    def handshake(self, states) -> list[PlanMessage]:
+        return [agent.initial_message(states[i]) for i, agent in self.agents.items()]
+
+    def receive(self, messages: list[PlanMessage], keep_from: int | None) -> None:
+        """Plans published at the previous step. After the next :meth:`step`, those older than
+        ``keep_from`` (None: none) that no agent holds are forgotten."""
+        plans = self.plans
+        for msg in messages:
+            plans[(msg.sender, msg.step)] = msg
+        self._keep_from = keep_from
+
+    def step(self, inputs: list[AgentInput]) -> list[tuple[AgentCommand, PlanMessage | None]]:
+        """Each agent's update and the plan it broadcasts (None once it has failed)."""
+        plans, held, out = self.plans, set(), []
+        for item in inputs:
+            agent = self.agents[item.agent]
+            if item.fail:
+                agent.fail(item.observation.state)
+            inbox = item.inbox
+            if not isinstance(inbox, dict):  # keys: the plans were sent before
+                held.update(inbox)
+                inbox = {sender: plans[(sender, step)] for sender, step in inbox}
+            cmd = agent.update(item.observation, inbox)
+            out.append((cmd, None if agent.failed else agent.message(item.observation)))
+        if plans and self._keep_from is not None:
+            for key in [key for key in plans if key[1] < self._keep_from and key not in held]:
+                del plans[key]
+        return out
+
+
+def _worker(conn, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range) -> None:
+    """A worker process: a :class:`_Block`, answering the fleet's requests until told to stop."""
+    try:
+        block = _Block(scenario, vehicle, solver, ids)
+        conn.send(("ok", None))
+        while True:
+            request = conn.recv()
+            if request is None:
+                break
+            kind, payload = request
+            if kind == "handshake":
+                conn.send(("ok", block.handshake(payload)))
+            else:  # "step"
+                messages, keep_from, inputs = payload
+                block.receive(messages, keep_from)
+                conn.send(("ok", block.step(inputs)))
+    except Exception:  # report instead of dying silently
+        conn.send(("error", traceback.format_exc()))
+    finally:
+        conn.close()
+
+
+class Fleet:
+    """The N agents' controllers: agents ``0..n_local-1`` in this process, the others in worker
+    processes (``workers`` blocks in all, as equal as possible).
+
+    ``local`` holds this process' :class:`AgentController` objects (all N with one worker)."""
+
+    def __init__(self, scenario: Scenario, vehicle: Vehicle, solver: str, workers: int = 1) -> None:
+        n = len(scenario.agents)
+        workers = max(1, min(int(workers), n))
+        bounds = [round(b * n / workers) for b in range(workers + 1)]
+        self._local = _Block(scenario, vehicle, solver, range(bounds[0], bounds[1]))
+        self.local: list[AgentController] = list(self._local.agents.values())
+        self._remote: list[tuple[range, object, object]] = []  # (ids, connection, process)
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        for b in range(1, workers):
+            ids = range(bounds[b], bounds[b + 1])
+            mine, theirs = ctx.Pipe()
+            proc = ctx.Process(target=_worker, args=(theirs, scenario, vehicle, solver, ids), daemon=True)
+            proc.start()
+            theirs.close()
+            self._remote.append((ids, mine, proc))
+        for ids, conn, _ in self._remote:
+            self._answer(conn)
+        self.failed = [False] * n
+
+    @property
+    def workers(self) -> int:
+        return 1 + len(self._remote)
+
+    @staticmethod
+    def _answer(conn):
+        status, payload = conn.recv()
+        if status != "ok":
+            raise RuntimeError(f"agent worker failed:\n{payload}")
+        return payload
+
+    def handshake(self, states) -> list[PlanMessage]:
+        """Every agent's plan before step 0 (holding its start), in agent order."""
+        for _, conn, _ in self._remote:
+            conn.send(("handshake", states))
+        out = self._local.handshake(states)
+        for _, conn, _ in self._remote:
+            out.extend(self._answer(conn))
+        return out
+
+    def step(self, inputs: list[AgentInput], published: list[PlanMessage], keep_from: int | None
+             ) -> list[tuple[AgentCommand, PlanMessage | None]]:
+        """One control step of every agent (``inputs`` in agent order): commands and the plans to
+        publish (None for a failed agent), in agent order. ``published``: the plans published at
+        the previous step (the workers keep them); ``keep_from``: the oldest plan step the
+        transport can still deliver (older plans are forgotten unless an inbox holds them; None:
+        keep every plan)."""
+        for ids, conn, _ in self._remote:
+            conn.send(("step", (published, keep_from, [item.as_keys() for item in inputs[ids.start : ids.stop]])))
+        out = self._local.step(inputs[: len(self.local)])  # inboxes as they are: no keys, no copies
+        for _, conn, _ in self._remote:
+            out.extend(self._answer(conn))
+        for item, (_, msg) in zip(inputs, out):
+            self.failed[item.agent] = msg is None
+        return out
+
+    def close(self) -> None:
+        """Stop the worker processes (also done when the fleet is garbage-collected)."""
+        for _, conn, proc in self._remote:
+            try:
+                conn.send(None)
+                conn.close()
+            except (OSError, BrokenPipeError):
+                pass
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+        self._remote = []
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
