@@ -33,12 +33,12 @@ def report(tmp_path_factory):
 def test_case1_end_to_end(report):
     c1 = report["case1"]
     assert c1["agents"] == 3 and c1["steps_full"] == 1885 and c1["extrapolated"]
-    for key in ("rk45", "rk4", "slsqp", "slsqp_default_blas_threads"):
+    for key in ("rk45", "rk4", "rk45_2_workers", "rk4_2_workers", "slsqp", "slsqp_default_blas_threads"):
         assert _positive(c1[key]["wall_s"]) and _positive(c1[key]["real_time_factor"]), key
         assert _stats_ok(c1[key]["step_ms"]), key
     assert "extrapolated" in c1["slsqp"]["note"]
     assert c1["slsqp"]["openblas_threads"] == "1"
-    for key in ("rk45_over_rk4", "slsqp_over_rk45", "slsqp_over_rk4", "slsqp_over_daqp_same_steps",
+    for key in ("rk45_over_rk4", "rk45_1_over_2_workers", "rk4_1_over_2_workers", "slsqp_over_rk45", "slsqp_over_rk4", "slsqp_over_daqp_same_steps",
                 "slsqp_default_blas_over_rk4"):
         assert _positive(c1["ratios"][key]), key
     assert c1["rk4_vs_rk45_max_relative_difference"] < 0.02
@@ -56,7 +56,7 @@ def test_controller_split(report):
 
 def test_plant_and_scaling(report):
     plant = report["plant"]["N=3"]
-    for key in ("legacy_python_numpy_rk4", "rk45_solve_ivp", "rk4_compiled"):
+    for key in ("legacy_python_numpy_rk4", "rk45_solve_ivp", "rk45_carried", "rk4_compiled"):
         assert _positive(plant[key]), key
     scaling = report["scaling"]
     assert "grid" in scaling["scenario"] and _positive(scaling["communication_range_m"])
@@ -66,6 +66,7 @@ def test_plant_and_scaling(report):
         assert _stats_ok(row["step_ms"]) and _positive(row["real_time_factor"])
         assert _positive(row["peak_traced_memory_mb"]) and _positive(row["per_agent_step_us"])
         assert _stats_ok(row["controller"]["controller_total"])
+        assert _stats_ok(row["two_workers"]["step_ms"]) and _positive(row["two_workers"]["speedup"])
     for key in ("cpu", "cores", "numba", "load_average_at_start", "load_average_at_end"):
         assert key in report["machine"]
     assert _positive(report["bench_wall_s"]) and _positive(report["peak_rss_mb"])

@@ -24,18 +24,21 @@ class RunTiming:
 
 
 def timed_run(scenario: Scenario, *, integrator: str | None = None, solver: str | None = None,
-              steps: int | None = None, transport_factory=None, with_result: bool = True) -> RunTiming:
-    """Construct, step (all steps, or the first ``steps``), and compute the result; wall time of all."""
+              steps: int | None = None, transport_factory=None, with_result: bool = True,
+              workers: int = 1) -> RunTiming:
+    """Construct, step (all steps, or the first ``steps``), and compute the result; wall time of all
+    (with ``workers`` processes for the controllers: starting them is part of the construction)."""
     total = scenario.steps + 1 if steps is None else min(steps, scenario.steps + 1)
     t0 = perf()
     transport = transport_factory(len(scenario.agents)) if transport_factory else None
-    sim = Simulation(scenario, integrator=integrator, solver=solver, transport=transport)
+    sim = Simulation(scenario, integrator=integrator, solver=solver, transport=transport, workers=workers)
     t1 = perf()
     step_times = np.zeros(total)
     for k in range(total):
         s0 = perf()
         sim.step()
         step_times[k] = perf() - s0
+    sim.fleet.close()
     metrics = {}
     if with_result:
         res = sim.result(perf() - t1)
@@ -55,12 +58,13 @@ def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_
     if steps is not None and steps < full:
         sc = truncated(sc, steps - 1)
     run_steps = sc.steps + 1
-    runs: dict[str, list[RunTiming]] = {"rk45": [], "rk4": []}
+    runs: dict[str, list[RunTiming]] = {"rk45": [], "rk4": [], "rk45_2_workers": [], "rk4_2_workers": []}
     for r in range(repeats):
-        for integ in ("rk45", "rk4"):
-            rt = timed_run(sc, integrator=integ)
-            runs[integ].append(rt)
-            log(f"case1 {integ} run {r + 1}/{repeats}: {rt.wall_s:.2f} s")
+        for key in runs:
+            integ, workers = key[:4].rstrip("_"), 2 if key.endswith("workers") else 1
+            rt = timed_run(sc, integrator=integ, workers=workers)
+            runs[key].append(rt)
+            log(f"case1 {key} run {r + 1}/{repeats}: {rt.wall_s:.2f} s")
     scale = full / run_steps  # 1 unless --quick ran only the first steps
     out: dict = {
         "scenario": "case1", "agents": len(sc.agents), "steps_full": full - 1, "steps_run": run_steps - 1,
@@ -107,6 +111,8 @@ def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_
     slsqp_full = out["slsqp"]["wall_s"]
     out["ratios"] = {
         "rk45_over_rk4": out["rk45"]["wall_s"] / out["rk4"]["wall_s"],
+        "rk45_1_over_2_workers": out["rk45"]["wall_s"] / out["rk45_2_workers"]["wall_s"],
+        "rk4_1_over_2_workers": out["rk4"]["wall_s"] / out["rk4_2_workers"]["wall_s"],
         "slsqp_over_rk45": slsqp_full / out["rk45"]["wall_s"],
         "slsqp_over_rk4": slsqp_full / out["rk4"]["wall_s"],
         "slsqp_over_daqp_same_steps": out["slsqp"]["over_daqp_rk45_same_steps"],

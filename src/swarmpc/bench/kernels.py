@@ -17,7 +17,7 @@ def bench_plant(ns: tuple[int, ...], repeats: int) -> dict:
     """One control interval's inner loop (rate_multiple PID updates + plant steps) for N agents."""
     from ..control.attitude import AttitudePID
     from ..dynamics.compiled import plant_arrays
-    from ..dynamics.integrators import PlantInputs, step_rk4_numpy, step_rk45
+    from ..dynamics.integrators import PlantInputs, RK45Plant, step_rk4_numpy, step_rk45
     from ..dynamics.rigid_body import euler_rates
     from ..dynamics.state import ANG
     from ..dynamics.vehicle import TABLE_I
@@ -47,11 +47,19 @@ def bench_plant(ns: tuple[int, ...], repeats: int) -> dict:
                                    for i, p in enumerate(pids)])
                 s = step_rk4_numpy(s, PlantInputs(thrust, torque), dt_in, TABLE_I)
 
-        def rk45():  # today's default: compiled PID for all agents, solve_ivp RK45
+        def rk45():  # compiled PID for all agents, solve_ivp RK45 from scratch per sub-step
             s, integral = states0.copy(), np.zeros((n, 3))
             for _ in range(sub):
                 torque = pid_step(s, setpoints, integral, kp, ki, kd, dt_in, *lim)
                 s = np.ascontiguousarray(step_rk45(s, PlantInputs(thrust, torque), dt_in, TABLE_I))
+
+        carried = RK45Plant(TABLE_I)
+
+        def rk45_plant():  # the simulator's default: one SciPy RK45 for the run, the step size carried
+            s, integral = states0.copy(), np.zeros((n, 3))
+            for _ in range(sub):
+                torque = pid_step(s, setpoints, integral, kp, ki, kd, dt_in, *lim)
+                s = carried.step(s, PlantInputs(thrust, torque), dt_in)
 
         def rk4():  # one compiled call
             s, integral = states0.copy(), np.zeros((n, 3))
@@ -60,7 +68,8 @@ def bench_plant(ns: tuple[int, ...], repeats: int) -> dict:
 
         res = {}
         for name, fn, reps in (("legacy_python_numpy_rk4", legacy, max(3, repeats // 10)),
-                               ("rk45_solve_ivp", rk45, max(3, repeats // 10)), ("rk4_compiled", rk4, repeats)):
+                               ("rk45_solve_ivp", rk45, max(3, repeats // 10)),
+                               ("rk45_carried", rk45_plant, max(3, repeats // 10)), ("rk4_compiled", rk4, repeats)):
             fn()
             times = []
             for _ in range(reps):
@@ -69,7 +78,7 @@ def bench_plant(ns: tuple[int, ...], repeats: int) -> dict:
                 times.append(perf() - t0)
             res[name] = float(np.median(times)) / n * 1e6
         res["speedup_rk4_compiled_over_legacy"] = res["legacy_python_numpy_rk4"] / res["rk4_compiled"]
-        res["speedup_rk4_compiled_over_rk45"] = res["rk45_solve_ivp"] / res["rk4_compiled"]
+        res["speedup_rk4_compiled_over_rk45"] = res["rk45_carried"] / res["rk4_compiled"]
         out[f"N={n}"] = res
     return out
 
@@ -102,13 +111,24 @@ def bench_scaling(ns: tuple[int, ...], steps: int, comm_range: float, trace_step
         tracemalloc.stop()
         del traced
         med = float(np.median(step))
+        sim2 = Simulation(sc, integrator="rk4", transport=LinkModelTransport(n, sc.communication), workers=2)
+        step2 = np.zeros(steps)
+        for k in range(steps):  # the same run, the controllers in two processes (no probe: plain steps)
+            t0 = perf()
+            sim2.step()
+            step2[k] = perf() - t0
+        sim2.fleet.close()
+        med2 = float(np.median(step2[1:]))
         out[f"N={n}"] = {
             "agents": n, "wall_s": wall, "step_ms": _stats(step, 1e3),
             "real_time_factor": sc.dt / med, "per_agent_step_us": med / n * 1e6,
             "neighbours_in_range_mean": links / n,
             "controller": controller_split(probe),
             "peak_traced_memory_mb": peak / 2**20,
+            "two_workers": {"step_ms": _stats(step2[1:], 1e3), "real_time_factor": sc.dt / med2,
+                            "speedup": med / med2},
         }
-        log(f"scaling N={n}: median step {med * 1e3:.2f} ms, p99 {np.percentile(step, 99) * 1e3:.2f} ms, "
+        log(f"scaling N={n}: median step {med * 1e3:.2f} ms (2 workers {med2 * 1e3:.2f} ms), "
+            f"p99 {np.percentile(step, 99) * 1e3:.2f} ms, "
             f"{links / n:.1f} neighbours in range, peak {peak / 2**20:.1f} MB")
     return out

@@ -45,13 +45,15 @@ def format_report(rep: dict) -> str:
     lines.append(f"\nCase 1 end to end, {c1['agents']} agents, {c1['steps_full']} steps{ext}, "
                  f"median of {c1['repeats']}:")
     for key, label in (("rk45", "DAQP + RK45 plant (default)"), ("rk4", "DAQP + compiled RK4 plant"),
+                       ("rk45_2_workers", "DAQP + RK45, 2 workers"), ("rk4_2_workers", "DAQP + RK4, 2 workers"),
                        ("slsqp", "SLSQP + RK45, 1 BLAS thread"),
                        ("slsqp_default_blas_threads", "SLSQP + RK45, default threads")):
         r = c1[key]
         note = f"  [{r['note']}]" if key.startswith("slsqp") else ""
         lines.append(f"  {label:<30} {r['wall_s']:8.2f} s   real-time x{r['real_time_factor']:7.1f}{note}")
     rt = c1["ratios"]
-    lines.append(f"  ratios: rk45/rk4 {rt['rk45_over_rk4']:.2f}, slsqp/rk45 {rt['slsqp_over_rk45']:.1f}, "
+    lines.append(f"  ratios: rk45/rk4 {rt['rk45_over_rk4']:.2f}, 1 worker/2 workers {rt['rk45_1_over_2_workers']:.2f} "
+                 f"(rk45) {rt['rk4_1_over_2_workers']:.2f} (rk4), slsqp/rk45 {rt['slsqp_over_rk45']:.1f}, "
                  f"slsqp/rk4 {rt['slsqp_over_rk4']:.1f}, slsqp/daqp over the same steps {rt['slsqp_over_daqp_same_steps']:.1f}, "
                  f"slsqp (default BLAS threads)/rk4 {rt['slsqp_default_blas_over_rk4']:.1f}")
     if "rk4_vs_rk45_max_relative_difference" in c1:
@@ -70,16 +72,20 @@ def format_report(rep: dict) -> str:
     lines.append(f"\nPlant inner loop, {rep['plant']['unit']}:")
     for key, r in rep["plant"].items():
         if key.startswith("N="):
-            lines.append(f"  {key:<6} legacy {r['legacy_python_numpy_rk4']:8.1f}  rk45 {r['rk45_solve_ivp']:8.1f}  "
+            lines.append(f"  {key:<6} legacy {r['legacy_python_numpy_rk4']:8.1f}  rk45 solve_ivp {r['rk45_solve_ivp']:8.1f}  "
+                         f"rk45 carried (default) {r['rk45_carried']:8.1f}  "
                          f"rk4 compiled {r['rk4_compiled']:6.2f}")
     sc = rep["scaling"]
     lines.append(f"\nScaling: {sc['scenario']}; communication range {sc['communication_range_m']:g} m; "
                  f"{sc['steps']} steps")
-    lines.append("  N     step median    p99     real-time   per agent   neighbours   peak memory")
+    lines.append("  N     step median    p99     real-time   per agent   neighbours   peak memory"
+                 "   2 workers: median   p99   speed-up")
     for key, r in sc.items():
         if key.startswith("N="):
+            w = r["two_workers"]
             lines.append(f"  {r['agents']:<4} {r['step_ms']['median']:9.2f} ms {r['step_ms']['p99']:8.2f} ms "
                          f"   x{r['real_time_factor']:7.2f}  {r['per_agent_step_us']:7.0f} µs "
-                         f"{r['neighbours_in_range_mean']:8.1f}   {r['peak_traced_memory_mb']:8.1f} MB")
+                         f"{r['neighbours_in_range_mean']:8.1f}   {r['peak_traced_memory_mb']:8.1f} MB"
+                         f"   {w['step_ms']['median']:9.2f} ms {w['step_ms']['p99']:8.2f} ms  {w['speedup']:5.2f}")
     lines.append(f"\nbench took {rep['bench_wall_s']:.1f} s; peak RSS {rep['peak_rss_mb']:.0f} MB")
     return "\n".join(lines)
