@@ -12,14 +12,18 @@ the simulator still senses, delivers and publishes in agent order.
 What travels to a worker per step is what the agent's computer would get from its sensors and
 its radio: its observations, the plans published at the previous step (each once), and which
 plan each of its agents holds from each sender (by (sender, step)). The worker keeps the plans
-it was sent, so a plan is sent once however many of its agents hold it.
+it was sent, so a plan is sent once however many of its agents hold it. Its commands come back
+without the MPCs' predicted trajectories (the plan has the positions; the simulator records
+neither those nor the moves).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+import numpy as np
 
 from .control.agent import AgentCommand, AgentController, Observation
 from .coordination.messages import PlanMessage
@@ -82,6 +86,17 @@ class _Block:
         return out
 
 
+_NONE = np.zeros(0)
+_NONE.setflags(write=False)
+
+
+def _lean(cmd: AgentCommand) -> AgentCommand:
+    """A worker's command as sent back: without the MPCs' predicted trajectories and moves (what
+    the simulator records is in the command itself; the plan carries the positions)."""
+    drop = {"moves": _NONE, "positions": _NONE, "velocities": _NONE}
+    return replace(cmd, altitude=replace(cmd.altitude, **drop), planar=replace(cmd.planar, **drop))
+
+
 def _worker(conn, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range) -> None:
     """A worker process: a :class:`_Block`, answering the fleet's requests until told to stop."""
     try:
@@ -97,7 +112,7 @@ def _worker(conn, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range)
             else:  # "step"
                 messages, keep_from, inputs = payload
                 block.receive(messages, keep_from)
-                conn.send(("ok", block.step(inputs)))
+                conn.send(("ok", [(_lean(cmd), msg) for cmd, msg in block.step(inputs)]))
     except Exception:  # report instead of dying silently
         conn.send(("error", traceback.format_exc()))
     finally:
