@@ -119,16 +119,25 @@ def _worker(conn, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range)
         conn.close()
 
 
+#: This process' block, relative to an equal share: a worker also unpickles its inputs and pickles
+#: its commands, which costs more than this process' sending (measured with 100 agents on 2 cores:
+#: 1.0 -> 22.7 ms per step, 1.1 -> 20.1 ms, 1.2 -> 20.6 ms).
+LOCAL_SHARE = 1.1
+
+
 class Fleet:
     """The N agents' controllers: agents ``0..n_local-1`` in this process, the others in worker
-    processes (``workers`` blocks in all, as equal as possible).
+    processes (``workers`` blocks in all; this process' block :data:`LOCAL_SHARE` times an equal
+    share, the others as equal as possible).
 
     ``local`` holds this process' :class:`AgentController` objects (all N with one worker)."""
 
     def __init__(self, scenario: Scenario, vehicle: Vehicle, solver: str, workers: int = 1) -> None:
         n = len(scenario.agents)
         workers = max(1, min(int(workers), n))
-        bounds = [round(b * n / workers) for b in range(workers + 1)]
+        first = min(n, round(LOCAL_SHARE * n / workers)) if workers > 1 else n
+        rest = n - first
+        bounds = [0] + [first + round(b * rest / (workers - 1)) for b in range(workers)] if workers > 1 else [0, n]
         self._local = _Block(scenario, vehicle, solver, range(bounds[0], bounds[1]))
         self.local: list[AgentController] = list(self._local.agents.values())
         self._remote: list[tuple[range, object, object]] = []  # (ids, connection, process)
