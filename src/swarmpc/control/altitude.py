@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
@@ -69,6 +70,7 @@ class AltitudeMPC:
         self._beta_scale = -(ts / vehicle.mass)
         self._gamma = ts * vehicle.gravity
         self.hc = hc
+        self._thrust_lower, self._thrust_bound = config.thrust_lower, config.thrust_bound  # N, (10f)
         self._response = self.axis.response_constants()
         self._gram = self.axis.weighted_gram(config.q_position, config.q_velocity)
         self._eq_rows = np.zeros(hc, dtype=bool)
@@ -93,7 +95,7 @@ class AltitudeMPC:
             z_ref, z_rate_ref: (Hp,) references at k+1..k+Hp.
         """
         cfg, axis = self.cfg, self.axis
-        beta = self._beta_scale * np.cos(phi) * np.cos(theta)  # B_k of (7)
+        beta = self._beta_scale * math.cos(phi) * math.cos(theta)  # B_k of (7)
         hc, terminal = self.hc, cfg.terminal_constraints
         m = hc + 2 if terminal else hc
         hess, lin, a = np.zeros((hc, hc)), np.zeros(hc), np.empty((m, hc))
@@ -101,8 +103,8 @@ class AltitudeMPC:
         p_free, v_free, err_end = np.empty(axis.hp), np.empty(axis.hp), np.empty(2)
         altitude_qp(float(z), float(z_rate), float(thrust_prev), float(beta), self._gamma, *self._response,
                     axis.sp, axis.sv, self._gram, cfg.q_position, cfg.q_velocity, cfg.r,
-                    np.ascontiguousarray(z_ref, dtype=float), np.ascontiguousarray(z_rate_ref, dtype=float),
-                    self._cum, cfg.thrust_lower - thrust_prev, cfg.thrust_bound - thrust_prev, terminal,
+                    z_ref, z_rate_ref, self._cum, self._thrust_lower - thrust_prev, self._thrust_bound - thrust_prev,
+                    terminal,
                     hess, lin, a, lower, upper, p_free, v_free, err_end)
         bound = cfg.thrust_bound
 
@@ -127,7 +129,7 @@ class AltitudeMPC:
             fallback, moves = Fallback.HOLD, np.zeros(cfg.control_horizon)
         positions, velocities = axis_plan(np.ascontiguousarray(moves, dtype=float), float(beta), axis.sp, axis.sv,
                                           p_free, v_free)
-        thrust = float(min(max(thrust_prev + moves[0], cfg.thrust_lower), bound))  # np.clip, for a scalar
+        thrust = float(min(max(thrust_prev + moves[0], self._thrust_lower), bound))  # np.clip, for a scalar
         if len(solutions) == 1:
             solve_time, iterations = sol.solve_time, sol.iterations
         else:

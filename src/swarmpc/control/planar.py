@@ -196,7 +196,7 @@ class PlanarMPC:
             status = QPStatus.OPTIMAL
             sol_x = None
             for i in range(passes):
-                hs = HalfSpaces.concat([halfspaces, linearize(keepouts, around)])
+                hs = HalfSpaces.concat([halfspaces, linearize(keepouts, around)]) if len(keepouts) else halfspaces
                 qp, free_p, free_v = make_qp(hs)  # the free responses are the same in every pass
                 sol = self.solver.solve(qp)
                 iterations += sol.iterations
@@ -216,13 +216,14 @@ class PlanarMPC:
             plan = self._plan(sol_x, gain, free_p, free_v, z_plan)
         self._prev_x = sol_x
         positions, velocities = plan
-        lim = max(bound, float(np.abs(u_prev).max()))
-        u = np.minimum(np.maximum(u_prev + np.array([sol_x[0], sol_x[hc]]), -lim), lim)  # np.clip
+        ux, uy = float(u_prev[0]), float(u_prev[1])
+        lim = max(bound, abs(ux), abs(uy))  # u(k-1) outside a shrunk bound returns at the allowed rate
+        u = np.array([min(max(ux + sol_x[0], -lim), lim), min(max(uy + sol_x[hc], -lim), lim)])  # np.clip
+        agent_s, obstacle_s, near_s = (float(sol_x[2 * hc + j]) for j in (Kind.AGENT, Kind.OBSTACLE, NEAR))
         return MPCOutcome(
             u=u, moves=sol_x[: 2 * hc], positions=positions, velocities=velocities,
             status=status, fallback=fallback, solve_time=elapsed, iterations=iterations,
-            slack=float(max(sol_x[2 * hc + Kind.AGENT], sol_x[2 * hc + Kind.OBSTACLE], sol_x[2 * hc + NEAR], 0.0)),
-            near_slack=float(max(sol_x[2 * hc + NEAR], 0.0)),
+            slack=max(agent_s, obstacle_s, near_s, 0.0), near_slack=max(near_s, 0.0),
         )
 
     def _no_eq_rows(self, m: int) -> np.ndarray:
