@@ -35,24 +35,39 @@ def slack_tables(weight_of, column_of, horizon: int, n_kinds: int) -> tuple[np.n
 
 
 @njit(cache=True)
-def halfspace_rows(step, normal, offset, kind, lead, gain, sp, sv, free_p, free_v, z_plan, weight, column,
+def halfspace_rows(step, normal, offset, kind, lead, gain, sp, sv, free_p, free_v, z_plan, weight, column, delta,
                    rows, lower):
-    """Write the rows (into ``rows``, zeroed beforehand) and their lower bounds (``lower``)."""
+    """Write the rows that can be active (into ``rows``, zeroed beforehand, compacted in order)
+    and their lower bounds (``lower``); returns how many were written.
+
+    A row a^T x >= lower is left out when every x in the box |moves| <= ``delta``, slacks >= 0
+    meets it: min_box a^T x = -delta |beta| (|n_x| + |n_y|) sum_j |Sp[h, j] + lead Sv[h, j]| >= lower + 1e-9
+    (the slack's coefficient is a weight >= 0: its minimum is at s = 0). The same test as
+    :func:`drop_implied_rows`, in O(Hc) per row instead of writing it first."""
     hc = sp.shape[1]
+    kept = 0
     for i in range(step.shape[0]):
         h = step[i] - 1
         ld, nx, ny = lead[i], normal[i, 0], normal[i, 1]
-        for j in range(hc):
-            s = gain * (sp[h, j] + ld * sv[h, j])
-            rows[i, j] = nx * s
-            rows[i, hc + j] = ny * s
-        rows[i, column[kind[i], step[i]]] = weight[kind[i], step[i]]
         f0 = free_p[h, 0] + ld * free_v[h, 0]
         f1 = free_p[h, 1] + ld * free_v[h, 1]
         dot = 0.0
         dot += nx * f0
         dot += ny * f1
-        lower[i] = (offset[i] - normal[i, 2] * z_plan[h]) - (dot + 0.0)
+        low_i = (offset[i] - normal[i, 2] * z_plan[h]) - (dot + 0.0)
+        reach = 0.0
+        for j in range(hc):
+            reach += abs(sp[h, j] + ld * sv[h, j])
+        if -delta * abs(gain) * (abs(nx) + abs(ny)) * reach >= low_i + 1e-9:
+            continue
+        for j in range(hc):
+            s = gain * (sp[h, j] + ld * sv[h, j])
+            rows[kept, j] = nx * s
+            rows[kept, hc + j] = ny * s
+        rows[kept, column[kind[i], step[i]]] = weight[kind[i], step[i]]
+        lower[kept] = low_i
+        kept += 1
+    return kept
 
 
 @njit(cache=True)
@@ -90,8 +105,9 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
       when qc > 0 (``gram_c`` = q_c Sp^T Sp), plus the slack penalties on the diagonal;
     - rows: cumulative moves within the input bound (or back towards it at the fastest rate when
       u(k-1) is outside it), the half-spaces (:func:`halfspace_rows`), the speed rows (:func:`speed_rows`);
-      then the half-space and speed rows that the bounds lb <= x <= ub already imply are dropped
-      (:func:`drop_implied_rows`). Returns the number of rows kept (the first ones of ``a``).
+      the half-space and speed rows that the bounds lb <= x <= ub already imply are left out
+      (:func:`halfspace_rows`, :func:`drop_implied_rows`; ``ub[0]`` is the move bound). Returns the
+      number of rows kept (the first ones of ``a``).
     """
     hp, hc = sp.shape
     for ax in range(2):
@@ -123,13 +139,15 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
                 a[row, ax * hc + j] = cum[i, j]
             lower[row] = min(-bound, u + reach[i]) - u
             upper[row] = max(bound, u - reach[i]) - u
-    n_in, m = 2 * hc, hs_step.shape[0]
-    halfspace_rows(hs_step, hs_normal, hs_offset, hs_kind, hs_lead, gain, sp, sv, free_p, free_v, z_plan,
-                   slack_w, slack_c, a[n_in:n_in + m], lower[n_in:n_in + m])
-    speed_rows(gain, spd_d, spd_h, spd_sv, spd_bound, free_v, spd_col, a[n_in + m:], lower[n_in + m:])
-    for i in range(n_in, upper.shape[0]):
+    n_in = 2 * hc
+    m = n_in + halfspace_rows(hs_step, hs_normal, hs_offset, hs_kind, hs_lead, gain, sp, sv, free_p, free_v, z_plan,
+                              slack_w, slack_c, ub[0], a[n_in:], lower[n_in:])
+    n_speed = spd_h.shape[0]
+    speed_rows(gain, spd_d, spd_h, spd_sv, spd_bound, free_v, spd_col, a[m:m + n_speed], lower[m:m + n_speed])
+    kept = drop_implied_rows(a[:m + n_speed], lower, lb, ub, m)
+    for i in range(n_in, kept):
         upper[i] = np.inf
-    return drop_implied_rows(a, lower, lb, ub, n_in)
+    return kept
 
 
 @njit(cache=True)
