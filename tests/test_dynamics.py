@@ -53,13 +53,16 @@ def make_state(pos=(0, 0, 0), ang=(0, 0, 0), vel_b=(0, 0, 0), rate_b=(0, 0, 0)) 
     return s
 
 
-def random_states(rng: np.random.Generator, n: int, max_angle: float = 0.6) -> np.ndarray:
+def random_states(rng: np.random.Generator, n: int, max_angle: float = 0.6, position: float = 5.0,
+                  velocity: float = 3.0, rate: float = 2.0) -> np.ndarray:
+    """(n, 12) states uniform within the given spans (m, rad, m/s, rad/s); yaw anywhere.
+    Shared by the plant and integrator tests."""
     s = np.zeros((n, STATE_DIM))
-    s[:, S.X : S.Z + 1] = rng.uniform(-5, 5, (n, 3))
+    s[:, S.X : S.Z + 1] = rng.uniform(-position, position, (n, 3))
     s[:, S.PHI : S.THETA + 1] = rng.uniform(-max_angle, max_angle, (n, 2))
     s[:, S.PSI] = rng.uniform(-np.pi, np.pi, n)
-    s[:, S.U : S.W + 1] = rng.uniform(-3, 3, (n, 3))
-    s[:, S.P : S.R + 1] = rng.uniform(-2, 2, (n, 3))
+    s[:, S.U : S.W + 1] = rng.uniform(-velocity, velocity, (n, 3))
+    s[:, S.P : S.R + 1] = rng.uniform(-rate, rate, (n, 3))
     return s
 
 

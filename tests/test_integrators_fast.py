@@ -12,23 +12,18 @@ import pytest
 
 from swarmpc import Simulation, load_scenario
 from swarmpc.control.attitude import AttitudePID, pid_torques, pid_torques_compiled
-from swarmpc.dynamics import TABLE_I, S, Vehicle, swarm_derivative
+from swarmpc.dynamics import TABLE_I, Vehicle, swarm_derivative
 from swarmpc.dynamics.compiled import derivative, plant_arrays, rk4
 from swarmpc.dynamics.integrators import Integrator, PlantInputs, plant_step, step_rk4_numpy
 from swarmpc.dynamics.rigid_body import euler_rates
 from swarmpc.dynamics.state import ANG
 from swarmpc.inner_loop import pid_rk4_substeps, pid_step
 from swarmpc.metrics import PAPER_TABLE_V, min_separation_per_step, obstacle_clearance_per_step
+from test_dynamics import random_states as dynamics_random_states
 
 
 def random_states(rng: np.random.Generator, n: int, max_angle: float = 1.2) -> np.ndarray:
-    s = np.zeros((n, 12))
-    s[:, S.X : S.Z + 1] = rng.uniform(-10, 10, (n, 3))
-    s[:, S.PHI : S.THETA + 1] = rng.uniform(-max_angle, max_angle, (n, 2))
-    s[:, S.PSI] = rng.uniform(-np.pi, np.pi, n)
-    s[:, S.U : S.W + 1] = rng.uniform(-4, 4, (n, 3))
-    s[:, S.P : S.R + 1] = rng.uniform(-3, 3, (n, 3))
-    return s
+    return dynamics_random_states(rng, n, max_angle, position=10.0, velocity=4.0, rate=3.0)
 
 
 @pytest.mark.parametrize("seed", range(5))

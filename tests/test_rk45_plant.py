@@ -14,7 +14,7 @@ import pytest
 from scipy.integrate import RK45, solve_ivp
 
 from swarmpc import Simulation, load_scenario
-from swarmpc.dynamics import TABLE_I, S, Vehicle, swarm_derivative
+from swarmpc.dynamics import TABLE_I, Vehicle, swarm_derivative
 from swarmpc.dynamics.compiled import derivative_into, plant_arrays
 from swarmpc.dynamics.integrators import (
     RK45_ATOL,
@@ -26,6 +26,7 @@ from swarmpc.dynamics.integrators import (
     plant_step,
     step_rk45,
 )
+from test_dynamics import random_states
 
 DT = 0.004  # the inner-loop interval (s)
 
@@ -51,12 +52,7 @@ def solve_ivp_step(states, inputs, dt, vehicle, rhs_numpy=False):
 
 
 def random_case(rng, n, max_angle=0.4, wind=False):
-    s = np.zeros((n, 12))
-    s[:, S.X : S.Z + 1] = rng.uniform(-10, 10, (n, 3))
-    s[:, S.PHI : S.THETA + 1] = rng.uniform(-max_angle, max_angle, (n, 2))
-    s[:, S.PSI] = rng.uniform(-np.pi, np.pi, n)
-    s[:, S.U : S.W + 1] = rng.uniform(-4, 4, (n, 3))
-    s[:, S.P : S.R + 1] = rng.uniform(-2, 2, (n, 3))
+    s = random_states(rng, n, max_angle, position=10.0, velocity=4.0, rate=2.0)
     inputs = PlantInputs(rng.uniform(5, 15, n), rng.uniform(-0.05, 0.05, (n, 3)),
                          rng.uniform(-5, 5, (n, 3)) if wind else None)
     return s, inputs
