@@ -170,3 +170,29 @@ def test_warm_start_iterations_on_a_qp_sequence():
         its_cold += a.iterations
         its_warm += b.iterations
     assert its_warm < its_cold
+
+
+def test_warm_start_by_row_keys_when_rows_come_and_go():
+    """Rows left out and back (as the planar presolve does): the warm start carries the active set
+    over by row key; the optimum is the cold one, and it takes fewer iterations than without keys."""
+    rng = np.random.default_rng(21)
+    base = random_planar_like_qp(rng)
+    m = base.A.shape[0]
+    cold, keyed, plain = DAQPSolver(warm_start=False), DAQPSolver(warm_start=True), DAQPSolver(warm_start=True)
+    its = {"keyed": 0, "plain": 0}
+    for k in range(40):
+        keep = np.sort(rng.choice(m, size=m - int(rng.integers(1, 4)), replace=False))  # a few rows out
+        f = base.f + 0.01 * k
+        lower = base.lower + 0.002 * k
+        qp = QuadraticProgram(base.H, f, base.lb, base.ub, base.A[keep], lower[keep], base.upper[keep],
+                              base.eq[keep], keep, m)
+        ref = cold.solve(qp)
+        for name, solver in (("keyed", keyed), ("plain", plain)):
+            use = qp if name == "keyed" else QuadraticProgram(*(getattr(qp, f) for f in
+                                                                 ("H", "f", "lb", "ub", "A", "lower", "upper", "eq")))
+            sol = solver.solve(use)
+            assert sol.status is ref.status
+            if ref.status is QPStatus.OPTIMAL:
+                assert_same_solution(qp, sol.x, ref.x)
+            its[name] += sol.iterations
+    assert its["keyed"] < its["plain"], its

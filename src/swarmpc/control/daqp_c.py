@@ -144,7 +144,7 @@ class DaqpCall:
 
     def __init__(self, settings: dict, warm_start: bool = False) -> None:
         self.warm_start = warm_start
-        self._warm: dict[int, tuple[int, np.ndarray]] = {}  # n -> (m, multipliers) of the last optimal solve
+        self._warm: dict[int, tuple] = {}  # n -> (m, multipliers, multipliers by row key or None) of the last optimal solve
         self._settings = _Settings()
         _defaults_fn(ctypes.addressof(self._settings))
         for key, value in settings.items():
@@ -170,13 +170,17 @@ class DaqpCall:
         if n > self._x.shape[0] or m > self._bu.shape[0]:
             self._grow(max(n, 2 * self._x.shape[0]), max(m, 2 * self._bu.shape[0]))
         x, lam, warm = self._x, self._lam, False
+        keys = qp.row_keys
         if self.warm_start:
             last = self._warm.get(n)
             if last is not None:
-                if last[0] == m:  # the same rows: the whole active set
-                    lam[:m] = last[1]
-                else:  # other rows (some were added or dropped): only the simple bounds'
-                    lam[:n] = last[1][:n]
+                last_m, last_lam, last_keyed = last
+                lam[:n] = last_lam[:n]  # the simple bounds always mean the same
+                if keys is not None and last_keyed is not None and last_keyed.size == qp.n_keys:
+                    lam[n:m] = last_keyed[keys]  # rows by what they stand for
+                elif last_m == m:  # the same number of rows: taken to be the same rows
+                    lam[n:m] = last_lam[n:m]
+                else:
                     lam[n:m] = 0.0
                 warm = True
         t0 = time.perf_counter()
@@ -187,7 +191,11 @@ class DaqpCall:
         owner.last_c_time = c_time
         if self.warm_start:
             if flag > 0:
-                self._warm[n] = (m, lam[:m].copy())
+                keyed = None
+                if keys is not None:
+                    keyed = np.zeros(qp.n_keys)
+                    keyed[keys] = lam[n:m]
+                self._warm[n] = (m, lam[:m].copy(), keyed)
             else:
                 self._warm.pop(n, None)
         return QPSolution(x[:n].copy(), _status_of(flag, finite), fval, elapsed, iters)

@@ -125,7 +125,7 @@ class PlanarMPC:
         cfg, hc, n = self.cfg, self.hc, self.n
         total = 2 * hc + len(hs) + self._n_speed_rows()
         hess, lin, a = np.zeros((n, n)), np.zeros(n), np.zeros((total, n))
-        lower, upper = np.empty(total), np.empty(total)
+        lower, upper, keys = np.empty(total), np.empty(total), np.empty(total, dtype=np.int64)
         hp = self.axis.hp
         free_p, free_v = np.empty((hp, 2)), np.empty((hp, 2))
         d, h, sv_h, v_bound = self._speed
@@ -135,8 +135,9 @@ class PlanarMPC:
                       cfg.q_position, cfg.q_velocity, cfg.r, cfg.plan_consistency, self._slack_h, self._slack_f,
                       self._cum, self._reach, hs.step, hs.normal, hs.offset, hs.kind, hs.lead, z_plan,
                       self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
-                      self._lb, self._ub, hess, lin, a, lower, upper, free_p, free_v)
-        qp = QuadraticProgram(hess, lin, self._lb, self._ub, a[:m], lower[:m], upper[:m], self._no_eq_rows(m))
+                      self._lb, self._ub, hess, lin, a, lower, upper, keys, free_p, free_v)
+        qp = QuadraticProgram(hess, lin, self._lb, self._ub, a[:m], lower[:m], upper[:m], self._no_eq_rows(m),
+                              keys[:m], total)
         return qp, free_p, free_v
 
     def _plan(self, x: np.ndarray, gain, free_p, free_v, z_plan) -> tuple[np.ndarray, np.ndarray]:

@@ -36,14 +36,15 @@ def slack_tables(weight_of, column_of, horizon: int, n_kinds: int) -> tuple[np.n
 
 @njit(cache=True)
 def halfspace_rows(step, normal, offset, kind, lead, gain, sp, sv, free_p, free_v, z_plan, weight, column, delta,
-                   rows, lower):
+                   rows, lower, keys, key0):
     """Write the rows that can be active (into ``rows``, zeroed beforehand, compacted in order)
     and their lower bounds (``lower``); returns how many were written.
 
     A row a^T x >= lower is left out when every x in the box |moves| <= ``delta``, slacks >= 0
     meets it: min_box a^T x = -delta |beta| (|n_x| + |n_y|) sum_j |Sp[h, j] + lead Sv[h, j]| >= lower + 1e-9
     (the slack's coefficient is a weight >= 0: its minimum is at s = 0). The same test as
-    :func:`drop_implied_rows`, in O(Hc) per row instead of writing it first."""
+    :func:`drop_implied_rows`, in O(Hc) per row instead of writing it first. ``keys``: each
+    written row's index i plus ``key0`` (what it stands for, for the solver's warm start)."""
     hc = sp.shape[1]
     kept = 0
     for i in range(step.shape[0]):
@@ -66,6 +67,7 @@ def halfspace_rows(step, normal, offset, kind, lead, gain, sp, sv, free_p, free_
             rows[kept, hc + j] = ny * s
         rows[kept, column[kind[i], step[i]]] = weight[kind[i], step[i]]
         lower[kept] = low_i
+        keys[kept] = key0 + i
         kept += 1
     return kept
 
@@ -94,7 +96,7 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
               sp, sv, gram, gram_c, q1, q2, r, qc, slack_h, slack_f, cum, reach,
               hs_step, hs_normal, hs_offset, hs_kind, hs_lead, z_plan, slack_w, slack_c,
               spd_d, spd_h, spd_sv, spd_bound, spd_col,
-              lb, ub, hess, lin, a, lower, upper, free_p, free_v):
+              lb, ub, hess, lin, a, lower, upper, keys, free_p, free_v):
     """The whole x-y QP of :meth:`PlanarMPC.update` in one call, into zeroed ``hess`` (n, n),
     ``lin`` (n,), ``a`` (2 Hc + m + m_speed, n) and ``lower``/``upper``; the free responses into
     ``free_p``/``free_v`` (Hp, 2).
@@ -107,7 +109,8 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
       u(k-1) is outside it), the half-spaces (:func:`halfspace_rows`), the speed rows (:func:`speed_rows`);
       the half-space and speed rows that the bounds lb <= x <= ub already imply are left out
       (:func:`halfspace_rows`, :func:`drop_implied_rows`; ``ub[0]`` is the move bound). Returns the
-      number of rows kept (the first ones of ``a``).
+      number of rows kept (the first ones of ``a``); ``keys`` gets each kept row's index among
+      all the rows (input, half-space, speed) before any was left out.
     """
     hp, hc = sp.shape
     for ax in range(2):
@@ -139,22 +142,27 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
                 a[row, ax * hc + j] = cum[i, j]
             lower[row] = min(-bound, u + reach[i]) - u
             upper[row] = max(bound, u - reach[i]) - u
-    n_in = 2 * hc
+    n_in, n_hs = 2 * hc, hs_step.shape[0]
+    for i in range(n_in):
+        keys[i] = i
     m = n_in + halfspace_rows(hs_step, hs_normal, hs_offset, hs_kind, hs_lead, gain, sp, sv, free_p, free_v, z_plan,
-                              slack_w, slack_c, ub[0], a[n_in:], lower[n_in:])
+                              slack_w, slack_c, ub[0], a[n_in:], lower[n_in:], keys[n_in:], n_in)
     n_speed = spd_h.shape[0]
     speed_rows(gain, spd_d, spd_h, spd_sv, spd_bound, free_v, spd_col, a[m:m + n_speed], lower[m:m + n_speed])
-    kept = drop_implied_rows(a[:m + n_speed], lower, lb, ub, m)
+    for i in range(n_speed):
+        keys[m + i] = n_in + n_hs + i
+    kept = drop_implied_rows(a[:m + n_speed], lower, lb, ub, m, keys)
     for i in range(n_in, kept):
         upper[i] = np.inf
     return kept
 
 
 @njit(cache=True)
-def drop_implied_rows(a, lower, lb, ub, first):
+def drop_implied_rows(a, lower, lb, ub, first, keys):
     """Presolve: remove the rows i >= ``first`` of a x >= lower that every x in the box
     lb <= x <= ub meets, min_box a_i^T x = sum_j min(a_ij lb_j, a_ij ub_j) >= lower_i + 1e-9
-    (the rows are compacted in place, keeping their order; returns how many rows remain).
+    (the rows are compacted in place, keeping their order, and ``keys`` with them; returns how
+    many rows remain).
     Such a row can never be active, so the QP's optimum is the same without it; in a packed swarm
     most far neighbours' and obstacles' rows are of this kind (48 % of the rows on Case 1, 89 %
     with 100 agents 1 m apart), and DAQP's work grows with the number of rows."""
@@ -171,6 +179,7 @@ def drop_implied_rows(a, lower, lb, ub, first):
             for j in range(n):
                 a[kept, j] = a[i, j]
             lower[kept] = lower[i]
+            keys[kept] = keys[i]
         kept += 1
     return kept
 

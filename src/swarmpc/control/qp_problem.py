@@ -16,7 +16,11 @@ class QPStatus(str, Enum):
 
 @dataclass(frozen=True)
 class QuadraticProgram:
-    """A convex QP; shapes: H (n, n), f (n,), lb/ub (n,), A (m, n), lower/upper (m,), eq (m,) bool."""
+    """A convex QP; shapes: H (n, n), f (n,), lb/ub (n,), A (m, n), lower/upper (m,), eq (m,) bool.
+
+    ``row_keys`` (m,) int, optional: what each row stands for, as an index into the rows the
+    problem's builder could have made (0..n_keys-1) before it left some out; a warm-started solver
+    carries active rows over by key (see :class:`~.qp.DAQPSolver`)."""
 
     H: np.ndarray
     f: np.ndarray
@@ -26,6 +30,8 @@ class QuadraticProgram:
     lower: np.ndarray
     upper: np.ndarray
     eq: np.ndarray
+    row_keys: np.ndarray | None = None
+    n_keys: int = 0
 
     @property
     def n(self) -> int:
