@@ -124,7 +124,7 @@ class PlanarMPC:
         the rows the bounds on x already imply (they cannot be active: the optimum is the same)."""
         cfg, hc, n = self.cfg, self.hc, self.n
         total = 2 * hc + len(hs) + self._n_speed_rows()
-        hess, lin, a = np.zeros((n, n)), np.zeros(n), np.zeros((total, n))
+        hess, lin, a = np.zeros((n, n)), np.zeros(n), np.empty((total, n))  # a: the kernel zeroes the rows it uses
         lower, upper, keys = np.empty(total), np.empty(total), np.empty(total, dtype=np.int64)
         hp = self.axis.hp
         free_p, free_v = np.empty((hp, 2)), np.empty((hp, 2))

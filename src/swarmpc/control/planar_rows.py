@@ -37,7 +37,7 @@ def slack_tables(weight_of, column_of, horizon: int, n_kinds: int) -> tuple[np.n
 @njit(cache=True)
 def halfspace_rows(step, normal, offset, kind, lead, gain, sp, sv, free_p, free_v, z_plan, weight, column, delta,
                    rows, lower, keys, key0):
-    """Write the rows that can be active (into ``rows``, zeroed beforehand, compacted in order)
+    """Write the rows that can be active (into ``rows``, compacted in order, each row zeroed first)
     and their lower bounds (``lower``); returns how many were written.
 
     A row a^T x >= lower is left out when every x in the box |moves| <= ``delta``, slacks >= 0
@@ -61,6 +61,8 @@ def halfspace_rows(step, normal, offset, kind, lead, gain, sp, sv, free_p, free_
             reach += abs(sp[h, j] + ld * sv[h, j])
         if -delta * abs(gain) * (abs(nx) + abs(ny)) * reach >= low_i + 1e-9:
             continue
+        for j in range(rows.shape[1]):
+            rows[kept, j] = 0.0
         for j in range(hc):
             s = gain * (sp[h, j] + ld * sv[h, j])
             rows[kept, j] = nx * s
@@ -75,9 +77,11 @@ def halfspace_rows(step, normal, offset, kind, lead, gain, sp, sv, free_p, free_
 @njit(cache=True)
 def speed_rows(gain, d, h, sv_h, bound, free_v, slack_col, rows, lower):
     """Write the speed rows (directions d (m, 2) at steps h (m,), sv_h = sv[h]) into ``rows``
-    (zeroed beforehand) and ``lower``."""
+    (each row zeroed first) and ``lower``."""
     hc = sv_h.shape[1]
     for i in range(h.shape[0]):
+        for j in range(rows.shape[1]):
+            rows[i, j] = 0.0
         nx, ny = -d[i, 0], -d[i, 1]
         for j in range(hc):
             s = gain * sv_h[i, j]
@@ -97,8 +101,9 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
               hs_step, hs_normal, hs_offset, hs_kind, hs_lead, z_plan, slack_w, slack_c,
               spd_d, spd_h, spd_sv, spd_bound, spd_col,
               lb, ub, hess, lin, a, lower, upper, keys, free_p, free_v):
-    """The whole x-y QP of :meth:`PlanarMPC.update` in one call, into zeroed ``hess`` (n, n),
-    ``lin`` (n,), ``a`` (2 Hc + m + m_speed, n) and ``lower``/``upper``; the free responses into
+    """The whole x-y QP of :meth:`PlanarMPC.update` in one call, into zeroed ``hess`` (n, n) and
+    ``lin`` (n,), and ``a`` (2 Hc + m + m_speed, n; its rows are zeroed as they are written, the
+    rows past the kept ones are left as they were) and ``lower``/``upper``; the free responses into
     ``free_p``/``free_v`` (Hp, 2).
 
     - free response per axis (eqs. 14-15 with all moves zero, :func:`~swarmpc.dynamics.prediction._free_response`);
@@ -138,6 +143,8 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
         u = u_prev[ax]
         for i in range(hc):
             row = ax * hc + i
+            for j in range(a.shape[1]):
+                a[row, j] = 0.0
             for j in range(i + 1):
                 a[row, ax * hc + j] = cum[i, j]
             lower[row] = min(-bound, u + reach[i]) - u
