@@ -96,6 +96,7 @@ BAD = {
     "bad-reference-type": (BASE.replace('type = "line"', 'type = "circle"'), ["reference", "'circle'", "line", "spiral"]),
     "reference-without-type": (BASE.replace('type = "line"\n', ""), ["reference", "type"]),
     "bad-solver": (BASE + '[simulation]\nsolver = "osqp"\n', ["simulation.solver", "daqp", "slsqp", "'osqp'"]),
+    "zero-workers": (BASE + "[simulation]\nworkers = 0\n", ["simulation.workers", "greater than or equal to 1"]),
     "bad-formulation": (BASE + '[avoidance]\nformulation = "magic"\n', ["avoidance.formulation", "paper", "safe"]),
     "agents-inside-each-other": (BASE + "[[agents]]\nstart = [0.3, 0.0, 0.0]\n",
                                  ["agents[1].start", "0.300", "agents[0].start", "0.600"]),
