@@ -87,20 +87,6 @@ class HalfSpaces(_Rows):
             object.__setattr__(self, "lead", np.zeros(self.step.size))
 
 
-def unit_rows(vectors: np.ndarray, fallback) -> np.ndarray:
-    """Rows of ``vectors`` (m, 3) scaled to unit length; near-zero rows take ``fallback`` (m, 3),
-    an array or a function making it (called only when some row needs it)."""
-    norms = row_norms(vectors)
-    safe = norms[:, 0] > 1e-9
-    if np.count_nonzero(safe) == safe.size:  # the common case: the quotients below, without the fallback's
-        return vectors / norms
-    if callable(fallback):
-        fallback = fallback()
-    out = fallback / np.maximum(np.linalg.norm(fallback, axis=1, keepdims=True), 1e-12)
-    out[safe] = vectors[safe] / norms[safe]
-    return out
-
-
 def row_norms(vectors: np.ndarray) -> np.ndarray:
     """np.linalg.norm(vectors, axis=1, keepdims=True) for a real (m, k) array: the same arithmetic
     (sqrt of the row sums of squares, as NumPy's norm evaluates it) without the dispatch."""
