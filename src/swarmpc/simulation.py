@@ -62,7 +62,11 @@ def vehicle_of(scenario: Scenario) -> Vehicle:
 
 
 class Simulation:
-    """Configure, then :meth:`step` or :meth:`run`."""
+    """Configure, then :meth:`step` or :meth:`run`.
+
+    ``workers``: processes the agents' controllers run in (default ``[simulation] workers``, 1);
+    any number gives the same run (:mod:`.hosts`). :meth:`run` stops them at the end; after
+    stepping by hand, call ``fleet.close()`` (or let the simulation be garbage-collected)."""
 
     def __init__(
         self,
@@ -92,7 +96,7 @@ class Simulation:
         self._pid = (*(np.tile(g, (n, 1)) for g in (pid.kp, pid.ki, pid.kd)), pid.dt, pid.integral_limit,
                      pid.torque_limit)
         self._integral = np.zeros((n, 3))  # the attitude PIDs' integral states (the inner loop runs here)
-        self._thrust = np.array([a.thrust for a in self.agents] + [self.vehicle.hover_thrust] * (n - len(self.agents)))
+        self._thrust = np.full(n, self.vehicle.hover_thrust)  # f_t(k-1) of every agent: the controllers start at hover
         self._setpoint = np.zeros((n, 3))
         self._published = self.fleet.handshake(self.states)  # every agent announces where it is
         for msg in self._published:
