@@ -77,7 +77,8 @@ def test_block_with_plan_keys_equals_inboxes_and_forgets_old_plans():
             obs = Observation(k, sim.time, sim.states[i].copy(), velocity=inertial_velocities(sim.states)[i])
             inputs.append(AgentInput(i, obs, inbox))
         block.receive(published, k - 2)
-        keyed = block.step([item.as_keys() for item in inputs])
+        keyed = block.step([AgentInput(x.agent, x.observation, tuple((j, m.step) for j, m in x.inbox.items()))
+                            for x in inputs])
         sim.step()
         published = list(sim._published)
         for i, (cmd, msg) in enumerate(keyed):

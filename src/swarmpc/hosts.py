@@ -9,12 +9,13 @@ Each agent lives in one place for the whole run (its MPCs' state, its warm start
 history of sent plans), so the results are the same as with every agent in this process:
 the simulator still senses, delivers and publishes in agent order.
 
-What travels to a worker per step is what the agent's computer would get from its sensors and
-its radio: its observations, the plans published at the previous step (each once), and which
-plan each of its agents holds from each sender (by (sender, step)). The worker keeps the plans
-it was sent, so a plan is sent once however many of its agents hold it. Its commands come back
-without the MPCs' predicted trajectories (the plan has the positions; the simulator records
-neither those nor the moves).
+What travels to a worker per step is what its agents' sensors and radios would give them: the
+vehicles' states (one :class:`Snapshot`, from which the worker's own copy of the
+:class:`~.world.World` makes each agent's observation exactly as the simulator does), the plans
+published at the previous step (each once), and which plan each of its agents holds from each
+sender (by (sender, step)). The worker keeps the plans it was sent, so a plan is sent once
+however many of its agents hold it. Its commands come back without the MPCs' predicted
+trajectories (the plan has the positions; the simulator records neither those nor the moves).
 """
 
 from __future__ import annotations
@@ -29,6 +30,17 @@ from .control.agent import AgentCommand, AgentController, Observation
 from .coordination.messages import PlanMessage
 from .dynamics.vehicle import Vehicle
 from .scenario import Scenario
+from .world import World
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The vehicles at step k, time t (s): states (N, 12) and inertial velocities (N, 3), m/s."""
+
+    step: int
+    time: float
+    states: np.ndarray
+    velocities: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -38,14 +50,15 @@ class AgentInput:
     To a worker the inbox travels as the keys (sender, step) of its plans."""
 
     agent: int
-    observation: Observation
+    observation: Observation | None  # None: made by the worker from the step's Snapshot
     inbox: dict[int, PlanMessage] | tuple[tuple[int, int], ...]
     fail: bool = False
 
-    def as_keys(self) -> "AgentInput":
+    def for_worker(self) -> "AgentInput":
+        """What is sent: the inbox as plan keys, no observation (the worker makes it)."""
         inbox = self.inbox
         keys = tuple((sender, msg.step) for sender, msg in inbox.items()) if isinstance(inbox, dict) else inbox
-        return AgentInput(self.agent, self.observation, keys, self.fail)
+        return AgentInput(self.agent, None, keys, self.fail)
 
 
 class _Block:
@@ -53,6 +66,9 @@ class _Block:
 
     def __init__(self, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range) -> None:
         self.agents = {i: AgentController(i, scenario, vehicle, solver) for i in ids}
+        self.ids = ids
+        self.world = World(scenario)  # for the agents' sensors (a worker makes their observations)
+        self.detection = scenario.avoidance.detection_range
         self.plans: dict[tuple[int, int], PlanMessage] = {}  # what a worker was sent, by (sender, step)
         self._keep_from: int | None = None
 
@@ -67,19 +83,26 @@ class _Block:
             plans[(msg.sender, msg.step)] = msg
         self._keep_from = keep_from
 
-    def step(self, inputs: list[AgentInput]) -> list[tuple[AgentCommand, PlanMessage | None]]:
-        """Each agent's update and the plan it broadcasts (None once it has failed)."""
+    def step(self, inputs: list[AgentInput], snapshot: Snapshot | None = None
+             ) -> list[tuple[AgentCommand, PlanMessage | None]]:
+        """Each agent's update and the plan it broadcasts (None once it has failed). Inputs
+        without an observation get it from ``snapshot`` (``inputs`` cover ``ids`` in order)."""
         plans, held, out = self.plans, set(), []
-        for item in inputs:
+        made = None
+        if snapshot is not None and any(item.observation is None for item in inputs):
+            s = snapshot
+            made = self.world.observe(s.step, s.time, s.states, s.velocities, self.detection, self.ids)[0]
+        for n, item in enumerate(inputs):
             agent = self.agents[item.agent]
+            obs = item.observation if item.observation is not None else made[n]
             if item.fail:
-                agent.fail(item.observation.state)
+                agent.fail(obs.state)
             inbox = item.inbox
             if not isinstance(inbox, dict):  # keys: the plans were sent before
                 held.update(inbox)
                 inbox = {sender: plans[(sender, step)] for sender, step in inbox}
-            cmd = agent.update(item.observation, inbox)
-            out.append((cmd, None if agent.failed else agent.message(item.observation)))
+            cmd = agent.update(obs, inbox)
+            out.append((cmd, None if agent.failed else agent.message(obs)))
         if plans and self._keep_from is not None:
             for key in [key for key in plans if key[1] < self._keep_from and key not in held]:
                 del plans[key]
@@ -110,9 +133,9 @@ def _worker(conn, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range)
             if kind == "handshake":
                 conn.send(("ok", block.handshake(payload)))
             else:  # "step"
-                messages, keep_from, inputs = payload
+                messages, keep_from, snapshot, inputs = payload
                 block.receive(messages, keep_from)
-                conn.send(("ok", [(_lean(cmd), msg) for cmd, msg in block.step(inputs)]))
+                conn.send(("ok", [(_lean(cmd), msg) for cmd, msg in block.step(inputs, snapshot)]))
     except Exception:  # report instead of dying silently
         conn.send(("error", traceback.format_exc()))
     finally:
@@ -173,15 +196,18 @@ class Fleet:
             out.extend(self._answer(conn))
         return out
 
-    def step(self, inputs: list[AgentInput], published: list[PlanMessage], keep_from: int | None
-             ) -> list[tuple[AgentCommand, PlanMessage | None]]:
+    def step(self, inputs: list[AgentInput], published: list[PlanMessage], keep_from: int | None,
+             snapshot: Snapshot | None = None) -> list[tuple[AgentCommand, PlanMessage | None]]:
         """One control step of every agent (``inputs`` in agent order): commands and the plans to
         publish (None for a failed agent), in agent order. ``published``: the plans published at
         the previous step (the workers keep them); ``keep_from``: the oldest plan step the
         transport can still deliver (older plans are forgotten unless an inbox holds them; None:
-        keep every plan)."""
+        keep every plan); ``snapshot``: the vehicles, from which a worker makes its agents'
+        observations (without it, the observations are sent)."""
         for ids, conn, _ in self._remote:
-            conn.send(("step", (published, keep_from, [item.as_keys() for item in inputs[ids.start : ids.stop]])))
+            items = [item.for_worker() if snapshot is not None else replace(item.for_worker(), observation=item.observation)
+                     for item in inputs[ids.start : ids.stop]]
+            conn.send(("step", (published, keep_from, snapshot, items)))
         out = self._local.step(inputs[: len(self.local)])  # inboxes as they are: no keys, no copies
         for _, conn, _ in self._remote:
             out.extend(self._answer(conn))

@@ -18,7 +18,6 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .control.agent import Observation
 from .control.attitude import AttitudePID
 from .control.qp import QPStatus
 from .coordination.transport import LinkModelTransport, Transport
@@ -31,7 +30,7 @@ from .inner_loop import pid_rk4_substeps, pid_step
 from .metrics import compute_metrics
 from .result import SimulationResult, SolverLog
 from .scenario import Scenario
-from .hosts import AgentInput, Fleet
+from .hosts import AgentInput, Fleet, Snapshot
 from .world import World
 
 _STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
@@ -134,17 +133,15 @@ class Simulation:
         self._rec.states[k] = states
         positions = states[:, POS]
         velocities = inertial_velocities(states)
-        neighbours = self.world.sense_all_agents(positions, velocities, detection)
+        observations, masks = self.world.observe(k, t, states, velocities, detection)
         transport, failures, failed = self.transport, self._failures, self.fleet.failed
-        inputs, masks = [], []
-        for i in range(self.n):
-            sensed, mask = self.world.sense_obstacles(positions[i], t, detection)
-            obs = Observation(k, t, states[i].copy(), sensed, neighbours[i], velocities[i])
+        inputs = []
+        for i, obs in enumerate(observations):
             fail = bool(failures) and not failed[i] and failures.get(i, np.inf) <= t + 1e-9
             inputs.append(AgentInput(i, obs, transport.receive(i), fail))
-            masks.append(mask)
         delay = getattr(transport, "delay_steps", None)  # plans older than this can no longer arrive
-        outputs = self.fleet.step(inputs, self._published, None if delay is None else k - 2 - delay)
+        outputs = self.fleet.step(inputs, self._published, None if delay is None else k - 2 - delay,
+                                  Snapshot(k, t, states, velocities))
         self._published = []
         for i, (cmd, msg) in enumerate(outputs):  # publish in agent order, as every agent in turn would
             if msg is not None:  # a failed agent is silent

@@ -10,6 +10,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .control.agent import Observation
 from .coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from .coordination.constraints import row_norms
 from .dynamics.wind import WindField
@@ -99,6 +100,20 @@ class World:
             out.append(SensedAgents(seen[a:b].copy(), pos[a:b].copy(), vel[a:b].copy(), r) if b > a else NO_AGENTS)
             a = b
         return out
+
+    def observe(self, step: int, t: float, states: np.ndarray, velocities: np.ndarray, detection_range: float,
+                agents=None) -> tuple[list[Observation], list[np.ndarray]]:
+        """What the sensors of ``agents`` (default: all) report at step k, time t: each one's
+        :class:`~swarmpc.control.agent.Observation` (its state (12,) and inertial velocity (3,), the
+        obstacles and vehicles within d_thres) and the mask (M,) of the obstacles it senses."""
+        positions = states[:, :3]
+        neighbours = self.sense_all_agents(positions, velocities, detection_range)
+        observations, masks = [], []
+        for i in range(states.shape[0]) if agents is None else agents:
+            sensed, mask = self.sense_obstacles(positions[i], t, detection_range)
+            observations.append(Observation(step, t, states[i].copy(), sensed, neighbours[i], velocities[i]))
+            masks.append(mask)
+        return observations, masks
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
         """(N, 3) inertial wind at each agent for this control step, or None in still air."""
