@@ -197,16 +197,15 @@ class Fleet:
         return out
 
     def step(self, inputs: list[AgentInput], published: list[PlanMessage], keep_from: int | None,
-             snapshot: Snapshot | None = None) -> list[tuple[AgentCommand, PlanMessage | None]]:
+             snapshot: Snapshot) -> list[tuple[AgentCommand, PlanMessage | None]]:
         """One control step of every agent (``inputs`` in agent order): commands and the plans to
         publish (None for a failed agent), in agent order. ``published``: the plans published at
         the previous step (the workers keep them); ``keep_from``: the oldest plan step the
         transport can still deliver (older plans are forgotten unless an inbox holds them; None:
         keep every plan); ``snapshot``: the vehicles, from which a worker makes its agents'
-        observations (without it, the observations are sent)."""
+        observations."""
         for ids, conn, _ in self._remote:
-            items = [item.for_worker() if snapshot is not None else replace(item.for_worker(), observation=item.observation)
-                     for item in inputs[ids.start : ids.stop]]
+            items = [item.for_worker() for item in inputs[ids.start : ids.stop]]
             conn.send(("step", (published, keep_from, snapshot, items)))
         out = self._local.step(inputs[: len(self.local)])  # inboxes as they are: no keys, no copies
         for _, conn, _ in self._remote:
