@@ -13,6 +13,7 @@ import numpy as np
 from .control.agent import Observation
 from .coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from .coordination.constraints import row_norms
+from .dynamics.state import POS
 from .dynamics.wind import WindField
 from .scenario import Scenario
 
@@ -106,7 +107,7 @@ class World:
         """What the sensors of ``agents`` (default: all) report at step k, time t: each one's
         :class:`~swarmpc.control.agent.Observation` (its state (12,) and inertial velocity (3,), the
         obstacles and vehicles within d_thres) and the mask (M,) of the obstacles it senses."""
-        positions = states[:, :3]
+        positions = states[:, POS]
         neighbours = self.sense_all_agents(positions, velocities, detection_range)
         observations, masks = [], []
         for i in range(states.shape[0]) if agents is None else agents:

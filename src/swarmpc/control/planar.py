@@ -72,7 +72,6 @@ class PlanarMPC:
         # constant per MPC, computed once (the same values as the per-step expressions they replace)
         w2, w1 = avoidance.slack_weight, avoidance.slack_linear_weight
         scale = np.array([1.0, 1.0, BRAKING_FACTOR, 1.0, NEAR_FACTOR])
-        self._slack_idx = np.arange(2 * hc, self.n)
         self._slack_h, self._slack_f = 2.0 * w2 * scale, w1 * scale
         self._response = self.axis.response_constants()
         self._gram = self.axis.weighted_gram(config.q_position, config.q_velocity)

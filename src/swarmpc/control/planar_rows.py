@@ -1,7 +1,8 @@
-"""Compiled assembly of the planar MPC's half-space and speed rows (:meth:`PlanarMPC._halfspace_rows`,
-:meth:`PlanarMPC._speed_rows`).
+"""Compiled assembly of the planar MPC's QP (:meth:`PlanarMPC._assemble`): free responses, cost,
+input, half-space and speed rows in one call (:func:`planar_qp`), with the presolve that leaves
+out rows the move bounds already imply, and the plan of a solution (:func:`planar_plan`).
 
-The NumPy expressions it replaces, for rows i with h = step_i - 1,
+The rows are those of the NumPy expressions they replaced, for rows i with h = step_i - 1,
 
     sens  = gain * (sp[h] + lead[:, None] * sv[h])                 (m, Hc)
     A[:, :Hc], A[:, Hc:2Hc] = normal[:, :1] * sens, normal[:, 1:2] * sens
@@ -9,10 +10,8 @@ The NumPy expressions it replaces, for rows i with h = step_i - 1,
     free  = free_p[h] + lead[:, None] * free_v[h]                   (m, 2)
     lower = offset - normal[:, 2] * z_plan[h] - einsum("ij,ij->i", normal[:, :2], free)
 
-are all elementwise except the two-term dot, which einsum sums from 0 in index order and adds
-to its zeroed output; the loop below does the same operations in the same order, so the rows
-are the same to the bit (tests/test_speed_glue.py keeps the NumPy code as the reference). The
-speed rows likewise: A = -d_x * (gain sv[h]) | -d_y * (gain sv[h]), lower = bound + einsum(d, v_free[h]).
+and the speed rows A = -d_x * (gain sv[h]) | -d_y * (gain sv[h]), lower = bound + einsum(d, v_free[h]);
+tests/test_planar_kernel.py keeps that NumPy code (and the cost's) as the reference, to rounding.
 """
 
 from __future__ import annotations

@@ -91,8 +91,6 @@ class CondensedAxis:
         object.__setattr__(self, "_gamma_p", steps * (steps - 1.0) / 2.0)
         object.__setattr__(self, "gram_p", self.sp.T @ self.sp)
         object.__setattr__(self, "gram_v", self.sv.T @ self.sv)
-        object.__setattr__(self, "sp_t", self.sp.T)  # transposed views, made once (same memory)
-        object.__setattr__(self, "sv_t", self.sv.T)
 
     def free_response(
         self,
@@ -116,8 +114,7 @@ class CondensedAxis:
         evaluate, so the results are the same to the bit (tests/test_speed_kernels.py)."""
         u_meas = u_prev if u_measured is None else u_measured
         return _free_response(float(p0), float(v0), float(u_prev), float(u_meas), float(beta), float(gamma),
-                              self.ts, self._steps, self._v_prev, self._v_meas, self._p_prev, self._p_meas,
-                              self._gamma_p)
+                              *self.response_constants())
 
     def response_constants(self) -> tuple:
         """The free response's constants, in the order :func:`_free_response` takes them after
