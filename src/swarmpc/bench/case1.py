@@ -58,10 +58,10 @@ def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_
     if steps is not None and steps < full:
         sc = truncated(sc, steps - 1)
     run_steps = sc.steps + 1
-    runs: dict[str, list[RunTiming]] = {"rk45": [], "rk4": [], "rk45_2_workers": [], "rk4_2_workers": []}
+    setups = {"rk45": ("rk45", 1), "rk4": ("rk4", 1), "rk45_2_workers": ("rk45", 2), "rk4_2_workers": ("rk4", 2)}
+    runs: dict[str, list[RunTiming]] = {key: [] for key in setups}
     for r in range(repeats):
-        for key in runs:
-            integ, workers = key[:4].rstrip("_"), 2 if key.endswith("workers") else 1
+        for key, (integ, workers) in setups.items():
             rt = timed_run(sc, integrator=integ, workers=workers)
             runs[key].append(rt)
             log(f"case1 {key} run {r + 1}/{repeats}: {rt.wall_s:.2f} s")
