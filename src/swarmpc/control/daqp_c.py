@@ -138,13 +138,71 @@ if njit is not None:
                 finite = False
         return flag, word >> 32, res_f[_R_FVAL], res_f[_R_SETUP] + res_f[_R_SOLVE], finite
 
+    @njit(cache=True)
+    def warm_solve(H, f, A, lb, ub, lower, upper, eq, keys, n_keys, settings, prob, res, res_f, bu, bl, sense, x,
+                   lam, warm_on, slot_lam, slot_keyed, slot_info):
+        """:func:`_daqp_kernel` started from the active set of the slot's last optimal solve.
+
+        The slot (one per problem size n, :class:`WarmSlot`) holds that solve's multipliers
+        ``slot_lam`` (m,), the same by row key ``slot_keyed`` (n_keys,) and ``slot_info`` = [has a
+        solve, its m, its n_keys or -1 without keys]. The simple bounds always mean the same; the
+        rows are carried by key when both solves have keys over the same n_keys (``keys`` (m - n,),
+        what each row stands for; an empty ``keys`` with n_keys = -1: none), else all of them when
+        m is the same (taken to be the same rows), else none. Returns what :func:`_daqp_kernel` does."""
+        n, m = f.shape[0], f.shape[0] + A.shape[0]
+        warm = False
+        if warm_on and slot_info[0] == 1:
+            for i in range(n):
+                lam[i] = slot_lam[i]
+            if n_keys >= 0 and slot_info[2] == n_keys:
+                for i in range(m - n):
+                    lam[n + i] = slot_keyed[keys[i]]
+            elif slot_info[1] == m:
+                for i in range(n, m):
+                    lam[i] = slot_lam[i]
+            else:
+                for i in range(n, m):
+                    lam[i] = 0.0
+            warm = True
+        flag, iters, fval, c_time, finite = _daqp_kernel(H, f, A, lb, ub, lower, upper, eq, settings, prob, res,
+                                                         res_f, bu, bl, sense, x, lam, warm)
+        if warm_on:
+            if flag > 0:
+                for i in range(m):
+                    slot_lam[i] = lam[i]
+                slot_info[0], slot_info[1], slot_info[2] = 1, m, n_keys
+                if n_keys >= 0:
+                    for i in range(n_keys):
+                        slot_keyed[i] = 0.0
+                    for i in range(m - n):
+                        slot_keyed[keys[i]] = lam[n + i]
+            else:
+                slot_info[0] = 0
+        return flag, iters, fval, c_time, finite
+
+
+class WarmSlot:
+    """What :func:`warm_solve` carries between the solves of one size n (grown, contents kept)."""
+
+    def __init__(self) -> None:
+        self.lam, self.keyed = np.zeros(16), np.zeros(16)
+        self.info = np.zeros(3, dtype=np.int64)  # has a solve, its m, its n_keys (-1: no keys)
+
+    def fit(self, m: int, n_keys: int) -> "WarmSlot":
+        if m > self.lam.shape[0]:
+            self.lam = np.concatenate((self.lam, np.zeros(max(m, 2 * self.lam.shape[0]) - self.lam.shape[0])))
+        if n_keys > self.keyed.shape[0]:
+            self.keyed = np.zeros(max(n_keys, 2 * self.keyed.shape[0]))  # refilled before it is read
+        return self
+
 
 class DaqpCall:
-    """Preallocated C structs and buffers of one solver (grown when a larger QP comes)."""
+    """Preallocated C structs and buffers of one solver (grown when a larger QP comes), and its
+    warm-start slots, one per problem size n."""
 
     def __init__(self, settings: dict, warm_start: bool = False) -> None:
         self.warm_start = warm_start
-        self._warm: dict[int, tuple] = {}  # n -> (m, multipliers, multipliers by row key or None) of the last optimal solve
+        self.slots: dict[int, WarmSlot] = {}
         self._settings = _Settings()
         _defaults_fn(ctypes.addressof(self._settings))
         for key, value in settings.items():
@@ -161,44 +219,37 @@ class DaqpCall:
         self._bu, self._bl, self._lam = np.empty(m), np.empty(m), np.empty(m)
         self._sense = np.zeros(m, dtype=np.int32)
 
+    def workspace(self, n: int, m: int, n_keys: int = -1) -> tuple:
+        """The arguments of :func:`warm_solve` after ``keys, n_keys``, for problems of up to n
+        variables and m bounds + rows (and n_keys row keys): the structs, the buffers and the
+        warm slot of size n."""
+        if n > self._x.shape[0] or m > self._bu.shape[0]:
+            self._grow(max(n, 2 * self._x.shape[0]), max(m, 2 * self._bu.shape[0]))
+        slot = self.slots.get(n)
+        if slot is None:
+            slot = self.slots[n] = WarmSlot()
+        slot.fit(m, n_keys)
+        return (self._settings_a, self._prob_a, self._res_a, self._res_f, self._bu, self._bl, self._sense, self._x,
+                self._lam, self.warm_start, slot.lam, slot.keyed, slot.info)
+
     def solve(self, owner: "DAQPSolver", qp: QuadraticProgram) -> QPSolution:
         H, f, A = qp.H, qp.f, qp.A
         if not (H.flags.c_contiguous and f.flags.c_contiguous and A.flags.c_contiguous
                 and H.dtype == _F64 and f.dtype == _F64 and A.dtype == _F64):
             H, f, A = (np.ascontiguousarray(v, dtype=np.float64) for v in (H, f, A))
         n, m = f.shape[0], f.shape[0] + A.shape[0]
-        if n > self._x.shape[0] or m > self._bu.shape[0]:
-            self._grow(max(n, 2 * self._x.shape[0]), max(m, 2 * self._bu.shape[0]))
-        x, lam, warm = self._x, self._lam, False
         keys = qp.row_keys
-        if self.warm_start:
-            last = self._warm.get(n)
-            if last is not None:
-                last_m, last_lam, last_keyed = last
-                lam[:n] = last_lam[:n]  # the simple bounds always mean the same
-                if keys is not None and last_keyed is not None and last_keyed.size == qp.n_keys:
-                    lam[n:m] = last_keyed[keys]  # rows by what they stand for
-                elif last_m == m:  # the same number of rows: taken to be the same rows
-                    lam[n:m] = last_lam[n:m]
-                else:
-                    lam[n:m] = 0.0
-                warm = True
+        n_keys = -1 if keys is None else qp.n_keys
+        ws = self.workspace(n, m, n_keys)
         t0 = time.perf_counter()
-        flag, iters, fval, c_time, finite = _daqp_kernel(
-            H, f, A, qp.lb, qp.ub, qp.lower, qp.upper, qp.eq, self._settings_a, self._prob_a, self._res_a,
-            self._res_f, self._bu, self._bl, self._sense, x, lam, warm)
+        flag, iters, fval, c_time, finite = warm_solve(
+            H, f, A, qp.lb, qp.ub, qp.lower, qp.upper, qp.eq, _NO_KEYS if keys is None else keys, n_keys, *ws)
         elapsed = time.perf_counter() - t0
         owner.last_c_time = c_time
-        if self.warm_start:
-            if flag > 0:
-                keyed = None
-                if keys is not None:
-                    keyed = np.zeros(qp.n_keys)
-                    keyed[keys] = lam[n:m]
-                self._warm[n] = (m, lam[:m].copy(), keyed)
-            else:
-                self._warm.pop(n, None)
-        return QPSolution(x[:n].copy(), _status_of(flag, finite), fval, elapsed, iters)
+        return QPSolution(ws[7][:n].copy(), _status_of(flag, finite), fval, elapsed, iters)
+
+
+_NO_KEYS = np.zeros(0, dtype=np.int64)
 
 
 _F64 = np.dtype(np.float64)
