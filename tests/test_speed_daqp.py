@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_mpc import assert_same_solution, random_altitude_like_qp, random_planar_like_qp, solve_with_quadprog
+from test_mpc import RecordingSolver, assert_same_solution, random_altitude_like_qp, random_planar_like_qp, solve_with_quadprog
 
 import swarmpc
 from swarmpc.bench import truncated
@@ -104,21 +104,14 @@ def test_identical_on_real_mpc_qps(name, formulation):
     if name == "case2":  # obstacle next to the start: neighbour and obstacle rows early
         data["obstacles"] = [{"center": [3.6, 2.4, -1.0], "radius": 1.0}]
     sc = truncated(swarmpc.scenario.parse_scenario(data), 150)
-    seen: list[QuadraticProgram] = []
-    real = DAQPSolver.solve
-
-    def recording(self, qp, x0=None):
-        seen.append(qp)
-        return real(self, qp, x0)
-
-    DAQPSolver.solve = recording
-    try:
-        sim = swarmpc.Simulation(sc, integrator="rk4")
-        assert all(a.planar.solver.backend == "c" for a in sim.agents)
-        while not sim.done:
-            sim.step()
-    finally:
-        DAQPSolver.solve = real
+    sim = swarmpc.Simulation(sc, integrator="rk4")
+    assert all(a.planar.solver.backend == "c" for a in sim.agents)
+    recorders = [RecordingSolver(a.planar.solver) for a in sim.agents]
+    for agent, rec in zip(sim.agents, recorders):  # the generic path (build, then solve): every QP seen
+        agent.altitude.solver = agent.planar.solver = rec
+    while not sim.done:
+        sim.step()
+    seen = [qp for rec in recorders for qp, _ in rec.calls]
     c, py = DAQPSolver(backend="c", warm_start=False), DAQPSolver(backend="python")
     rows = max(qp.A.shape[0] for qp in seen)
     assert len(seen) >= 2 * 3 * 150 and rows > 40

@@ -75,6 +75,15 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
                 probe.add("solve_in_daqp", getattr(solver, "last_c_time", 0.0))  # DAQP's own C timers
 
             solver.solve = _timed(solver.solve, solved)
+        for mpc in (agent.altitude, agent.planar):  # build + solve + plan in one compiled call (compiled_mpc)
+            step = getattr(mpc, "_compiled", None)
+            if step is not None:
+                def fused(_dt, _a, solver=mpc.solver):
+                    c_time = solver.last_c_time  # the solve itself: DAQP's own C timers
+                    probe.add("solve", c_time)
+                    probe.add("solve_in_daqp", c_time)
+
+                step.solve = _timed(step.solve, fused)
     tr = sim.transport
     tr.publish = _timed(tr.publish, lambda dt, a: probe.add("messaging", dt, a[0].sender))
     tr.receive = _timed(tr.receive, lambda dt, a: probe.add("messaging", dt, a[0]))

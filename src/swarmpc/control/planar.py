@@ -33,6 +33,7 @@ from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AvoidanceConfig, Formulation, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
+from . import compiled_mpc
 from .planar_rows import planar_plan, planar_qp, slack_tables
 from .tracking import cumulative_rows
 
@@ -47,8 +48,10 @@ FAR_SLACK_POWER = 2  # far rows get (h / Hp)^FAR_SLACK_POWER of their slack
 SPEED_DIRECTIONS = np.array([[np.cos(a), np.sin(a)] for a in np.arange(8) * np.pi / 4])  # octagon
 
 
-class PlanarMPC:
+class PlanarMPC(compiled_mpc.CompiledStepOwner):
     """Joint x-y LAMPC of one agent."""
+
+    step_class = compiled_mpc.PlanarStep
 
     def __init__(
         self, config: PlanarMPCConfig, avoidance: AvoidanceConfig, ts: float, vehicle: Vehicle, solver
@@ -57,7 +60,6 @@ class PlanarMPC:
         self.avoid = avoidance
         self.ts = ts
         self.vehicle = vehicle
-        self.solver = solver
         self.nonconvex = isinstance(solver, SLSQPSolver)
         self.graded = avoidance.formulation is Formulation.SAFE  # graded far slack (safe formulation)
         hc = config.control_horizon
@@ -81,6 +83,12 @@ class PlanarMPC:
         self._slack_w, self._slack_c = slack_tables(self._slack_weight, self._slack_column, config.prediction_horizon,
                                                     len(Kind))
         self._no_eq: dict[int, np.ndarray] = {}  # number of rows -> all-False eq flags (read-only)
+        d, h, sv_h, v_bound = self._speed
+        self._consts = (*self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c, config.q_position,
+                        config.q_velocity, config.r, config.plan_consistency, self._slack_h, self._slack_f, self._cum,
+                        self._reach, self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
+                        self._lb, self._ub)  # planar_qp's constants, in its order
+        self.solver = solver  # last: also sets self._compiled (CompiledStepOwner)
 
     # -- problem pieces -------------------------------------------------------------------
     def _slack_weight(self, step: np.ndarray, kind: np.ndarray) -> np.ndarray:
@@ -121,23 +129,24 @@ class PlanarMPC:
         Rows: input (cumulative moves), half-spaces, speed; one compiled call
         (:func:`~.planar_rows.planar_qp`) fills them, the cost and the free responses, and drops
         the rows the bounds on x already imply (they cannot be active: the optimum is the same)."""
-        cfg, hc, n = self.cfg, self.hc, self.n
+        hc, n = self.hc, self.n
         total = 2 * hc + len(hs) + self._n_speed_rows()
-        hess, lin, a = np.zeros((n, n)), np.zeros(n), np.empty((total, n))  # a: the kernel zeroes the rows it uses
+        hess, lin, a = np.empty((n, n)), np.empty(n), np.empty((total, n))  # a: the kernel zeroes the rows it uses
         lower, upper, keys = np.empty(total), np.empty(total), np.empty(total, dtype=np.int64)
         hp = self.axis.hp
         free_p, free_v = np.empty((hp, 2)), np.empty((hp, 2))
-        d, h, sv_h, v_bound = self._speed
-        m = planar_qp(np.asarray(pos_xy, dtype=float), np.asarray(vel_xy, dtype=float),
-                      np.asarray(u_prev, dtype=float), np.asarray(u_meas, dtype=float), float(gain), float(bound),
-                      ref_p, ref_v, previous, *self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c,
-                      cfg.q_position, cfg.q_velocity, cfg.r, cfg.plan_consistency, self._slack_h, self._slack_f,
-                      self._cum, self._reach, hs.step, hs.normal, hs.offset, hs.kind, hs.lead, z_plan,
-                      self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
-                      self._lb, self._ub, hess, lin, a, lower, upper, keys, free_p, free_v)
+        m = planar_qp(*self._step_args(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan, hs),
+                      self._consts, hess, lin, a, lower, upper, keys, free_p, free_v)
         qp = QuadraticProgram(hess, lin, self._lb, self._ub, a[:m], lower[:m], upper[:m], self._no_eq_rows(m),
                               keys[:m], total)
         return qp, free_p, free_v
+
+    @staticmethod
+    def _step_args(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan, hs: HalfSpaces):
+        """planar_qp's arguments that change from step to step, as it takes them."""
+        return (np.asarray(pos_xy, dtype=float), np.asarray(vel_xy, dtype=float), np.asarray(u_prev, dtype=float),
+                np.asarray(u_meas, dtype=float), float(gain), float(bound), ref_p, ref_v, previous, z_plan,
+                hs.step, hs.normal, hs.offset, hs.kind, hs.lead)
 
     def _plan(self, x: np.ndarray, gain, free_p, free_v, z_plan) -> tuple[np.ndarray, np.ndarray]:
         """Positions (Hp, 3) and velocities (Hp, 2) of decision x."""
@@ -183,13 +192,23 @@ class PlanarMPC:
         z_plan = np.ascontiguousarray(z_plan, dtype=float)
         previous = np.ascontiguousarray(around[:, :2])
 
-        def make_qp(hs: HalfSpaces) -> tuple[QuadraticProgram, np.ndarray, np.ndarray]:
-            return self._assemble(hs, gain, bound, pos_xy, vel_xy, u_prev, u_meas, ref_p, ref_v, z_plan, previous)
+        def solve(hs: HalfSpaces):
+            """One QP pass: x, status, iterations, plan (None unless optimal), free responses."""
+            if self._compiled is not None:  # build, solve and plan in one compiled call
+                args = self._step_args(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan, hs)
+                return self._compiled.solve(args, 2 * hc + len(hs) + self._n_speed_rows(), gain, z_plan)
+            qp, free_p, free_v = self._assemble(hs, gain, bound, pos_xy, vel_xy, u_prev, u_meas, ref_p, ref_v, z_plan,
+                                                previous)
+            sol = self.solver.solve(qp)
+            optimal = sol.status is QPStatus.OPTIMAL
+            return (sol.x, sol.status, sol.iterations, self._plan(sol.x, gain, free_p, free_v, z_plan) if optimal
+                    else None, free_p, free_v)
 
         t0 = time.perf_counter()
         iterations, plan = 0, None
         if self.nonconvex:
-            qp, free_p, free_v = make_qp(halfspaces)
+            qp, free_p, free_v = self._assemble(halfspaces, gain, bound, pos_xy, vel_xy, u_prev, u_meas, ref_p, ref_v,
+                                                z_plan, previous)
             sol_x, status = self._solve_nonconvex(qp, keepouts, gain, free_p, free_v, z_plan)
         else:
             passes = 1 + (self.avoid.relinearizations if len(keepouts) else 0)
@@ -197,15 +216,13 @@ class PlanarMPC:
             sol_x = None
             for i in range(passes):
                 hs = HalfSpaces.concat([halfspaces, linearize(keepouts, around)]) if len(keepouts) else halfspaces
-                qp, free_p, free_v = make_qp(hs)  # the free responses are the same in every pass
-                sol = self.solver.solve(qp)
-                iterations += sol.iterations
+                x, pass_status, its, pass_plan, free_p, free_v = solve(hs)  # the same free responses in every pass
+                iterations += its
                 if i == 0:
-                    status = sol.status
-                if sol.status is not QPStatus.OPTIMAL:
+                    status = pass_status
+                if pass_status is not QPStatus.OPTIMAL:
                     break
-                sol_x = sol.x
-                plan = self._plan(sol_x, gain, free_p, free_v, z_plan)
+                sol_x, plan = x, pass_plan
                 around = plan[0]
         elapsed = time.perf_counter() - t0
 

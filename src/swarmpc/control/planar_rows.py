@@ -94,16 +94,14 @@ def speed_rows(gain, d, h, sv_h, bound, free_v, slack_col, rows, lower):
 
 
 @njit(cache=True)
-def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous,
-              fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p,
-              sp, sv, gram, gram_c, q1, q2, r, qc, slack_h, slack_f, cum, reach,
-              hs_step, hs_normal, hs_offset, hs_kind, hs_lead, z_plan, slack_w, slack_c,
-              spd_d, spd_h, spd_sv, spd_bound, spd_col,
-              lb, ub, hess, lin, a, lower, upper, keys, free_p, free_v):
-    """The whole x-y QP of :meth:`PlanarMPC.update` in one call, into zeroed ``hess`` (n, n) and
-    ``lin`` (n,), and ``a`` (2 Hc + m + m_speed, n; its rows are zeroed as they are written, the
-    rows past the kept ones are left as they were) and ``lower``/``upper``; the free responses into
-    ``free_p``/``free_v`` (Hp, 2).
+def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan,
+              hs_step, hs_normal, hs_offset, hs_kind, hs_lead, consts,
+              hess, lin, a, lower, upper, keys, free_p, free_v):
+    """The whole x-y QP of :meth:`PlanarMPC.update` in one call, into ``hess`` (n, n) and ``lin``
+    (n,) (zeroed here), and ``a`` (2 Hc + m + m_speed, n; its rows are zeroed as they are written,
+    the rows past the kept ones are left as they were) and ``lower``/``upper``; the free responses
+    into ``free_p``/``free_v`` (Hp, 2). ``consts``: the MPC's constant arrays and weights, in the
+    order unpacked below (:meth:`PlanarMPC._constants`).
 
     - free response per axis (eqs. 14-15 with all moves zero, :func:`~swarmpc.dynamics.prediction._free_response`);
     - cost (17) per axis: H = 2 beta^2 (q1 Sp^T Sp + q2 Sv^T Sv) + 2 r I (``gram`` is the weighted Gram
@@ -116,7 +114,11 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
       number of rows kept (the first ones of ``a``); ``keys`` gets each kept row's index among
       all the rows (input, half-space, speed) before any was left out.
     """
+    (fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p, sp, sv, gram, gram_c, q1, q2, r, qc,
+     slack_h, slack_f, cum, reach, slack_w, slack_c, spd_d, spd_h, spd_sv, spd_bound, spd_col, lb, ub) = consts
     hp, hc = sp.shape
+    hess[:, :] = 0.0
+    lin[:] = 0.0
     for ax in range(2):
         p, v = _free_response(pos_xy[ax], vel_xy[ax], u_prev[ax], u_meas[ax], gain, 0.0, fr_ts, fr_steps,
                               fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p)
@@ -192,11 +194,20 @@ def drop_implied_rows(a, lower, lb, ub, first, keys):
 
 @njit(cache=True)
 def planar_plan(x, gain, sp, sv, free_p, free_v, z_plan):
-    """The plan of decision x: positions (Hp, 3) (z from the altitude plan) and velocities (Hp, 2),
-    per axis P = P_free + beta Sp ΔU (eqs. 14-15, :func:`~swarmpc.dynamics.prediction.axis_plan`)."""
-    hp, hc = sp.shape
+    """The plan of decision x: positions (Hp, 3) (z from the altitude plan) and velocities (Hp, 2)
+    (:func:`planar_plan_into` new arrays)."""
+    hp = sp.shape[0]
     pos = np.empty((hp, 3))
     vel = np.empty((hp, 2))
+    planar_plan_into(x, gain, sp, sv, free_p, free_v, z_plan, pos, vel)
+    return pos, vel
+
+
+@njit(cache=True)
+def planar_plan_into(x, gain, sp, sv, free_p, free_v, z_plan, pos, vel):
+    """The plan of decision x into ``pos`` (Hp, 3) (z from the altitude plan) and ``vel`` (Hp, 2),
+    per axis P = P_free + beta Sp ΔU (eqs. 14-15, :func:`~swarmpc.dynamics.prediction.axis_plan`)."""
+    hp, hc = sp.shape
     for ax in range(2):
         p, v = axis_plan(x[ax * hc:(ax + 1) * hc], gain, sp, sv, free_p[:, ax], free_v[:, ax])
         for i in range(hp):
@@ -204,4 +215,3 @@ def planar_plan(x, gain, sp, sv, free_p, free_v, z_plan):
             vel[i, ax] = v[i]
     for i in range(hp):
         pos[i, 2] = z_plan[i]
-    return pos, vel

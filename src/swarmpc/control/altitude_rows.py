@@ -1,0 +1,49 @@
+"""Compiled assembly of the altitude MPC's QP (:meth:`AltitudeMPC.update
+<swarmpc.control.altitude.AltitudeMPC.update>`): free response, cost (9) and rows (10f-h) in one call."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..dynamics.prediction import _free_response
+from .tracking import axis_terms_into
+
+
+@njit(cache=True)
+def altitude_qp(z, z_rate, thrust_prev, beta, z_ref, z_rate_ref, low, up, consts,
+                hess, lin, a, lower, upper, p_free, v_free, err_end):
+    """The altitude QP (8)-(10) in one call: the free response G of (7) (all moves zero) into
+    ``p_free``/``v_free`` (Hp,), the cost (9) into ``hess`` (Hc, Hc) and ``lin`` (Hc,) (zeroed here), the
+    rows (10f) u(k+i) - u(k-1) within [low, up] and, when ``terminal``, e_z(Hp) = 0 and
+    ė_z(Hp) = 0 (10g-h) into ``a``, ``lower``, ``upper``; the terminal errors of the free response
+    into ``err_end`` (2,). ``consts``: the MPC's constants, in the order unpacked below
+    (:attr:`AltitudeMPC._consts <swarmpc.control.altitude.AltitudeMPC>`)."""
+    (gamma, fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p, sp, sv, gram, q1, q2, r, cum,
+     terminal) = consts
+    hp, hc = sp.shape
+    hess[:, :] = 0.0
+    lin[:] = 0.0
+    p, v = _free_response(z, z_rate, thrust_prev, thrust_prev, beta, gamma, fr_ts, fr_steps, fr_v_prev,
+                          fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p)
+    err_p = np.empty(hp)
+    err_v = np.empty(hp)
+    for i in range(hp):
+        p_free[i] = p[i]
+        v_free[i] = v[i]
+        err_p[i] = p[i] - z_ref[i]
+        err_v[i] = v[i] - z_rate_ref[i]
+    axis_terms_into(beta, sp, sv, gram, r, err_p, err_v, q1, q2, hess, lin, 0)
+    for i in range(hc):
+        for j in range(hc):
+            a[i, j] = cum[i, j]
+        lower[i] = low
+        upper[i] = up
+    err_end[0], err_end[1] = err_p[hp - 1], err_v[hp - 1]
+    if terminal:
+        for j in range(hc):
+            a[hc, j] = beta * sp[hp - 1, j]
+            a[hc + 1, j] = beta * sv[hp - 1, j]
+        lower[hc] = upper[hc] = -err_p[hp - 1]
+        lower[hc + 1] = upper[hc + 1] = -err_v[hp - 1]
+

@@ -1,0 +1,172 @@
+"""Each MPC step's QP built, solved by DAQP and turned into a plan in one compiled call.
+
+The generic path of :class:`~.planar.PlanarMPC` and :class:`~.altitude.AltitudeMPC` builds a
+:class:`~.qp_problem.QuadraticProgram` (one compiled call), hands it to a solver (a second one,
+through Python), and computes the plan (a third). With DAQP's C entry point available
+(:func:`~.daqp_c.daqp_c_available`), :func:`planar_step` and :func:`altitude_step` do the same
+three things in one call, with the same kernels (:func:`~.planar_rows.planar_qp`,
+:func:`~.altitude.altitude_qp`, :func:`~.daqp_c.warm_solve`) on the same data, so the results are
+the same bit for bit (``tests/test_compiled_mpc.py``); what goes is the Python between them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from . import daqp_c
+from ..dynamics.prediction import axis_plan
+from .altitude_rows import altitude_qp
+from .planar_rows import planar_plan_into, planar_qp
+from .qp_problem import QPStatus, _status_of
+
+
+def usable(solver) -> bool:
+    """Whether ``solver`` is DAQP through its C entry point (the only solver these kernels call)."""
+    return getattr(solver, "_c", None) is not None
+
+
+class CompiledStepOwner:
+    """Mixin of the MPCs: setting ``solver`` also sets ``_compiled``, the MPC's compiled step
+    (``step_class``) when the solver is DAQP's C path, else None (the generic path: any solver,
+    e.g. one that records its problems). Set ``solver`` last in ``__init__``: the step reads the
+    MPC's sizes."""
+
+    step_class: type
+
+    @property
+    def solver(self):
+        return self._solver
+
+    @solver.setter
+    def solver(self, solver) -> None:
+        self._solver = solver
+        self._compiled = self.step_class(self) if usable(solver) else None
+
+
+@njit(cache=True)
+def _optimal(flag, finite):
+    return (flag == 1 or flag == 2) and finite  # as _status_of
+
+
+@njit(cache=True)
+def planar_step(args, consts, gain, z_plan, sp, sv, lb, ub, hess, lin, a, lower, upper, keys, eq, n_keys,
+                free_p, free_v, ws, x_out, pos, vel):
+    """:func:`~.planar_rows.planar_qp` (``args``: its per-step arguments, ``consts``: the MPC's
+    constants), then :func:`~.daqp_c.warm_solve` on the rows it kept (``ws``: the solver's
+    :meth:`~.daqp_c.DaqpCall.workspace`), then, when optimal, the plan into ``pos`` (Hp, 3) and
+    ``vel`` (Hp, 2). The solution goes to ``x_out`` (n,). Returns (exit flag, iterations, time in
+    DAQP's C code, x finite)."""
+    m = planar_qp(*args, consts, hess, lin, a, lower, upper, keys, free_p, free_v)
+    flag, iters, fval, c_time, finite = daqp_c.warm_solve(hess, lin, a[:m], lb, ub, lower[:m], upper[:m], eq[:m],
+                                                          keys[:m], n_keys, *ws)
+    x = ws[7]  # the solver's x buffer (DaqpCall.workspace)
+    if _optimal(flag, finite):
+        planar_plan_into(x, gain, sp, sv, free_p, free_v, z_plan, pos, vel)
+    for i in range(x_out.shape[0]):
+        x_out[i] = x[i]
+    return flag, iters, c_time, finite
+
+
+class PlanarStep:
+    """:func:`planar_step` for one :class:`~.planar.PlanarMPC`, with its buffers (grown as the
+    number of rows grows)."""
+
+    def __init__(self, mpc) -> None:
+        self.mpc = mpc
+        self.call = mpc.solver._c
+        n, hp = mpc.n, mpc.axis.hp
+        self.hess, self.lin = np.empty((n, n)), np.empty(n)
+        self.free_p, self.free_v = np.empty((hp, 2)), np.empty((hp, 2))
+        self._fit(0)
+
+    def _fit(self, rows: int) -> None:
+        self.rows = max(rows, 64)
+        n = self.mpc.n
+        self.a, self.lower, self.upper = np.empty((self.rows, n)), np.empty(self.rows), np.empty(self.rows)
+        self.keys, self.eq = np.empty(self.rows, dtype=np.int64), np.zeros(self.rows, dtype=bool)
+
+    def solve(self, args: tuple, total: int, gain: float, z_plan: np.ndarray):
+        """One pass: (x (n,), status, iterations, (positions, velocities) or None when not optimal,
+        free_p, free_v); ``total``: the rows before the presolve (its row keys)."""
+        mpc = self.mpc
+        if total > self.rows:
+            self._fit(2 * total)
+        n, hp = mpc.n, mpc.axis.hp
+        x, pos, vel = np.empty(n), np.empty((hp, 3)), np.empty((hp, 2))
+        flag, iters, c_time, finite = planar_step(
+            args, mpc._consts, gain, z_plan, mpc.axis.sp, mpc.axis.sv, mpc._lb, mpc._ub, self.hess, self.lin, self.a,
+            self.lower, self.upper, self.keys, self.eq, total, self.free_p, self.free_v,
+            self.call.workspace(n, n + total, total), x, pos, vel)
+        mpc.solver.last_c_time = c_time
+        status = _status_of(flag, finite)
+        return x, status, iters, ((pos, vel) if status is QPStatus.OPTIMAL else None), self.free_p, self.free_v
+
+
+@njit(cache=True)
+def altitude_step(args, consts, beta, sp, sv, terminal, soft_w, lb, ub, eq_terminal, eq_rows, no_keys, hess, lin, a,
+                  lower, upper, p_free, v_free, err_end, ws, moves, pos, vel):
+    """:meth:`~.altitude.AltitudeMPC.update`'s solves in one call: :func:`~.altitude_rows.altitude_qp`
+    (``args``: its per-step arguments, ``consts``: the MPC's constants), the QP with the terminal
+    rows (10g-h) when ``terminal``, and when that is not optimal (or without them) the QP without
+    those rows, the terminal errors then penalised by ``soft_w`` (2 x terminal_soft_weight) when
+    they were asked for. The last solve's x goes to ``moves`` (Hc,), its plan (when optimal) to
+    ``pos``/``vel`` (Hp,). Returns (exit flag, x finite) of the first and of the last solve, the
+    number of solves, and the iterations and time in DAQP's C code over them."""
+    altitude_qp(*args, consts, hess, lin, a, lower, upper, p_free, v_free, err_end)
+    hp, hc = sp.shape
+    flag0, finite0, iters, c_time, solves = 0, True, 0, 0.0, 0
+    if terminal:
+        flag0, iters, fval, c_time, finite0 = daqp_c.warm_solve(hess, lin, a, lb, ub, lower, upper, eq_terminal,
+                                                                no_keys, -1, *ws)
+        solves = 1
+        if not _optimal(flag0, finite0):  # infeasible terminal rows: penalise the terminal errors instead
+            for i in range(hc):
+                gp_i, gv_i = beta * sp[hp - 1, i], beta * sv[hp - 1, i]
+                for j in range(hc):
+                    hess[i, j] = hess[i, j] + soft_w * (gp_i * (beta * sp[hp - 1, j]) + gv_i * (beta * sv[hp - 1, j]))
+                lin[i] = lin[i] + soft_w * (gp_i * err_end[0] + gv_i * err_end[1])
+    flag, finite = flag0, finite0
+    if solves == 0 or not _optimal(flag0, finite0):
+        flag, its, fval, c2, finite = daqp_c.warm_solve(hess, lin, a[:hc], lb, ub, lower[:hc], upper[:hc], eq_rows,
+                                                        no_keys, -1, *ws)
+        iters, c_time, solves = iters + its, c_time + c2, solves + 1
+        if solves == 1:
+            flag0, finite0 = flag, finite
+    x = ws[7]  # the solver's x buffer (DaqpCall.workspace)
+    for i in range(hc):
+        moves[i] = x[i]
+    if _optimal(flag, finite):
+        p, v = axis_plan(moves, beta, sp, sv, p_free, v_free)
+        for i in range(hp):
+            pos[i] = p[i]
+            vel[i] = v[i]
+    return flag0, finite0, flag, finite, solves, iters, c_time
+
+
+class AltitudeStep:
+    """:func:`altitude_step` for one :class:`~.altitude.AltitudeMPC`, with its buffers."""
+
+    def __init__(self, mpc) -> None:
+        self.mpc = mpc
+        self.call = mpc.solver._c
+        hc, hp = mpc.hc, mpc.axis.hp
+        self.hess, self.lin = np.empty((hc, hc)), np.empty(hc)
+        self.a, self.lower, self.upper = np.empty((hc + 2, hc)), np.empty(hc + 2), np.empty(hc + 2)
+        self.p_free, self.v_free, self.err_end = np.empty(hp), np.empty(hp), np.empty(2)
+        self.no_keys = np.zeros(0, dtype=np.int64)
+
+    def solve(self, args: tuple, beta: float):
+        """(moves (Hc,), status of the first solve, status of the last, solves, iterations, plan or
+        None when the last is not optimal, p_free, v_free)."""
+        mpc = self.mpc
+        hc, hp = mpc.hc, mpc.axis.hp
+        moves, pos, vel = np.empty(hc), np.empty(hp), np.empty(hp)
+        flag0, finite0, flag, finite, solves, iters, c_time = altitude_step(
+            args, mpc._consts, beta, mpc.axis.sp, mpc.axis.sv, mpc.cfg.terminal_constraints, mpc._soft_w, mpc._lb,
+            mpc._ub, mpc._eq_terminal, mpc._eq_rows, self.no_keys, self.hess, self.lin, self.a, self.lower,
+            self.upper, self.p_free, self.v_free, self.err_end, self.call.workspace(hc, 2 * hc + 2), moves, pos, vel)
+        mpc.solver.last_c_time = c_time
+        last = _status_of(flag, finite)
+        plan = (pos, vel) if last is QPStatus.OPTIMAL else None
+        return moves, _status_of(flag0, finite0), last, solves, iters, plan, self.p_free, self.v_free
