@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 from enum import Enum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,9 +26,9 @@ class Fallback(str, Enum):
     HOLD = "hold"  #: nothing solvable: previous input held (Δ = 0)
 
 
-@dataclass(frozen=True)
-class MPCOutcome:
-    """One MPC solve: applied input, plan, and what the solver did.
+class MPCOutcome(NamedTuple):
+    """One MPC solve: applied input, plan, and what the solver did (immutable; a NamedTuple, made
+    twice per agent-step: 4x cheaper to build than a frozen dataclass).
 
     u: applied input(s) at step k. moves: (Hc,) or (2 Hc,) optimal moves.
     positions: (Hp,) predicted positions per axis at h = 1..Hp (stacked (Hp, n_axes) for planar).

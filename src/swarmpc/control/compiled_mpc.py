@@ -99,8 +99,9 @@ class PlanarStep:
             self.lower, self.upper, self.keys, self.eq, total, self.free_p, self.free_v,
             self.call.workspace(n, n + total, total), x, pos, vel)
         mpc.solver.last_c_time = c_time
-        status = _status_of(flag, finite)
-        return x, status, iters, ((pos, vel) if status is QPStatus.OPTIMAL else None), self.free_p, self.free_v
+        if (flag == 1 or flag == 2) and finite:  # as _status_of
+            return x, QPStatus.OPTIMAL, iters, (pos, vel), self.free_p, self.free_v
+        return x, _status_of(flag, finite), iters, None, self.free_p, self.free_v
 
 
 @njit(cache=True)

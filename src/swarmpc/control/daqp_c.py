@@ -215,6 +215,7 @@ class DaqpCall:
         self._grow(16, 16)
 
     def _grow(self, n: int, m: int) -> None:
+        self._workspaces: dict[int, tuple] = {}  # n -> (rows, keys it fits, workspace): made again after a growth
         self._x = np.empty(n)
         self._bu, self._bl, self._lam = np.empty(m), np.empty(m), np.empty(m)
         self._sense = np.zeros(m, dtype=np.int32)
@@ -223,14 +224,19 @@ class DaqpCall:
         """The arguments of :func:`warm_solve` after ``keys, n_keys``, for problems of up to n
         variables and m bounds + rows (and n_keys row keys): the structs, the buffers and the
         warm slot of size n."""
+        hit = self._workspaces.get(n)
+        if hit is not None and m <= hit[0] and n_keys <= hit[1]:
+            return hit[2]
         if n > self._x.shape[0] or m > self._bu.shape[0]:
             self._grow(max(n, 2 * self._x.shape[0]), max(m, 2 * self._bu.shape[0]))
         slot = self.slots.get(n)
         if slot is None:
             slot = self.slots[n] = WarmSlot()
         slot.fit(m, n_keys)
-        return (self._settings_a, self._prob_a, self._res_a, self._res_f, self._bu, self._bl, self._sense, self._x,
-                self._lam, self.warm_start, slot.lam, slot.keyed, slot.info)
+        ws = (self._settings_a, self._prob_a, self._res_a, self._res_f, self._bu, self._bl, self._sense, self._x,
+              self._lam, self.warm_start, slot.lam, slot.keyed, slot.info)
+        self._workspaces[n] = (min(self._bu.shape[0], slot.lam.shape[0]), slot.keyed.shape[0], ws)
+        return ws
 
     def solve(self, owner: "DAQPSolver", qp: QuadraticProgram) -> QPSolution:
         H, f, A = qp.H, qp.f, qp.A
