@@ -117,7 +117,7 @@ def _lean(cmd: AgentCommand) -> AgentCommand:
     """A worker's command as sent back: without the MPCs' predicted trajectories and moves (what
     the simulator records is in the command itself; the plan carries the positions)."""
     drop = {"moves": _NONE, "positions": _NONE, "velocities": _NONE}
-    return replace(cmd, altitude=replace(cmd.altitude, **drop), planar=replace(cmd.planar, **drop))
+    return replace(cmd, altitude=cmd.altitude._replace(**drop), planar=cmd.planar._replace(**drop))
 
 
 def _worker(conn, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range) -> None:
