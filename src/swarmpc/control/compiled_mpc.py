@@ -50,8 +50,8 @@ def _optimal(flag, finite):
 
 
 @njit(cache=True)
-def planar_step(args, consts, gain, z_plan, sp, sv, lb, ub, hess, lin, a, lower, upper, keys, eq, n_keys,
-                free_p, free_v, ws, x_out, pos, vel):
+def planar_step(args, gain, z_plan, n_keys, ws, x_out, pos, vel, consts, sp, sv, lb, ub, hess, lin, a, lower, upper,
+                keys, eq, free_p, free_v):
     """:func:`~.planar_rows.planar_qp` (``args``: its per-step arguments, ``consts``: the MPC's
     constants), then :func:`~.daqp_c.warm_solve` on the rows it kept (``ws``: the solver's
     :meth:`~.daqp_c.DaqpCall.workspace`), then, when optimal, the plan into ``pos`` (Hp, 3) and
@@ -82,9 +82,12 @@ class PlanarStep:
 
     def _fit(self, rows: int) -> None:
         self.rows = max(rows, 64)
-        n = self.mpc.n
+        mpc = self.mpc
+        n = mpc.n
         self.a, self.lower, self.upper = np.empty((self.rows, n)), np.empty(self.rows), np.empty(self.rows)
         self.keys, self.eq = np.empty(self.rows, dtype=np.int64), np.zeros(self.rows, dtype=bool)
+        self._fixed = (mpc._consts, mpc.axis.sp, mpc.axis.sv, mpc._lb, mpc._ub, self.hess, self.lin, self.a,
+                       self.lower, self.upper, self.keys, self.eq, self.free_p, self.free_v)  # planar_step's last
 
     def solve(self, args: tuple, total: int, gain: float, z_plan: np.ndarray):
         """One pass: (x (n,), status, iterations, (positions, velocities) or None when not optimal,
@@ -94,10 +97,8 @@ class PlanarStep:
             self._fit(2 * total)
         n, hp = mpc.n, mpc.axis.hp
         x, pos, vel = np.empty(n), np.empty((hp, 3)), np.empty((hp, 2))
-        flag, iters, c_time, finite = planar_step(
-            args, mpc._consts, gain, z_plan, mpc.axis.sp, mpc.axis.sv, mpc._lb, mpc._ub, self.hess, self.lin, self.a,
-            self.lower, self.upper, self.keys, self.eq, total, self.free_p, self.free_v,
-            self.call.workspace(n, n + total, total), x, pos, vel)
+        flag, iters, c_time, finite = planar_step(args, gain, z_plan, total, self.call.workspace(n, n + total, total),
+                                                  x, pos, vel, *self._fixed)
         mpc.solver.last_c_time = c_time
         if (flag == 1 or flag == 2) and finite:  # as _status_of
             return x, QPStatus.OPTIMAL, iters, (pos, vel), self.free_p, self.free_v

@@ -235,8 +235,9 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         positions, velocities = plan
         ux, uy = float(u_prev[0]), float(u_prev[1])
         lim = max(bound, abs(ux), abs(uy))  # u(k-1) outside a shrunk bound returns at the allowed rate
-        u = np.array([min(max(ux + sol_x[0], -lim), lim), min(max(uy + sol_x[hc], -lim), lim)])  # np.clip
-        agent_s, obstacle_s, near_s = (float(sol_x[2 * hc + j]) for j in (Kind.AGENT, Kind.OBSTACLE, NEAR))
+        x = sol_x.tolist()  # Python floats: cheaper to pick from than the array
+        u = np.array([min(max(ux + x[0], -lim), lim), min(max(uy + x[hc], -lim), lim)])  # np.clip
+        agent_s, obstacle_s, near_s = x[2 * hc + Kind.AGENT], x[2 * hc + Kind.OBSTACLE], x[2 * hc + NEAR]
         return MPCOutcome(
             u=u, moves=sol_x[: 2 * hc], positions=positions, velocities=velocities,
             status=status, fallback=fallback, solve_time=elapsed, iterations=iterations,
