@@ -140,12 +140,14 @@ if njit is not None:
 
     @njit(cache=True)
     def warm_solve(H, f, A, lb, ub, lower, upper, eq, keys, n_keys, settings, prob, res, res_f, bu, bl, sense, x,
-                   lam, warm_on, slot_lam, slot_keyed, slot_info):
+                   lam, warm_on, slot_lam, slot_keyed, slot_prev, slot_info):
         """:func:`_daqp_kernel` started from the active set of the slot's last optimal solve.
 
         The slot (one per problem size n, :class:`WarmSlot`) holds that solve's multipliers
-        ``slot_lam`` (m,), the same by row key ``slot_keyed`` (n_keys,) and ``slot_info`` = [has a
-        solve, its m, its n_keys or -1 without keys]. The simple bounds always mean the same; the
+        ``slot_lam`` (m,), the same by row key ``slot_keyed`` (n_keys,; zero but at that solve's
+        keys, which ``slot_prev`` holds, so that only those are cleared: a key space can be large)
+        and ``slot_info`` = [has a solve, its m, its n_keys or -1 without keys, how many keys
+        ``slot_prev`` holds]. The simple bounds always mean the same; the
         rows are carried by key when both solves have keys over the same n_keys (``keys`` (m - n,),
         what each row stands for; an empty ``keys`` with n_keys = -1: none), else all of them when
         m is the same (taken to be the same rows), else none. Returns what :func:`_daqp_kernel` does."""
@@ -172,10 +174,12 @@ if njit is not None:
                     slot_lam[i] = lam[i]
                 slot_info[0], slot_info[1], slot_info[2] = 1, m, n_keys
                 if n_keys >= 0:
-                    for i in range(n_keys):
-                        slot_keyed[i] = 0.0
+                    for j in range(slot_info[3]):
+                        slot_keyed[slot_prev[j]] = 0.0
                     for i in range(m - n):
                         slot_keyed[keys[i]] = lam[n + i]
+                        slot_prev[i] = keys[i]
+                    slot_info[3] = m - n
             else:
                 slot_info[0] = 0
         return flag, iters, fval, c_time, finite
@@ -185,14 +189,17 @@ class WarmSlot:
     """What :func:`warm_solve` carries between the solves of one size n (grown, contents kept)."""
 
     def __init__(self) -> None:
-        self.lam, self.keyed = np.zeros(16), np.zeros(16)
-        self.info = np.zeros(3, dtype=np.int64)  # has a solve, its m, its n_keys (-1: no keys)
+        self.lam, self.keyed, self.prev = np.zeros(16), np.zeros(16), np.zeros(16, dtype=np.int64)
+        self.info = np.zeros(4, dtype=np.int64)  # has a solve, its m, its n_keys (-1: no keys), keys in prev
 
     def fit(self, m: int, n_keys: int) -> "WarmSlot":
         if m > self.lam.shape[0]:
-            self.lam = np.concatenate((self.lam, np.zeros(max(m, 2 * self.lam.shape[0]) - self.lam.shape[0])))
+            grown = max(m, 2 * self.lam.shape[0])
+            self.lam = np.concatenate((self.lam, np.zeros(grown - self.lam.shape[0])))
+            self.prev = np.concatenate((self.prev, np.zeros(grown - self.prev.shape[0], dtype=np.int64)))
         if n_keys > self.keyed.shape[0]:
-            self.keyed = np.zeros(max(n_keys, 2 * self.keyed.shape[0]))  # refilled before it is read
+            self.keyed = np.zeros(max(n_keys, 2 * self.keyed.shape[0]))  # all zero: no keys to clear
+            self.info[2], self.info[3] = -1, 0  # nor to read
         return self
 
 
@@ -234,7 +241,7 @@ class DaqpCall:
             slot = self.slots[n] = WarmSlot()
         slot.fit(m, n_keys)
         ws = (self._settings_a, self._prob_a, self._res_a, self._res_f, self._bu, self._bl, self._sense, self._x,
-              self._lam, self.warm_start, slot.lam, slot.keyed, slot.info)
+              self._lam, self.warm_start, slot.lam, slot.keyed, slot.prev, slot.info)
         self._workspaces[n] = (min(self._bu.shape[0], slot.lam.shape[0]), slot.keyed.shape[0], ws)
         return ws
 
