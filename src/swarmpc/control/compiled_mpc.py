@@ -50,14 +50,14 @@ def _optimal(flag, finite):
 
 
 @njit(cache=True)
-def planar_step(args, gain, z_plan, n_keys, ws, x_out, pos, vel, consts, sp, sv, lb, ub, hess, lin, a, lower, upper,
-                keys, eq, free_p, free_v):
+def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, sp, sv, lb, ub, hess, lin, a, lower, upper, keys, eq,
+                free_p, free_v):
     """:func:`~.planar_rows.planar_qp` (``args``: its per-step arguments, ``consts``: the MPC's
     constants), then :func:`~.daqp_c.warm_solve` on the rows it kept (``ws``: the solver's
     :meth:`~.daqp_c.DaqpCall.workspace`), then, when optimal, the plan into ``pos`` (Hp, 3) and
     ``vel`` (Hp, 2). The solution goes to ``x_out`` (n,). Returns (exit flag, iterations, time in
     DAQP's C code, x finite)."""
-    m = planar_qp(*args, consts, hess, lin, a, lower, upper, keys, free_p, free_v)
+    m, n_keys = planar_qp(*args, consts, hess, lin, a, lower, upper, keys, free_p, free_v)
     flag, iters, fval, c_time, finite = daqp_c.warm_solve(hess, lin, a[:m], lb, ub, lower[:m], upper[:m], eq[:m],
                                                           keys[:m], n_keys, *ws)
     x = ws[7]  # the solver's x buffer (DaqpCall.workspace)
@@ -91,14 +91,15 @@ class PlanarStep:
 
     def solve(self, args: tuple, total: int, gain: float, z_plan: np.ndarray):
         """One pass: (x (n,), status, iterations, (positions, velocities) or None when not optimal,
-        free_p, free_v); ``total``: the rows before the presolve (its row keys)."""
+        free_p, free_v); ``total``: the rows before the presolve."""
         mpc = self.mpc
         if total > self.rows:
             self._fit(2 * total)
         n, hp = mpc.n, mpc.axis.hp
         x, pos, vel = np.empty(n), np.empty((hp, 3)), np.empty((hp, 2))
-        flag, iters, c_time, finite = planar_step(args, gain, z_plan, total, self.call.workspace(n, n + total, total),
-                                                  x, pos, vel, *self._fixed)
+        flag, iters, c_time, finite = planar_step(
+            args, gain, z_plan, self.call.workspace(n, n + total, max(total, mpc.n_keys_by_source)), x, pos, vel,
+            *self._fixed)
         mpc.solver.last_c_time = c_time
         if (flag == 1 or flag == 2) and finite:  # as _status_of
             return x, QPStatus.OPTIMAL, iters, (pos, vel), self.free_p, self.free_v

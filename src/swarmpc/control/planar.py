@@ -54,8 +54,12 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
     step_class = compiled_mpc.PlanarStep
 
     def __init__(
-        self, config: PlanarMPCConfig, avoidance: AvoidanceConfig, ts: float, vehicle: Vehicle, solver
+        self, config: PlanarMPCConfig, avoidance: AvoidanceConfig, ts: float, vehicle: Vehicle, solver,
+        n_sources: int = 0,
     ) -> None:
+        """``n_sources``: how many agents or obstacle rows a half-space's ``source`` can name (the
+        warm start then keys rows by (kind, source, step), see :func:`.planar_rows.planar_qp`);
+        0: by index."""
         self.cfg = config
         self.avoid = avoidance
         self.ts = ts
@@ -87,7 +91,10 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         self._consts = (*self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c, config.q_position,
                         config.q_velocity, config.r, config.plan_consistency, self._slack_h, self._slack_f, self._cum,
                         self._reach, self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
-                        self._lb, self._ub)  # planar_qp's constants, in its order
+                        self._lb, self._ub, n_sources, len(Kind))  # planar_qp's constants, in its order
+        n_speed = h.size
+        self.n_keys_by_source = (2 * hc + len(Kind) * n_sources * (config.prediction_horizon + 1) + n_speed
+                                 if n_sources else 0)
         self.solver = solver  # last: also sets self._compiled (CompiledStepOwner)
 
     # -- problem pieces -------------------------------------------------------------------
@@ -135,10 +142,10 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         lower, upper, keys = np.empty(total), np.empty(total), np.empty(total, dtype=np.int64)
         hp = self.axis.hp
         free_p, free_v = np.empty((hp, 2)), np.empty((hp, 2))
-        m = planar_qp(*self._step_args(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan, hs),
-                      self._consts, hess, lin, a, lower, upper, keys, free_p, free_v)
+        m, n_keys = planar_qp(*self._step_args(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous,
+                                               z_plan, hs), self._consts, hess, lin, a, lower, upper, keys, free_p, free_v)
         qp = QuadraticProgram(hess, lin, self._lb, self._ub, a[:m], lower[:m], upper[:m], self._no_eq_rows(m),
-                              keys[:m], total)
+                              keys[:m], n_keys)
         return qp, free_p, free_v
 
     @staticmethod
@@ -146,7 +153,7 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         """planar_qp's arguments that change from step to step, as it takes them."""
         return (np.asarray(pos_xy, dtype=float), np.asarray(vel_xy, dtype=float), np.asarray(u_prev, dtype=float),
                 np.asarray(u_meas, dtype=float), float(gain), float(bound), ref_p, ref_v, previous, z_plan,
-                hs.step, hs.normal, hs.offset, hs.kind, hs.lead)
+                hs.step, hs.normal, hs.offset, hs.kind, hs.lead, hs.source)
 
     def _plan(self, x: np.ndarray, gain, free_p, free_v, z_plan) -> tuple[np.ndarray, np.ndarray]:
         """Positions (Hp, 3) and velocities (Hp, 2) of decision x."""

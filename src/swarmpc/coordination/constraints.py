@@ -33,7 +33,7 @@ class _Rows:
     def empty(cls):
         if cls not in _Rows._EMPTY:
             shapes = {"center": (0, 3), "normal": (0, 3)}
-            ints = {"step", "kind"}
+            ints = {"step", "kind", "source"}
             _Rows._EMPTY[cls] = cls(**{
                 f.name: np.zeros(shapes.get(f.name, (0,)), dtype=int if f.name in ints else float)
                 for f in fields(cls)
@@ -74,17 +74,24 @@ class HalfSpaces(_Rows):
     """m rows normal^T (p(step) + lead v(step)) >= offset in 3D. step: (m,); normal: (m, 3) unit;
     offset: (m,) m; lead: (m,) s, a look-ahead along the planned velocity (0 for a plain
     position row; > 0 for a braking row, see ``avoidance.braking_planes``). The vertical part of
-    a look-ahead is ignored (the altitude plan is fixed in the x-y MPC)."""
+    a look-ahead is ignored (the altitude plan is fixed in the x-y MPC). source: (m,) int, what
+    the row is about among the rows of its kind and step (the neighbour's agent id; the
+    obstacle's index; for braking rows 2 x the obstacle's index + which of its two rows), or -1
+    when unknown: with it the solver carries a row's active-set guess from step to step even
+    when other rows come or go (:func:`~swarmpc.control.planar_rows.planar_qp`)."""
 
     step: np.ndarray
     normal: np.ndarray
     offset: np.ndarray
     kind: np.ndarray
     lead: np.ndarray | None = None
+    source: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.lead is None:
             object.__setattr__(self, "lead", np.zeros(self.step.size))
+        if self.source is None:
+            object.__setattr__(self, "source", np.full(self.step.size, -1, dtype=np.int64))
 
 
 def row_norms(vectors: np.ndarray) -> np.ndarray:
