@@ -95,6 +95,9 @@ class Simulation:
         self._pid = (*(np.tile(g, (n, 1)) for g in (pid.kp, pid.ki, pid.kd)), pid.dt, pid.integral_limit,
                      pid.torque_limit)
         self._integral = np.zeros((n, 3))  # the attitude PIDs' integral states (the inner loop runs here)
+        for agent in self.agents:  # the local controllers' PIDs see theirs (rows of it, advanced in place)
+            agent.pid.integral = self._integral[agent.id]
+        self._plant = plant_arrays(self.vehicle)
         self._thrust = np.full(n, self.vehicle.hover_thrust)  # f_t(k-1) of every agent: the controllers start at hover
         self._setpoint = np.zeros((n, 3))
         self._published = self.fleet.handshake(self.states)  # every agent announces where it is
@@ -128,65 +131,70 @@ class Simulation:
     def step(self) -> None:
         """One control step k: observe, solve, publish, record, then advance the plant (k < K)."""
         k, t = self.k, self.time
-        detection = self.scenario.avoidance.detection_range
         states = self.states
         self._rec.states[k] = states
-        positions = states[:, POS]
         velocities = inertial_velocities(states)
-        observations, masks = self.world.observe(k, t, states, velocities, detection)
-        transport, failures, failed = self.transport, self._failures, self.fleet.failed
-        inputs = []
-        for i, obs in enumerate(observations):
-            fail = bool(failures) and not failed[i] and failures.get(i, np.inf) <= t + 1e-9
-            inputs.append(AgentInput(i, obs, transport.receive(i), fail))
+        observations, masks = self.world.observe(k, t, states, velocities, self.scenario.avoidance.detection_range)
+        transport, receive = self.transport, self.transport.receive
+        failing = self._failing(t)
+        inputs = [AgentInput(i, obs, receive(i), i in failing) for i, obs in enumerate(observations)]
         delay = getattr(transport, "delay_steps", None)  # plans older than this can no longer arrive
         outputs = self.fleet.step(inputs, self._published, None if delay is None else k - 2 - delay,
                                   Snapshot(k, t, states, velocities))
-        self._published = []
-        for i, (cmd, msg) in enumerate(outputs):  # publish in agent order, as every agent in turn would
-            if msg is not None:  # a failed agent is silent
-                transport.publish(msg)
-                self._published.append(msg)
-            self._thrust[i], self._setpoint[i] = cmd.thrust, cmd.setpoint
-            self._record(k, i, cmd, masks[i])
+        published = self._published = [msg for _, msg in outputs if msg is not None]  # a failed agent is silent
+        for msg in published:  # publish in agent order, as every agent in turn would
+            transport.publish(msg)
+        self._record(k, [cmd for cmd, _ in outputs], masks)
         if k < self.scenario.steps:
-            self._advance_plant(self.world.wind_at(k, positions, velocities))
-        self.transport.end_step()
+            self._advance_plant(self.world.wind_at(k, states[:, POS], velocities))
+        transport.end_step()
         self.k += 1
 
-    def _record(self, k: int, i: int, cmd, mask: np.ndarray) -> None:
+    def _failing(self, t: float) -> tuple[int, ...]:
+        """Agents whose failure time has come and that have not failed yet."""
+        if not self._failures:
+            return ()
+        failed = self.fleet.failed
+        return tuple(i for i, when in self._failures.items() if not failed[i] and when <= t + 1e-9)
+
+    def _record(self, k: int, cmds: list, masks: np.ndarray) -> None:
+        """Step k's commands (agent order) into the recording, and the thrust and set-points the
+        inner loop holds."""
         rec, log = self._rec, self._log
-        rec.reference[k, i] = cmd.reference  # offsets; a failed agent's hold
-        rec.thrust[k, i] = cmd.thrust
-        used = cmd.plan_steps
-        if len(used) > 8:
-            rec.plan_steps[k, i, list(used)] = list(used.values())
-        elif used:
-            row = rec.plan_steps[k, i]
-            for j, s in used.items():
-                row[j] = s
-        rec.virtual[k, i] = cmd.virtual
-        rec.setpoint[k, i] = cmd.setpoint
-        rec.plans[k, i] = cmd.plan
-        if mask.size:
-            rec.sensed[k, i] = mask
-        log.altitude_status[k, i] = _STATUS[cmd.altitude.status]
-        log.altitude_fallback[k, i] = _FALLBACK[cmd.altitude.fallback.value]
-        log.altitude_time[k, i] = cmd.altitude.solve_time
-        log.planar_status[k, i] = _STATUS[cmd.planar.status]
-        log.planar_fallback[k, i] = _FALLBACK[cmd.planar.fallback.value]
-        log.planar_time[k, i] = cmd.planar.solve_time
-        log.planar_slack[k, i] = cmd.planar.slack
-        log.planar_near_slack[k, i] = cmd.planar.near_slack
-        log.agent_rows[k, i] = cmd.n_agent_rows
-        log.obstacle_rows[k, i] = cmd.n_obstacle_rows
+        self._thrust[:] = rec.thrust[k] = [cmd.thrust for cmd in cmds]
+        self._setpoint[:] = rec.setpoint[k] = [cmd.setpoint for cmd in cmds]
+        rec.reference[k] = [cmd.reference for cmd in cmds]  # offsets; a failed agent's hold
+        rec.virtual[k] = [cmd.virtual for cmd in cmds]
+        plans, row = rec.plans[k], rec.plan_steps[k]
+        for i, cmd in enumerate(cmds):
+            plans[i] = cmd.plan
+            used = cmd.plan_steps
+            if len(used) > 8:
+                row[i, list(used)] = list(used.values())
+            elif used:
+                steps = row[i]
+                for j, s in used.items():
+                    steps[j] = s
+        if masks.size:
+            rec.sensed[k] = masks
+        alt, pl = [cmd.altitude for cmd in cmds], [cmd.planar for cmd in cmds]
+        log.altitude_status[k] = [_STATUS[o.status] for o in alt]
+        log.altitude_fallback[k] = [_FALLBACK[o.fallback.value] for o in alt]
+        log.altitude_time[k] = [o.solve_time for o in alt]
+        log.planar_status[k] = [_STATUS[o.status] for o in pl]
+        log.planar_fallback[k] = [_FALLBACK[o.fallback.value] for o in pl]
+        log.planar_time[k] = [o.solve_time for o in pl]
+        log.planar_slack[k] = [o.slack for o in pl]
+        log.planar_near_slack[k] = [o.near_slack for o in pl]
+        log.agent_rows[k] = [cmd.n_agent_rows for cmd in cmds]
+        log.obstacle_rows[k] = [cmd.n_obstacle_rows for cmd in cmds]
 
     def _advance_plant(self, wind: np.ndarray | None = None) -> None:
         """The inner loop (see :mod:`.inner_loop`): every agent's PID and the plant, ``rate_multiple``
         times with inputs held (and ``wind`` (N, 3) m/s, if given, held over the control step).
         The arithmetic is batched over agents, on the vehicles' side: the simulator holds each
         agent's PID integral, its latest thrust and set-point (the controllers may run in other
-        processes, see :mod:`.hosts`); the local controllers' PIDs get their integrals back. With rk45 one
+        processes, see :mod:`.hosts`); the local controllers' PIDs hold views of their rows. With rk45 one
         :class:`~.dynamics.integrators.RK45Plant` serves the whole run: each sub-step starts with
         the step size the previous one proposed (as one continuous ode45 run would)."""
         sub = self.scenario.attitude.rate_multiple
@@ -198,7 +206,7 @@ class Simulation:
             wind = np.ascontiguousarray(wind, dtype=float).reshape(self.n, 3)
         if self.integrator is Integrator.RK4:  # one compiled call: PID + RK4, all sub-steps, all agents
             pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim, sub,
-                             *plant_arrays(self.vehicle), _NO_WIND if wind is None else wind, wind is not None)
+                             *self._plant, _NO_WIND if wind is None else wind, wind is not None)
         else:  # SciPy RK45 per sub-step; one solver for the run, the step size carried (RK45Plant)
             plant = self.__dict__.get("_rk45_plant")
             if plant is None:
@@ -210,8 +218,6 @@ class Simulation:
                 states = plant_step(states, PlantInputs(thrust, torque, wind), dt_in, self.vehicle, self.integrator,
                                     plant)
         self.states = states
-        for agent in self.agents:
-            agent.pid.integral[:] = integral[agent.id]
         if not np.all(np.isfinite(self.states)):
             raise FloatingPointError(f"plant state became non-finite at step {self.k}")
 

@@ -6,35 +6,61 @@ vehicles within the detection range d_thres), through :class:`~swarmpc.control.a
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
+from numba import njit
 
 from .control.agent import Observation
 from .coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
-from .coordination.constraints import row_norms
 from .dynamics.state import POS
 from .dynamics.wind import WindField
 from .scenario import Scenario
 
-#: agents up to which :meth:`World.sense_all_agents` computes one (N, N) distance matrix
-_MATRIX_UP_TO = 400
-_NO_MASK = np.zeros(0, dtype=bool)
+_NO_MASK = np.zeros((0, 0), dtype=bool)
 _NO_MASK.setflags(write=False)
 
 
-@lru_cache(maxsize=8)
-def _others(n: int) -> np.ndarray:
-    """(n, n) True off the diagonal (read-only): an agent does not sense itself."""
-    out = ~np.eye(n, dtype=bool)
-    out.setflags(write=False)
-    return out
+@njit(cache=True)
+def _within(points, rows, targets, detection_range, skip_self):
+    """For each sensor points[rows[a]]: the targets closer than ``detection_range`` (strict <), by
+    the distance sqrt((dx^2 + dy^2) + dz^2) of d = target - point (the sum np.add.reduce makes of
+    a row of three), skipping target rows[a] itself if ``skip_self``. Returns ends (n,) (sensor
+    a's targets are seen[ends[a-1]:ends[a]], ascending), seen and the mask (n, M)."""
+    n, m = rows.shape[0], targets.shape[0]
+    ends = np.empty(n, dtype=np.intp)
+    seen = np.empty(n * m, dtype=np.intp)
+    mask = np.zeros((n, m), dtype=np.bool_)
+    c = 0
+    for a in range(n):
+        i = rows[a]
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        for j in range(m):
+            if skip_self and j == i:
+                continue
+            dx, dy, dz = targets[j, 0] - px, targets[j, 1] - py, targets[j, 2] - pz
+            if np.sqrt(dx * dx + dy * dy + dz * dz) < detection_range:
+                seen[c] = j
+                mask[a, j] = True
+                c += 1
+        ends[a] = c
+    return ends, seen[:c], mask
+
+
+def _rows(agents, n: int) -> np.ndarray:
+    return np.arange(n) if agents is None else np.asarray(agents, dtype=np.intp).reshape(-1)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 class World:
     """Spherical obstacles moving at constant velocity, and the wind field (if any).
 
     Obstacle m is at centers0[m] + velocities[m] t (m); radii (M,) m.
+
+    The sensors' reports hold read-only arrays (rows of arrays made for the step's reports, never
+    the simulator's own), so agents may keep them but not change them.
     """
 
     def __init__(self, scenario: Scenario) -> None:
@@ -42,6 +68,7 @@ class World:
         self.centers0 = np.array([o.center for o in obs], dtype=float).reshape(-1, 3)
         self.velocities = np.array([o.velocity for o in obs], dtype=float).reshape(-1, 3)
         self.radii = np.array([o.radius for o in obs], dtype=float)
+        self._reported_velocities = _read_only(self.velocities.copy())  # what the reports share
         self.agent_radius = scenario.vehicle.radius
         n = len(scenario.agents)
         self.wind = WindField(scenario.wind, n, scenario.dt) if scenario.wind is not None else None
@@ -54,66 +81,63 @@ class World:
         self, position: np.ndarray, t: float, detection_range: float
     ) -> tuple[tuple[SensedObstacle, ...], np.ndarray]:
         """Obstacles whose centre is closer than d_thres (eq. 21's activation), and the mask (M,)."""
+        sensed, masks = self.sense_all_obstacles(np.reshape(position, (1, 3)), t, detection_range)
+        return sensed[0], masks[0] if self.radii.size else np.zeros(0, dtype=bool)
+
+    def sense_all_obstacles(
+        self, positions: np.ndarray, t: float, detection_range: float, agents=None
+    ) -> tuple[list[tuple[SensedObstacle, ...]], np.ndarray]:
+        """:meth:`sense_obstacles` for ``agents`` (default: every row of ``positions``): the sensed
+        obstacles of each (one read-only report per obstacle and step, shared) and the masks (n, M)."""
+        rows = _rows(agents, positions.shape[0])
         if not self.radii.size:
-            return (), _NO_MASK
-        centers = self.centers(t)
-        mask = row_norms(centers - position)[:, 0] < detection_range
-        sensed = tuple(
-            SensedObstacle(centers[m].copy(), float(self.radii[m]), self.velocities[m].copy())
-            for m in np.flatnonzero(mask)
-        )
-        return sensed, mask
+            return [()] * rows.size, _NO_MASK
+        centers = _read_only(self.centers(t))
+        velocities = self._reported_velocities
+        ends, seen, mask = _within(np.ascontiguousarray(positions, dtype=float), rows, centers, float(detection_range),
+                                   False)
+        reports = [SensedObstacle(centers[m], float(self.radii[m]), velocities[m]) for m in range(self.radii.size)]
+        seen, out, a = seen.tolist(), [], 0
+        for b in ends.tolist():
+            out.append(tuple(reports[m] for m in seen[a:b]) if b > a else ())
+            a = b
+        return out, mask
 
     def sense_agents(
         self, agent: int, positions: np.ndarray, velocities: np.ndarray, detection_range: float
     ) -> SensedAgents:
         """Other vehicles closer than d_thres, as a range sensor would report them."""
-        near = np.flatnonzero(row_norms(positions - positions[agent])[:, 0] < detection_range)
-        near = near[near != agent]
-        return SensedAgents(near, positions[near], velocities[near], self.agent_radius)  # copies: rows of its own
+        return self.sense_all_agents(positions, velocities, detection_range, [agent])[0]
 
     def sense_all_agents(
-        self, positions: np.ndarray, velocities: np.ndarray, detection_range: float
+        self, positions: np.ndarray, velocities: np.ndarray, detection_range: float, agents=None
     ) -> list[SensedAgents]:
-        """:meth:`sense_agents` for every agent (index i of the list), the distances of up to
-        ``_MATRIX_UP_TO`` agents as one matrix."""
-        n = positions.shape[0]
-        if n > _MATRIX_UP_TO:
-            return [self.sense_agents(i, positions, velocities, detection_range) for i in range(n)]
+        """:meth:`sense_agents` for ``agents`` (default: every row of ``positions``), in one
+        compiled pass over the pairs; the reports' rows are gathered once for all."""
+        positions = np.ascontiguousarray(positions, dtype=float)
+        ends, seen, _ = _within(positions, _rows(agents, positions.shape[0]), positions, float(detection_range), True)
+        if not seen.size:
+            return [NO_AGENTS] * ends.size
         r = self.agent_radius
-        if n < 8:  # few agents: per row (cheaper than gathering and splitting)
-            diff = positions[None, :, :] - positions[:, None, :]  # [i, j] = p_j - p_i
-            near = (np.sqrt(np.add.reduce(diff * diff, axis=2)) < detection_range) & _others(n)
-            out = []
-            for row in near:
-                idx = np.nonzero(row)[0]
-                out.append(SensedAgents(idx, positions[idx], velocities[idx], r) if idx.size else NO_AGENTS)
-            return out
-        # per coordinate (the same sums, ((dx^2 + dy^2) + dz^2), without the strided reduction)
-        x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
-        dx, dy, dz = x[None, :] - x[:, None], y[None, :] - y[:, None], z[None, :] - z[:, None]
-        near = (np.sqrt(dx * dx + dy * dy + dz * dz) < detection_range) & _others(n)
-        sensor, seen = np.nonzero(near)  # row-major: sensor ascending, seen ascending per sensor
-        ends = np.cumsum(np.count_nonzero(near, axis=1)).tolist()
-        pos, vel = positions[seen], velocities[seen]  # gathered once for all agents
+        idx, pos, vel = _read_only(seen), _read_only(positions[seen]), _read_only(np.asarray(velocities)[seen])
         out, a = [], 0
-        for b in ends:  # each agent gets copies of its own rows
-            out.append(SensedAgents(seen[a:b].copy(), pos[a:b].copy(), vel[a:b].copy(), r) if b > a else NO_AGENTS)
+        for b in ends.tolist():
+            out.append(SensedAgents(idx[a:b], pos[a:b], vel[a:b], r) if b > a else NO_AGENTS)
             a = b
         return out
 
     def observe(self, step: int, t: float, states: np.ndarray, velocities: np.ndarray, detection_range: float,
-                agents=None) -> tuple[list[Observation], list[np.ndarray]]:
+                agents=None) -> tuple[list[Observation], np.ndarray]:
         """What the sensors of ``agents`` (default: all) report at step k, time t: each one's
         :class:`~swarmpc.control.agent.Observation` (its state (12,) and inertial velocity (3,), the
-        obstacles and vehicles within d_thres) and the mask (M,) of the obstacles it senses."""
-        positions = states[:, POS]
-        neighbours = self.sense_all_agents(positions, velocities, detection_range)
-        observations, masks = [], []
-        for i in range(states.shape[0]) if agents is None else agents:
-            sensed, mask = self.sense_obstacles(positions[i], t, detection_range)
-            observations.append(Observation(step, t, states[i].copy(), sensed, neighbours[i], velocities[i]))
-            masks.append(mask)
+        obstacles and vehicles within d_thres) and the masks (n, M) of the obstacles each senses
+        (row a for the a-th of ``agents``; (0, 0) without obstacles)."""
+        positions = np.ascontiguousarray(states[:, POS], dtype=float)
+        neighbours = self.sense_all_agents(positions, velocities, detection_range, agents)
+        obstacles, masks = self.sense_all_obstacles(positions, t, detection_range, agents)
+        own, vel = _read_only(np.array(states, dtype=float)), _read_only(np.array(velocities, dtype=float))
+        ids = range(states.shape[0]) if agents is None else agents
+        observations = [Observation(step, t, own[i], obstacles[a], neighbours[a], vel[i]) for a, i in enumerate(ids)]
         return observations, masks
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
