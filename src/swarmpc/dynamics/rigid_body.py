@@ -8,6 +8,7 @@ Pure functions ``f(state, input, *, params)``; no hidden state. The batched form
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .state import ANG, POS, RATE_B, VEL_B, S
 from .vehicle import TABLE_I, Vehicle
@@ -26,10 +27,27 @@ def rotation_matrices(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np
     if rot.shape[:-2] == (1,):  # one attitude (an agent's own state): the same IEEE products, on scalars
         rot[0] = _rotation_elements(float(cf[0]), float(sf[0]), float(ct[0]), float(st[0]), float(cp[0]), float(sp[0]))
         return rot
+    if rot.ndim == 3:  # a batch (N,): the same products, compiled (no FMA contraction: the same IEEE results)
+        _rotations_into(cf, sf, ct, st, cp, sp, rot)
+        return rot
     for i, row in enumerate(_rotation_elements(cf, sf, ct, st, cp, sp)):
         for j, value in enumerate(row):
             rot[..., i, j] = value
     return rot
+
+
+@njit(cache=True)
+def _rotations_into(cf, sf, ct, st, cp, sp, rot):
+    """rot[n] = the nine elements of :func:`_rotation_elements` of attitude n (the same expressions)."""
+    for n in range(rot.shape[0]):
+        rot[n, 0, 0], rot[n, 0, 1], rot[n, 0, 2], rot[n, 1, 0], rot[n, 1, 1], rot[n, 1, 2], rot[n, 2, 0], \
+            rot[n, 2, 1], rot[n, 2, 2] = _elements_flat(cf[n], sf[n], ct[n], st[n], cp[n], sp[n])
+
+
+@njit(cache=True, inline="always")
+def _elements_flat(cf, sf, ct, st, cp, sp):
+    (a, b, c), (d, e, f), (g, h, i) = _rotation_elements_jit(cf, sf, ct, st, cp, sp)
+    return a, b, c, d, e, f, g, h, i
 
 
 def _rotation_elements(cf, sf, ct, st, cp, sp) -> tuple:
@@ -39,6 +57,9 @@ def _rotation_elements(cf, sf, ct, st, cp, sp) -> tuple:
         (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
         (-st, sf * ct, cf * ct),
     )
+
+
+_rotation_elements_jit = njit(cache=True, inline="always")(_rotation_elements)  # the same source, compiled
 
 
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
