@@ -44,8 +44,12 @@ def waypoint_spline(times: np.ndarray, points: np.ndarray) -> CubicHermiteSpline
 #: The last evaluations of each reference configuration (the agents following it ask for the same
 #: times at each step): id(config) -> (config, {(what, bytes of t): read-only array}).
 _SHARED: dict[int, tuple[object, dict]] = {}
-#: The last grid evaluation of each configuration: id(config) -> (config, (t0, dt, n), pos, vel).
+#: The control-step grid of each configuration, a block of steps at a time (the agents following it
+#: ask for the same steps): id(config) -> (config, (dt, n, first step), positions, velocities), each
+#: (GRID_BLOCK, n, 3), read-only.
 _GRID: dict[int, tuple] = {}
+#: Control steps tabulated at once by :meth:`Reference.on_grid`.
+GRID_BLOCK = 64
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,7 @@ class Reference:
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     _spline: CubicHermiteSpline | None = field(init=False, repr=False, compare=False, default=None)
     _offset: np.ndarray | None = field(init=False, repr=False, compare=False, default=None)
+    _block: tuple | None = field(init=False, repr=False, compare=False, default=None)  # on_grid's table
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", tuple(float(v) for v in self.offset))
@@ -90,26 +95,44 @@ class Reference:
         return pos + self._offset, vel
 
     def on_grid(self, t0: float, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """``position_velocity(t0 + dt * arange(n))`` (row 0 at t0 exactly), with the evaluation
-        shared by every agent following the same configuration and keyed by (t0, dt, n) instead
-        of the bytes of t: the controllers ask for their reference on the control-step grid."""
-        c = self.config
-        key = (float(t0), float(dt), int(n))
+        """``position_velocity(t0 + dt * arange(n))`` (row 0 at t0 exactly), read-only: the
+        controllers ask for their reference on the control-step grid t0 = k dt, so it is
+        tabulated for :data:`GRID_BLOCK` steps at a time (each step's times t0 + dt j as
+        :meth:`_grid` evaluates them), shared by every agent following the same configuration, and
+        the agent's offset is added once per block."""
+        k = round(t0 / dt)
+        if k * dt != t0 or k < 0:  # off the grid: evaluated alone
+            pos, vel = self._grid(np.array([float(t0)]), dt, n)
+            return _read_only(pos[0] + self._offset), vel[0]
+        block = self._block
+        if block is None or block[0] != (dt, n) or not 0 <= k - block[1] < GRID_BLOCK:
+            first = k - k % GRID_BLOCK
+            pos, vel = self._shared_block(dt, n, first)
+            block = (dt, n), first, _read_only(pos + self._offset), vel
+            object.__setattr__(self, "_block", block)
+        return block[2][k - block[1]], block[3][k - block[1]]
+
+    def _shared_block(self, dt: float, n: int, first: int) -> tuple[np.ndarray, np.ndarray]:
+        """The grid (without offset) of steps first .. first + GRID_BLOCK - 1, t0 = k dt,
+        evaluated once for all agents following this configuration (read-only)."""
+        c, key = self.config, (float(dt), int(n), int(first))
         entry = _GRID.get(id(c))
         if entry is None or entry[0] is not c or entry[1] != key:
-            if isinstance(c, SpiralReference):  # compiled: the same formulas per time
-                pos, vel = _spiral_grid(float(t0), float(dt), int(n), float(c.center[0]), float(c.center[1]),
-                                        float(c.radius), float(c.z0), float(c.climb_rate), float(c.omega),
-                                        float(c.phase))
-            else:
-                t = t0 + dt * _steps(n)
-                pos, vel = self._position(t), self._velocity(t)
-            vel.setflags(write=False)
-            pos.setflags(write=False)
+            t0 = np.arange(first, first + GRID_BLOCK) * float(dt)  # k dt, as float(k) * dt
+            pos, vel = self._grid(t0, float(dt), int(n))
             if len(_GRID) >= 64:
                 _GRID.clear()
-            entry = _GRID[id(c)] = (c, key, pos, vel)
-        return entry[2] + self._offset, entry[3]
+            entry = _GRID[id(c)] = (c, key, _read_only(pos), _read_only(vel))
+        return entry[2], entry[3]
+
+    def _grid(self, t0: np.ndarray, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (B, n, 3) at the times t0[b] + dt j, j = 0..n-1 (without offset)."""
+        c = self.config
+        if isinstance(c, SpiralReference):  # compiled: the same formulas per time
+            return _spiral_grid(t0, float(dt), int(n), float(c.center[0]), float(c.center[1]), float(c.radius),
+                                float(c.z0), float(c.climb_rate), float(c.omega), float(c.phase))
+        t = (t0[:, None] + dt * _steps(n)).reshape(-1)  # t0[b] + (dt j): elementwise as for one step
+        return self._position(t).reshape(t0.size, n, 3), self._velocity(t).reshape(t0.size, n, 3)
 
     def _shared(self, kind: str, t: np.ndarray, compute) -> np.ndarray:
         """``compute()`` (read-only), or the same from an earlier call for the same configuration and
@@ -187,17 +210,24 @@ def _columns(x: np.ndarray, y: np.ndarray, z) -> np.ndarray:
 
 
 @njit(cache=True)
-def _spiral_grid(t0, dt, n, cx, cy, radius, z0, climb, omega, phase):
-    """A spiral's positions and velocities (n, 3) at t0 + dt j, j = 0..n-1, as ``_position`` /
+def _spiral_grid(t0s, dt, n, cx, cy, radius, z0, climb, omega, phase):
+    """A spiral's positions and velocities (B, n, 3) at t0s[b] + dt j, j = 0..n-1, as ``_position`` /
     ``_velocity`` evaluate them (scalar libm cos/sin instead of NumPy's array loops: an ulp or so)."""
-    pos, vel = np.empty((n, 3)), np.empty((n, 3))
-    for j in range(n):
-        t = t0 + dt * float(j)
-        ang = omega * t + phase
-        cos, sin = np.cos(ang), np.sin(ang)
-        pos[j, 0], pos[j, 1], pos[j, 2] = cx + radius * cos, cy + radius * sin, z0 + climb * t
-        vel[j, 0], vel[j, 1], vel[j, 2] = -radius * omega * sin, radius * omega * cos, climb
+    pos, vel = np.empty((t0s.shape[0], n, 3)), np.empty((t0s.shape[0], n, 3))
+    for b in range(t0s.shape[0]):
+        t0 = t0s[b]
+        for j in range(n):
+            t = t0 + dt * float(j)
+            ang = omega * t + phase
+            cos, sin = np.cos(ang), np.sin(ang)
+            pos[b, j, 0], pos[b, j, 1], pos[b, j, 2] = cx + radius * cos, cy + radius * sin, z0 + climb * t
+            vel[b, j, 0], vel[b, j, 1], vel[b, j, 2] = -radius * omega * sin, radius * omega * cos, climb
     return pos, vel
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def _spiral_trig(c: SpiralReference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
