@@ -110,53 +110,24 @@ def separating_planes(
     Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
-    if not inbox:
+    if not inbox or not own_history:
         return HalfSpaces.empty(), {}
     msgs = list(inbox.values())
-    msg_steps = [msg.step for msg in msgs]
-    own = [own_history[s] for s in set(msg_steps) if s in own_history]  # usually the one of s = k-1
-    if not own:
-        return HalfSpaces.empty(), {}
-    plans, start, length = _stacked([msg.positions for msg in msgs])
-    if len(own) == 1:  # one own plan (ideal links, or one common delay): no stacking
-        own_plans = own[0].positions
-        own_start, own_length = _uniform_layout(1, own_plans.shape[0])
-    else:
-        own_plans, own_start, own_length = _stacked([o.positions for o in own])
-    senders = [msg.sender for msg in msgs]
-    used, normal, offset = separating_rows(
-        plans, start, length, np.array(msg_steps), np.array([msg.radius for msg in msgs]), np.array(senders),
-        own_plans, own_start, own_length, np.array([o.step for o in own]), np.array([o.radius for o in own]),
-        own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE, tight_steps(tight, first_step, horizon),
-        deviation.a_max, deviation.ts, deviation.cap,
+    others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
+    own = list(own_history.values())  # the kernel pairs each plan with the own plan of its step, if kept
+    mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed
+    used, count, normal, offset = separating_rows(
+        others, mine, own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE,
+        tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap,
     )
-    if used.all():
-        covered = dict(zip(senders, msg_steps))
+    if count == len(msgs):
+        covered = {msg.sender: msg.step for msg in msgs}
     else:
-        covered = {j: s for j, s, ok in zip(senders, msg_steps, used.tolist()) if ok}
+        covered = {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
     if not covered:
         return HalfSpaces.empty(), covered
     steps, _, kind, lead = _plane_layout(tight, first_step, horizon, len(covered))
     return HalfSpaces(steps, normal, offset, kind, lead), covered
-
-
-def _stacked(plans: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Plans stacked into one (rows, 3) array, with each plan's first row and length."""
-    out = np.concatenate(plans)
-    n, rows = len(plans), plans[0].shape[0]
-    if out.shape[0] == n * rows:  # plans of one length (the usual case)
-        return (out, *_uniform_layout(n, rows))
-    length = np.array([p.shape[0] for p in plans])
-    return out, np.concatenate(([0], np.cumsum(length)[:-1])), length
-
-
-@lru_cache(maxsize=256)
-def _uniform_layout(n: int, rows: int) -> tuple[np.ndarray, np.ndarray]:
-    """First rows and lengths of n stacked plans of ``rows`` rows each (read-only)."""
-    start, length = np.arange(0, n * rows, rows), np.full(n, rows)
-    start.setflags(write=False)
-    length.setflags(write=False)
-    return start, length
 
 
 @lru_cache(maxsize=256)

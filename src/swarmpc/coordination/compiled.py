@@ -48,18 +48,38 @@ def _extrapolated(plans, i, k, e, c):
 
 
 @njit(cache=True)
-def separating_rows(plans, start, length, msg_step, msg_r, senders, own, own_start, own_length, own_step, own_r,
-                    me, step, horizon, first, max_age, eps, a_max, ts, cap):
+def _layout(packed):
+    """The plans stacked in ``packed`` (``PlanMessage.packed`` one after another): each one's first
+    position row, length, step, radius and sender."""
+    count, row = 0, 0
+    while row < packed.shape[0]:
+        count += 1
+        row += int(packed[row, 0]) + 2
+    start, length, step = np.empty(count, np.intp), np.empty(count, np.intp), np.empty(count, np.intp)
+    radius, sender = np.empty(count), np.empty(count, np.intp)
+    row = 0
+    for a in range(count):
+        length[a], step[a], sender[a], radius[a] = int(packed[row, 0]), int(packed[row, 1]), int(packed[row, 2]), \
+            packed[row + 1, 0]
+        start[a] = row + 2
+        row += length[a] + 2
+    return start, length, step, radius, sender
+
+
+@njit(cache=True)
+def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, ts, cap):
     """Rows of the separating planes with every usable neighbour plan, at prediction steps
     first+1..horizon (m = horizon - first per neighbour).
 
-    plans (sum of lengths, 3): the neighbours' plans stacked, plan a at rows start[a] ..
-    start[a] + length[a] - 1, made at msg_step[a], radius msg_r[a], sender senders[a]; own the
-    same for the own plans of the steps own_step (radius own_r). A neighbour is used when its plan
-    is at most ``max_age`` steps old (age = step - 1 - s) and the own plan of the same s is there;
-    the rows take both plans at t_{step+h} (extrapolated past their ends), the drift bound
-    dev = min(0.5 a_max (age ts)^2, cap) and eps (m,), the tightening of those steps.
-    Returns used (p,) bool, normal (used m, 3), offset (used m)."""
+    others: the neighbours' plans stacked as ``PlanMessage.packed`` (plan a made at step s_a,
+    radius r_a, sender j_a); own the same for the own plans kept (agent ``me``). A neighbour is
+    used when its plan is at most ``max_age`` steps old (age = step - 1 - s) and the own plan of
+    the same s is there; the rows take both plans at t_{step+h} (extrapolated past their ends), the
+    drift bound dev = min(0.5 a_max (age ts)^2, cap) and eps (m,), the tightening of those steps.
+    Returns used (p,) bool, how many are used, normal (used m, 3), offset (used m)."""
+    plans = others
+    start, length, msg_step, msg_r, senders = _layout(others)
+    own_start, own_length, own_step, own_r, _ = _layout(own)
     p, q = msg_step.shape[0], own_step.shape[0]
     m = horizon - first
     pair = np.full(p, -1)
@@ -73,8 +93,13 @@ def separating_rows(plans, start, length, msg_step, msg_r, senders, own, own_sta
                     break
     normal = np.empty((count * m, 3))
     offset = np.empty(count * m)
-    mine = np.empty((q, m, 3))  # the own plans at the rows' times, once per plan step s
+    mine = np.empty((q, m, 3))  # the own plans at the rows' times, once per plan step s used
     for b in range(q):
+        needed = False
+        for a in range(p):
+            needed = needed or pair[a] == b
+        if not needed:
+            continue
         shift = step - own_step[b]
         for h in range(m):
             mine[b, h, 0], mine[b, h, 1], mine[b, h, 2] = _plan_point(own, own_start[b], own_length[b],
@@ -103,7 +128,7 @@ def separating_rows(plans, start, length, msg_step, msg_r, senders, own, own_sta
             gap = nx * dx + ny * dy + nz * dz
             offset[row] = (nx * ox + ny * oy + nz * oz) + gap * share + extra + eps[h]
             row += 1
-    return pair >= 0, normal, offset
+    return pair >= 0, count, normal, offset
 
 
 @njit(cache=True)

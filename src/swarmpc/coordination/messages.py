@@ -20,6 +20,9 @@ class PlanMessage:
             row h the prediction for t_{k+h}.
         velocity: (3,) measured inertial velocity at t_k, m/s.
         radius: sender's safe radius r_ag, m.
+
+    ``packed`` (set at creation, read-only): the plan with a header, as the compiled separating
+    planes read stacked plans: row 0 (L, step, sender), row 1 (radius, 0, 0), rows 2..L+1 positions.
     """
 
     sender: int
@@ -28,6 +31,11 @@ class PlanMessage:
     positions: np.ndarray
     velocity: np.ndarray
     radius: float
+
+    def __post_init__(self) -> None:
+        # ``packed``: the plan with its header, as the compiled separating planes read stacked plans
+        # (read-only): row 0 (rows L, step, sender), row 1 (radius, 0, 0), rows 2..L+1 the positions
+        self.__dict__["packed"] = _packed(self)
 
     def positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         """Predicted positions for steps ``step+1 .. step+horizon`` as (horizon, 3), and a mask
@@ -48,10 +56,15 @@ class PlanMessage:
         return hit
 
     def __getstate__(self) -> dict:
-        """Pickled (sent to a worker process) without the cache of :meth:`positions_at`."""
+        """Pickled (sent to a worker process) without the cache of :meth:`positions_at` and ``packed``."""
         state = dict(self.__dict__)
         state.pop("_at", None)
+        state.pop("packed", None)
         return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.__dict__["packed"] = _packed(self)
 
     def _positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         last = self.positions.shape[0] - 1
@@ -82,3 +95,13 @@ def _extrapolation(offset: int, horizon: int, last: int) -> tuple:
         if arr is not None:
             arr.setflags(write=False)
     return index, covered, extra, coef
+
+
+def _packed(msg: PlanMessage) -> np.ndarray:
+    """``msg.packed`` (see :class:`PlanMessage`): (L + 2, 3), read-only."""
+    pos = msg.positions
+    out = np.zeros((pos.shape[0] + 2, 3))
+    out[0, 0], out[0, 1], out[0, 2], out[1, 0] = pos.shape[0], msg.step, msg.sender, msg.radius
+    out[2:] = pos
+    out.setflags(write=False)
+    return out
