@@ -36,6 +36,8 @@ from .world import World
 _STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
 _FALLBACK = {"none": 0, "soft": 1, "hold": 2}
 _NO_WIND = np.zeros((0, 3))
+_LOG_FIELDS = ("altitude_status", "altitude_fallback", "altitude_time", "planar_status", "planar_fallback",
+               "planar_time", "planar_slack", "planar_near_slack", "agent_rows", "obstacle_rows")
 
 
 @dataclass(frozen=True)
@@ -161,33 +163,28 @@ class Simulation:
         """Step k's commands (agent order) into the recording, and the thrust and set-points the
         inner loop holds."""
         rec, log = self._rec, self._log
-        self._thrust[:] = rec.thrust[k] = [cmd.thrust for cmd in cmds]
-        self._setpoint[:] = rec.setpoint[k] = [cmd.setpoint for cmd in cmds]
-        rec.reference[k] = [cmd.reference for cmd in cmds]  # offsets; a failed agent's hold
-        rec.virtual[k] = [cmd.virtual for cmd in cmds]
-        plans, row = rec.plans[k], rec.plan_steps[k]
+        thrust, setpoint, reference, virtual, plans, plan_steps = (rec.thrust[k], rec.setpoint[k], rec.reference[k],
+                                                                   rec.virtual[k], rec.plans[k], rec.plan_steps[k])
+        a_status, a_fallback, a_time, p_status, p_fallback, p_time, slack, near, n_agent, n_obstacle = (
+            getattr(log, name)[k] for name in _LOG_FIELDS)
         for i, cmd in enumerate(cmds):
-            plans[i] = cmd.plan
+            thrust[i], setpoint[i], reference[i] = cmd.thrust, cmd.setpoint, cmd.reference  # offsets; a failed agent's hold
+            virtual[i], plans[i] = cmd.virtual, cmd.plan
             used = cmd.plan_steps
             if len(used) > 8:
-                row[i, list(used)] = list(used.values())
+                plan_steps[i, list(used)] = list(used.values())
             elif used:
-                steps = row[i]
+                row = plan_steps[i]
                 for j, s in used.items():
-                    steps[j] = s
+                    row[j] = s
+            alt, pl = cmd.altitude, cmd.planar
+            a_status[i], a_fallback[i], a_time[i] = _STATUS[alt.status], _FALLBACK[alt.fallback.value], alt.solve_time
+            p_status[i], p_fallback[i], p_time[i] = _STATUS[pl.status], _FALLBACK[pl.fallback.value], pl.solve_time
+            slack[i], near[i], n_agent[i], n_obstacle[i] = pl.slack, pl.near_slack, cmd.n_agent_rows, cmd.n_obstacle_rows
+        self._thrust[:] = thrust
+        self._setpoint[:] = setpoint
         if masks.size:
             rec.sensed[k] = masks
-        alt, pl = [cmd.altitude for cmd in cmds], [cmd.planar for cmd in cmds]
-        log.altitude_status[k] = [_STATUS[o.status] for o in alt]
-        log.altitude_fallback[k] = [_FALLBACK[o.fallback.value] for o in alt]
-        log.altitude_time[k] = [o.solve_time for o in alt]
-        log.planar_status[k] = [_STATUS[o.status] for o in pl]
-        log.planar_fallback[k] = [_FALLBACK[o.fallback.value] for o in pl]
-        log.planar_time[k] = [o.solve_time for o in pl]
-        log.planar_slack[k] = [o.slack for o in pl]
-        log.planar_near_slack[k] = [o.near_slack for o in pl]
-        log.agent_rows[k] = [cmd.n_agent_rows for cmd in cmds]
-        log.obstacle_rows[k] = [cmd.n_obstacle_rows for cmd in cmds]
 
     def _advance_plant(self, wind: np.ndarray | None = None) -> None:
         """The inner loop (see :mod:`.inner_loop`): every agent's PID and the plant, ``rate_multiple``

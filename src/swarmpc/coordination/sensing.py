@@ -44,7 +44,10 @@ class SensedAgents:
         """Those whose index is not in ``known`` (a dict or set of agent indices)."""
         if not self.agents.shape[0]:
             return self
-        keep = [j not in known for j in self.agents.tolist()]
+        agents = self.agents.tolist()
+        if (known.keys() if isinstance(known, dict) else known) >= set(agents):  # the usual case (see below)
+            return NO_AGENTS
+        keep = [j not in known for j in agents]
         if not any(keep):  # the usual case in the safe formulation: every neighbour has a plan
             return NO_AGENTS
         if all(keep):
