@@ -85,3 +85,26 @@ def test_reference_table_is_each_steps_evaluation(name):
             np.testing.assert_array_equal(v, ref.velocity(t))
     p, _ = ref.on_grid(0.3 + 1e-7, sc.dt, 41)  # off the grid: evaluated alone
     np.testing.assert_allclose(p, ref.position(0.3 + 1e-7 + sc.dt * np.arange(41.0)), rtol=1e-14, atol=1e-14)
+
+
+def test_plan_message_packed_header_and_buffer():
+    """``packed`` is the plan with its header, the same whether made from a plan or in a buffer,
+    and survives pickling (a worker rebuilds it)."""
+    import pickle
+
+    from swarmpc.coordination.messages import PlanMessage, plan_buffer
+
+    rng = np.random.default_rng(3)
+    plan = rng.normal(size=(41, 3))
+    buffer = plan_buffer(41)
+    buffer[2:] = plan
+    made = PlanMessage(4, 17, 0.34, plan, np.ones(3), 0.25)
+    held = PlanMessage.in_buffer(4, 17, 0.34, buffer, np.ones(3), 0.25)
+    for msg in (made, held, pickle.loads(pickle.dumps(held))):
+        np.testing.assert_array_equal(msg.packed[0], [41, 17, 4])
+        np.testing.assert_array_equal(msg.packed[1], [0.25, 0.0, 0.0])
+        np.testing.assert_array_equal(msg.packed[2:], plan)
+        np.testing.assert_array_equal(msg.positions, plan)
+        assert (msg.sender, msg.step, msg.time, msg.radius) == (4, 17, 0.34, 0.25)
+        assert not msg.packed.flags.writeable
+    assert np.shares_memory(held.positions, buffer)

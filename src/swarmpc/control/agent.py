@@ -25,7 +25,7 @@ from ..coordination.avoidance import (
     separating_planes,
 )
 from ..coordination.constraints import HalfSpaces, KeepOuts
-from ..coordination.messages import PlanMessage
+from ..coordination.messages import PlanMessage, plan_buffer
 from ..coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
@@ -113,6 +113,7 @@ class AgentController:
         self.virtual_nominal = np.zeros(2)  # the same in hover-thrust units (thrust compensation)
         self.setpoint = np.zeros(3)
         self.plan: np.ndarray | None = None  # own previous plan (Hp+1, 3)
+        self._plan_buffer: np.ndarray | None = None  # self.plan with room for its message's header
         self.last_message: PlanMessage | None = None  # what this agent broadcast last
         self.history: dict[int, PlanMessage] = {}  # own recent broadcasts, by step
         self.failed = False
@@ -207,7 +208,8 @@ class AgentController:
         phi_d, theta_d = attitude_setpoint(u_x, u_y, psi)
         self.thrust, self.virtual = thrust, applied
         self.setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
-        self.plan = np.empty((pl.positions.shape[0] + 1, 3))
+        buffer = self._plan_buffer = plan_buffer(pl.positions.shape[0] + 1)  # the message is made in it
+        self.plan = buffer[2:]
         self.plan[0], self.plan[1:] = state[POS], pl.positions
         return AgentCommand(
             thrust=thrust, virtual=np.array([u_x, u_y]), setpoint=np.array([phi_d, theta_d, 0.0]), plan=self.plan,
@@ -217,7 +219,9 @@ class AgentController:
 
     def message(self, obs: Observation) -> PlanMessage:
         """The plan to broadcast after :meth:`update`."""
-        vel = self._inertial_velocity(obs)
+        vel, buffer = self._inertial_velocity(obs), self._plan_buffer
+        if buffer is not None and buffer.flags.writeable:  # the plan update made, not yet sent
+            return self._remember(PlanMessage.in_buffer(self.id, obs.step, obs.time, buffer, vel, self.vehicle.radius))
         return self._remember(PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius))
 
     def _inertial_velocity(self, obs: Observation) -> np.ndarray:

@@ -33,9 +33,21 @@ class PlanMessage:
     radius: float
 
     def __post_init__(self) -> None:
-        # ``packed``: the plan with its header, as the compiled separating planes read stacked plans
-        # (read-only): row 0 (rows L, step, sender), row 1 (radius, 0, 0), rows 2..L+1 the positions
-        self.__dict__["packed"] = _packed(self)
+        if "packed" not in self.__dict__:  # (set before by in_buffer)
+            self.__dict__["packed"] = _packed(self)
+
+    @classmethod
+    def in_buffer(cls, sender: int, step: int, time: float, buffer: np.ndarray, velocity: np.ndarray,
+                  radius: float) -> "PlanMessage":
+        """The message whose positions are ``buffer[2:]`` (made with :func:`plan_buffer`): its header
+        is written into rows 0-1 and the buffer becomes ``packed`` (read-only), without a copy."""
+        buffer[0, 0], buffer[0, 1], buffer[0, 2] = buffer.shape[0] - 2, step, sender
+        buffer[1, 0], buffer[1, 1], buffer[1, 2] = radius, 0.0, 0.0
+        buffer.setflags(write=False)
+        msg = cls.__new__(cls)  # the fields as __init__ sets them (frozen: through the instance dict)
+        msg.__dict__.update(sender=sender, step=step, time=time, positions=buffer[2:], velocity=velocity,
+                            radius=radius, packed=buffer)
+        return msg
 
     def positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         """Predicted positions for steps ``step+1 .. step+horizon`` as (horizon, 3), and a mask
@@ -95,6 +107,11 @@ def _extrapolation(offset: int, horizon: int, last: int) -> tuple:
         if arr is not None:
             arr.setflags(write=False)
     return index, covered, extra, coef
+
+
+def plan_buffer(rows: int) -> np.ndarray:
+    """Room for a plan of ``rows`` positions (at ``[2:]``) and the header of :meth:`PlanMessage.in_buffer`."""
+    return np.empty((rows + 2, 3))
 
 
 def _packed(msg: PlanMessage) -> np.ndarray:
