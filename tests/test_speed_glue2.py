@@ -108,3 +108,47 @@ def test_plan_message_packed_header_and_buffer():
         assert (msg.sender, msg.step, msg.time, msg.radius) == (4, 17, 0.34, 0.25)
         assert not msg.packed.flags.writeable
     assert np.shares_memory(held.positions, buffer)
+
+
+def test_wire_columns_make_equal_objects():
+    """Commands and plans sent as columns come back with the same field values and types."""
+    from swarmpc import wire
+    from swarmpc.control.agent import AgentCommand
+    from swarmpc.control.altitude import Fallback, MPCOutcome
+    from swarmpc.control.qp import QPStatus
+    from swarmpc.coordination.messages import PlanMessage
+
+    rng = np.random.default_rng(5)
+
+    def outcome(i):
+        return MPCOutcome(rng.normal(size=2), rng.normal(size=6), rng.normal(size=(4, 2)), np.zeros(0),
+                          QPStatus.OPTIMAL if i % 2 else QPStatus.INFEASIBLE, Fallback.NONE if i else Fallback.SOFT,
+                          float(rng.random()), i, slack=0.1 * i)
+
+    cmds = [AgentCommand(float(rng.random()), rng.normal(size=2), rng.normal(size=3), rng.normal(size=(5, 3)),
+                         outcome(i), outcome(i + 1), i, 2 * i, {j: 3 for j in range(i)}, rng.normal(size=3))
+            for i in range(4)]
+    plans = [PlanMessage(i, 7, 0.14, rng.normal(size=(5 + i % 2, 3)), rng.normal(size=3), 0.2) for i in range(3)]
+    for objects in (cmds, plans):
+        back = wire.rows(pickle_round_trip(wire.columns(objects)))
+        assert len(back) == len(objects)
+        for a, b in zip(objects, back):
+            assert type(a) is type(b)
+            for name in a.__dataclass_fields__:
+                va, vb = getattr(a, name), getattr(b, name)
+                if isinstance(va, np.ndarray):
+                    assert va.dtype == vb.dtype
+                    np.testing.assert_array_equal(va, vb)
+                elif hasattr(va, "__dataclass_fields__"):
+                    for f in va.__dataclass_fields__:
+                        np.testing.assert_array_equal(getattr(va, f), getattr(vb, f))
+                        assert type(getattr(va, f)) is type(getattr(vb, f))
+                else:
+                    assert va == vb and type(va) is type(vb)
+    np.testing.assert_array_equal(back[1].packed, plans[1].packed)  # __post_init__ ran
+
+
+def pickle_round_trip(obj):
+    import pickle
+
+    return pickle.loads(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))

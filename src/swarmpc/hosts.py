@@ -12,17 +12,19 @@ the simulator still senses, delivers and publishes in agent order.
 What travels to a worker per step is what its agents' sensors and radios would give them: the
 vehicles' states (one :class:`Snapshot`, from which the worker's own copy of the
 :class:`~.world.World` makes each agent's observation exactly as the simulator does), the plans
-published at the previous step (each once), and which plan each of its agents holds from each
-sender (by (sender, step)). The worker keeps the plans it was sent, so a plan is sent once
-however many of its agents hold it. Its commands come back without the MPCs' predicted
-trajectories (the plan has the positions; the simulator records neither those nor the moves).
+published at the previous step by agents of other blocks (each once), and which plan each of its
+agents holds from each sender (by (sender, step)). The worker keeps the plans it was sent and
+those its own agents made, so a plan is sent once however many of its agents hold it. Its
+commands come back without the MPCs' predicted trajectories (the plan has the positions; the
+simulator records neither those nor the moves). Plans and commands travel as columns
+(:mod:`.wire`: one array per field instead of a few small arrays per object).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import traceback
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,6 +33,7 @@ from .coordination.messages import PlanMessage
 from .dynamics.vehicle import Vehicle
 from .scenario import Scenario
 from .world import World
+from . import wire
 
 
 @dataclass(frozen=True)
@@ -69,11 +72,20 @@ class _Block:
         self.ids = ids
         self.world = World(scenario)  # for the agents' sensors (a worker makes their observations)
         self.detection = scenario.avoidance.detection_range
-        self.plans: dict[tuple[int, int], PlanMessage] = {}  # what a worker was sent, by (sender, step)
+        self.plans: dict[tuple[int, int], PlanMessage] = {}  # what a worker was sent or made, by (sender, step)
         self._keep_from: int | None = None
+        self.remote = False  # a worker's block: it keeps its own agents' plans too (they are not sent back to it)
 
     def handshake(self, states) -> list[PlanMessage]:
-        return [agent.initial_message(states[i]) for i, agent in self.agents.items()]
+        out = [agent.initial_message(states[i]) for i, agent in self.agents.items()]
+        self._keep(out)
+        return out
+
+    def _keep(self, messages) -> None:
+        if self.remote:
+            for msg in messages:
+                if msg is not None:
+                    self.plans[(msg.sender, msg.step)] = msg
 
     def receive(self, messages: list[PlanMessage], keep_from: int | None) -> None:
         """Plans published at the previous step. After the next :meth:`step`, those older than
@@ -103,27 +115,44 @@ class _Block:
                 inbox = {sender: plans[(sender, step)] for sender, step in inbox}
             cmd = agent.update(obs, inbox)
             out.append((cmd, None if agent.failed else agent.message(obs)))
+        self._keep([msg for _, msg in out])
         if plans and self._keep_from is not None:
             for key in [key for key in plans if key[1] < self._keep_from and key not in held]:
                 del plans[key]
         return out
 
 
-_NONE = np.zeros(0)
-_NONE.setflags(write=False)
+#: the MPC outcomes' fields a worker does not send back: the predicted trajectories and moves (the
+#: simulator records neither; the plan carries the positions)
+_NOT_SENT = ("moves", "positions", "velocities")
 
 
-def _lean(cmd: AgentCommand) -> AgentCommand:
-    """A worker's command as sent back: without the MPCs' predicted trajectories and moves (what
-    the simulator records is in the command itself; the plan carries the positions)."""
-    drop = {"moves": _NONE, "positions": _NONE, "velocities": _NONE}
-    return replace(cmd, altitude=replace(cmd.altitude, **drop), planar=replace(cmd.planar, **drop))
+def _commands_out(out: list[tuple[AgentCommand, PlanMessage | None]]) -> tuple:
+    """A worker's answer to a step as columns (:mod:`.wire`): the commands (their MPC outcomes
+    without :data:`_NOT_SENT`, as empty arrays) and the plans broadcast (None for a failed agent)."""
+    cls, cols = wire.columns([cmd for cmd, _ in out])
+    cols = tuple((name, how, _lean(col) if name in ("altitude", "planar") else col) for name, how, col in cols)
+    sent = [msg for _, msg in out if msg is not None]
+    return (cls, cols), [msg is not None for _, msg in out], wire.columns(sent) if sent else None
+
+
+def _lean(outcomes: tuple) -> tuple:
+    cls, cols = outcomes
+    return cls, tuple((name, wire.STACKED, np.zeros((len(col), 0))) if name in _NOT_SENT else (name, how, col)
+                      for name, how, col in cols)
+
+
+def _commands_in(answer: tuple) -> list[tuple[AgentCommand, PlanMessage | None]]:
+    commands, sent, plans = answer
+    plans = iter(wire.rows(plans) if plans is not None else ())
+    return [(cmd, next(plans) if ok else None) for cmd, ok in zip(wire.rows(commands), sent)]
 
 
 def _worker(conn, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range) -> None:
     """A worker process: a :class:`_Block`, answering the fleet's requests until told to stop."""
     try:
         block = _Block(scenario, vehicle, solver, ids)
+        block.remote = True
         conn.send(("ok", None))
         while True:
             request = conn.recv()
@@ -134,8 +163,8 @@ def _worker(conn, scenario: Scenario, vehicle: Vehicle, solver: str, ids: range)
                 conn.send(("ok", block.handshake(payload)))
             else:  # "step"
                 messages, keep_from, snapshot, inputs = payload
-                block.receive(messages, keep_from)
-                conn.send(("ok", [(_lean(cmd), msg) for cmd, msg in block.step(inputs, snapshot)]))
+                block.receive(wire.rows(messages) if messages is not None else [], keep_from)
+                conn.send(("ok", _commands_out(block.step(inputs, snapshot))))
     except Exception:  # report instead of dying silently
         conn.send(("error", traceback.format_exc()))
     finally:
@@ -206,10 +235,11 @@ class Fleet:
         observations."""
         for ids, conn, _ in self._remote:
             items = [item.for_worker() for item in inputs[ids.start : ids.stop]]
-            conn.send(("step", (published, keep_from, snapshot, items)))
+            theirs = [msg for msg in published if msg.sender not in ids]  # a worker keeps its agents' own
+            conn.send(("step", (wire.columns(theirs) if theirs else None, keep_from, snapshot, items)))
         out = self._local.step(inputs[: len(self.local)])  # inboxes as they are: no keys, no copies
         for _, conn, _ in self._remote:
-            out.extend(self._answer(conn))
+            out.extend(_commands_in(self._answer(conn)))
         for item, (_, msg) in zip(inputs, out):
             self.failed[item.agent] = msg is None
         return out

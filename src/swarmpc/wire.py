@@ -1,0 +1,56 @@
+"""Lists of dataclass objects as columns, for sending between processes (:mod:`.hosts`).
+
+Pickling N commands or plans one object at a time pickles every small array of each on its own
+(header, dtype, bytes: a few µs each), on both sides of the pipe. :func:`columns` turns a list of
+objects of one dataclass into one column per field instead: arrays of one shape and dtype stacked
+into one array, nested dataclasses as columns of their own, anything else as a list; :func:`rows`
+makes the objects again with equal fields (an array field a row of its stacked column), as their
+constructors would. The values are copied exactly, so a run is the same whichever way its objects
+travel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, is_dataclass
+
+import numpy as np
+
+STACKED, NESTED, LISTED = 0, 1, 2  #: how a field travels
+
+
+def columns(objects: list) -> tuple:
+    """The objects (one dataclass, at least one) as (class, ((field, how, column), ...))."""
+    cls = type(objects[0])
+    out = []
+    for f in fields(cls):
+        if not f.init:
+            continue
+        values = [getattr(o, f.name) for o in objects]
+        first = values[0]
+        if is_dataclass(first) and all(type(v) is type(first) for v in values):
+            out.append((f.name, NESTED, columns(values)))
+        elif isinstance(first, np.ndarray) and all(
+                isinstance(v, np.ndarray) and v.shape == first.shape and v.dtype == first.dtype for v in values):
+            out.append((f.name, STACKED, np.stack(values)))
+        else:
+            out.append((f.name, LISTED, values))
+    return cls, tuple(out)
+
+
+def rows(packed: tuple) -> list:
+    """The objects of :func:`columns`, made again (in order): each one's fields set as its
+    ``__init__`` sets them (through the instance dict, as a frozen dataclass' does), then its
+    ``__post_init__``, if any, run."""
+    cls, cols = packed
+    names = [name for name, _, _ in cols]
+    values = [rows(col) if how == NESTED else list(col) for _, how, col in cols]  # stacked: its rows (views)
+    post = getattr(cls, "__post_init__", None)
+    new = object.__new__
+    out = []
+    for one in zip(*values):
+        obj = new(cls)
+        obj.__dict__.update(zip(names, one))
+        if post is not None:
+            post(obj)
+        out.append(obj)
+    return out
