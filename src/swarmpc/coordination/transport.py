@@ -132,13 +132,15 @@ class LinkModelTransport:
             here = np.array([msg.positions[0] for msg in pending], dtype=float)  # (M, 3)
             known = np.array([p is not None for p in self._last_position])
             there = np.array([np.zeros(3) if p is None else p for p in self._last_position])  # (N, 3)
-            diff = here[:, None, :] - there[None, :, :]
-            dist = np.sqrt(np.einsum("mnk,mnk->mn", diff, diff))
+            d = [here[:, k, None] - there[None, :, k] for k in range(3)]  # per coordinate: no einsum over 3
+            dist = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
             reach = (dist <= self.range) | ~known
-            # within rounding of the range, decide exactly as _in_range does (np.linalg.norm)
+            # within rounding of the range (far wider than the ulps the sum's order may change), decide
+            # exactly as _in_range does (np.linalg.norm): elsewhere the decision cannot differ
             edge = keep & known & (np.abs(dist - self.range) <= 1e-9 * max(1.0, self.range))
-            for a, i in zip(*np.nonzero(edge)):
-                reach[a, i] = float(np.linalg.norm(here[a] - there[i])) <= self.range
+            if edge.any():
+                for a, i in zip(*np.nonzero(edge)):
+                    reach[a, i] = float(np.linalg.norm(here[a] - there[i])) <= self.range
             out = keep & ~reach
             self.dropped_range += int(out.sum())
             keep &= reach
