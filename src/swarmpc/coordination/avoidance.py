@@ -114,8 +114,10 @@ def separating_planes(
         return HalfSpaces.empty(), {}
     msgs = list(inbox.values())
     others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
-    own = list(own_history.values())  # the kernel pairs each plan with the own plan of its step, if kept
-    mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed
+    own = [own_history[s] for s in {msg.step for msg in msgs} if s in own_history]  # usually the one of s = k-1
+    if not own:
+        return HalfSpaces.empty(), {}
+    mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed  # the kernel pairs by step
     used, count, normal, offset = separating_rows(
         others, mine, own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE,
         tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap,
