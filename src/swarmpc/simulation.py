@@ -136,7 +136,13 @@ class Simulation:
         states = self.states
         self._rec.states[k] = states
         velocities = inertial_velocities(states)
-        observations, masks = self.world.observe(k, t, states, velocities, self.scenario.avoidance.detection_range)
+        detection, local = self.scenario.avoidance.detection_range, len(self.agents)
+        # the local controllers' observations here; worker processes make theirs from the snapshot
+        observations, masks = self.world.observe(k, t, states, velocities, detection,
+                                                 None if local == self.n else range(local))
+        if local < self.n:  # every agent's sensed obstacles, for the record
+            masks = self.world.sense_all_obstacles(states[:, POS], t, detection)[1]
+        observations += [None] * (self.n - local)
         transport, receive = self.transport, self.transport.receive
         failing = self._failing(t)
         inputs = [AgentInput(i, obs, receive(i), i in failing) for i, obs in enumerate(observations)]
