@@ -82,6 +82,7 @@ class _Block:
         return out
 
     def _keep(self, messages) -> None:
+        """A worker's block: its own agents' plans, as if it had been sent them."""
         if self.remote:
             for msg in messages:
                 if msg is not None:
@@ -115,7 +116,8 @@ class _Block:
                 inbox = {sender: plans[(sender, step)] for sender, step in inbox}
             cmd = agent.update(obs, inbox)
             out.append((cmd, None if agent.failed else agent.message(obs)))
-        self._keep([msg for _, msg in out])
+        if self.remote:
+            self._keep([msg for _, msg in out])
         if plans and self._keep_from is not None:
             for key in [key for key in plans if key[1] < self._keep_from and key not in held]:
                 del plans[key]

@@ -106,7 +106,6 @@ class AgentController:
         self.hp_z = scenario.altitude_mpc.prediction_horizon
         self.hp = scenario.planar_mpc.prediction_horizon
         self._ref_len = max(self.hp_z, self.hp) + 1  # reference at k..k+max(Hp_z, Hp): record, both MPCs
-        self._shift = np.minimum(np.arange(2, self.hp + 2), self.hp)  # _linearization_points: rows 2..Hp, last held
         self._velocity: tuple[Observation, np.ndarray] | None = None  # update's v_I, for message
         self.thrust = vehicle.hover_thrust  # f_t(k-1): start at hover thrust
         self.virtual = np.zeros(2)  # [u_x, u_y](k-1)
@@ -128,10 +127,12 @@ class AgentController:
 
     def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Own previous plan shifted to steps k+1..k+Hp (last point held); at k=0 a straight line."""
-        hp = self.hp
-        if self.plan is None:
+        hp, plan = self.hp, self.plan
+        if plan is None:
             return position + np.outer(np.arange(1, hp + 1) * self.ts, velocity)
-        return self.plan[self._shift]  # plans have Hp + 1 rows (handshake and update)
+        out = np.empty((hp, 3))  # rows 2..Hp of the plan (Hp + 1 rows: handshake and update), then Hp again
+        out[:-1], out[-1] = plan[2:], plan[-1]
+        return out
 
     def constraints(self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray) -> AvoidanceRows:
         """Avoidance rows for this step: keep-out spheres (paper, eqs. 20-21, linearised by the
