@@ -208,12 +208,12 @@ class AgentController:
         u_x, u_y = applied.tolist()
         phi_d, theta_d = attitude_setpoint(u_x, u_y, psi)
         self.thrust, self.virtual = thrust, applied
-        self.setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
+        self.setpoint = setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
         buffer = self._plan_buffer = plan_buffer(pl.positions.shape[0] + 1)  # the message is made in it
         self.plan = buffer[2:]
         self.plan[0], self.plan[1:] = state[POS], pl.positions
         return AgentCommand(
-            thrust=thrust, virtual=np.array([u_x, u_y]), setpoint=np.array([phi_d, theta_d, 0.0]), plan=self.plan,
+            thrust=thrust, virtual=np.array([u_x, u_y]), setpoint=setpoint, plan=self.plan,
             altitude=alt, planar=pl, n_agent_rows=n_agent, n_obstacle_rows=n_obstacle,
             plan_steps=plan_steps, reference=ref_now,
         )
