@@ -152,3 +152,42 @@ def pickle_round_trip(obj):
     import pickle
 
     return pickle.loads(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def test_a_workers_block_keeps_its_own_plans():
+    """A worker is not sent back the plans its own agents made: it keeps them, and its agents
+    compute what they would with every plan sent (the block of test_hosts, without its own)."""
+    from swarmpc.bench import truncated
+    from swarmpc.dynamics.rigid_body import inertial_velocities
+    from swarmpc.control.agent import Observation
+    from swarmpc.hosts import AgentInput, _Block
+    from swarmpc.simulation import Simulation, vehicle_of
+
+    sc = truncated(load_scenario("case1"), 30)
+    sim = Simulation(sc, integrator="rk4")
+    block = _Block(sc, vehicle_of(sc), "daqp", range(1, 3))  # agents 1, 2; agent 0 elsewhere
+    block.remote = True
+    block.handshake(sim.states)
+    published = list(sim._published)
+    for k in range(30):
+        vel = inertial_velocities(sim.states)
+        inputs = [AgentInput(i, Observation(k, sim.time, sim.states[i].copy(), velocity=vel[i]),
+                             tuple((j, m.step) for j, m in sim.transport.receive(i).items())) for i in (1, 2)]
+        block.receive([m for m in published if m.sender not in block.ids], k - 2)
+        out = block.step(inputs)
+        sim.step()
+        published = list(sim._published)
+        for i, (cmd, msg) in zip((1, 2), out):
+            assert np.array_equal(cmd.plan, sim._rec.plans[k, i]) and msg.step == k
+
+
+def test_local_pids_hold_the_simulators_integrals():
+    from swarmpc.simulation import Simulation
+
+    sim = Simulation(load_scenario("case1"), integrator="rk4")
+    for _ in range(20):
+        sim.step()
+    assert np.any(sim._integral != 0.0)
+    for agent in sim.agents:
+        np.testing.assert_array_equal(agent.pid.integral, sim._integral[agent.id])
+        assert np.shares_memory(agent.pid.integral, sim._integral)
