@@ -176,12 +176,9 @@ class Simulation:
         for i, cmd in enumerate(cmds):
             thrust[i], setpoint[i], reference[i] = cmd.thrust, cmd.setpoint, cmd.reference  # offsets; a failed agent's hold
             virtual[i], plans[i] = cmd.virtual, cmd.plan
-            used = cmd.plan_steps
-            if len(used) > 8:
-                plan_steps[i, list(used)] = list(used.values())
-            elif used:
+            if cmd.plan_steps:  # per item: cheaper than a fancy assignment up to many dozens
                 row = plan_steps[i]
-                for j, s in used.items():
+                for j, s in cmd.plan_steps.items():
                     row[j] = s
             alt, pl = cmd.altitude, cmd.planar
             a_status[i], a_fallback[i], a_time[i] = _STATUS[alt.status], _FALLBACK[alt.fallback.value], alt.solve_time
