@@ -16,6 +16,18 @@ from numba import njit
 
 from .control.attitude import pid_torques_compiled
 from .dynamics.compiled import euler_rates_into, rk4_inplace
+from .dynamics.state import S
+
+_PHI, _THETA, _PSI = int(S.PHI), int(S.THETA), int(S.PSI)  # plain ints: constants in compiled code
+
+
+@njit(cache=True, inline="always")
+def _angles_into(states, angles):
+    """angles[i] = [phi theta psi] of states[i]."""
+    for i in range(states.shape[0]):
+        angles[i, 0] = states[i, _PHI]
+        angles[i, 1] = states[i, _THETA]
+        angles[i, 2] = states[i, _PSI]
 
 
 @njit(cache=True)
@@ -33,10 +45,7 @@ def pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_in, int
     k4 = np.empty_like(states)
     tmp = np.empty_like(states)
     for _ in range(substeps):
-        for i in range(n):
-            angles[i, 0] = states[i, 3]
-            angles[i, 1] = states[i, 4]
-            angles[i, 2] = states[i, 5]
+        _angles_into(states, angles)
         euler_rates_into(states, rates)
         torque = pid_torques_compiled(angles, rates, setpoints, integral, kp, ki, kd, dt_in, integral_limit,
                                       torque_limit)
@@ -50,9 +59,6 @@ def pid_step(states, setpoints, integral, kp, ki, kd, dt_in, integral_limit, tor
     n = states.shape[0]
     angles = np.empty((n, 3))
     rates = np.empty((n, 3))
-    for i in range(n):
-        angles[i, 0] = states[i, 3]
-        angles[i, 1] = states[i, 4]
-        angles[i, 2] = states[i, 5]
+    _angles_into(states, angles)
     euler_rates_into(states, rates)
     return pid_torques_compiled(angles, rates, setpoints, integral, kp, ki, kd, dt_in, integral_limit, torque_limit)
