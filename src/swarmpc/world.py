@@ -6,6 +6,8 @@ vehicles within the detection range d_thres), through :class:`~swarmpc.control.a
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from numba import njit
 
@@ -46,7 +48,13 @@ def _within(points, rows, targets, detection_range, skip_self):
 
 
 def _rows(agents, n: int) -> np.ndarray:
-    return np.arange(n) if agents is None else np.asarray(agents, dtype=np.intp).reshape(-1)
+    """The sensors' indices: ``agents``, or all n (read-only, made once per n)."""
+    return _all(n) if agents is None else np.asarray(agents, dtype=np.intp).reshape(-1)
+
+
+@lru_cache(maxsize=8)
+def _all(n: int) -> np.ndarray:
+    return _read_only(np.arange(n))
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -89,9 +97,9 @@ class World:
     ) -> tuple[list[tuple[SensedObstacle, ...]], np.ndarray]:
         """:meth:`sense_obstacles` for ``agents`` (default: every row of ``positions``): the sensed
         obstacles of each (one read-only report per obstacle and step, shared) and the masks (n, M)."""
-        rows = _rows(agents, positions.shape[0])
         if not self.radii.size:
-            return [()] * rows.size, _NO_MASK
+            return [()] * (positions.shape[0] if agents is None else len(agents)), _NO_MASK
+        rows = _rows(agents, positions.shape[0])
         centers = _read_only(self.centers(t))
         velocities = self._reported_velocities
         ends, seen, mask = _within(np.ascontiguousarray(positions, dtype=float), rows, centers, float(detection_range),
