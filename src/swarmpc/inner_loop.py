@@ -35,7 +35,7 @@ def pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_in, int
                      substeps, mass, gravity, inertia, drag, wind, has_wind):
     """Advance ``states`` (N, 12) in place over ``substeps`` intervals of dt_in: at each, the PID
     turns ``setpoints`` (N, 3) into torques (``integral`` (N, 3) advanced in place), then one RK4
-    step with thrust (N,) and those torques held."""
+    step with thrust (N,) and those torques held. Returns whether every state is finite after."""
     n = states.shape[0]
     angles = np.empty((n, 3))
     rates = np.empty((n, 3))
@@ -51,6 +51,7 @@ def pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_in, int
                                       torque_limit)
         rk4_inplace(states, thrust, torque, dt_in, mass, gravity, inertia, drag, wind, has_wind,
                     k1, k2, k3, k4, tmp)
+    return np.all(np.isfinite(states))
 
 
 @njit(cache=True)

@@ -205,8 +205,8 @@ class Simulation:
         if wind is not None:
             wind = np.ascontiguousarray(wind, dtype=float).reshape(self.n, 3)
         if self.integrator is Integrator.RK4:  # one compiled call: PID + RK4, all sub-steps, all agents
-            pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim, sub,
-                             *self._plant, _NO_WIND if wind is None else wind, wind is not None)
+            finite = pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim, sub,
+                                      *self._plant, _NO_WIND if wind is None else wind, wind is not None)
         else:  # SciPy RK45 per sub-step; one solver for the run, the step size carried (RK45Plant)
             plant = self.__dict__.get("_rk45_plant")
             if plant is None:
@@ -217,8 +217,9 @@ class Simulation:
                 torque = pid_step(states, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim)
                 states = plant_step(states, PlantInputs(thrust, torque, wind), dt_in, self.vehicle, self.integrator,
                                     plant)
+            finite = np.all(np.isfinite(states))
         self.states = states
-        if not np.all(np.isfinite(self.states)):
+        if not finite:
             raise FloatingPointError(f"plant state became non-finite at step {self.k}")
 
     def run(self, progress: bool = False) -> SimulationResult:
