@@ -85,6 +85,9 @@ class AvoidanceRows(NamedTuple):
     n_obstacle: int
 
 
+#: State indices as plain ints (NumPy indexes ~4x faster with an int than with an IntEnum member).
+_Z, _PHI, _THETA, _PSI = int(S.Z), int(S.PHI), int(S.THETA), int(S.PSI)
+
 #: Braking rows assume this fraction of the hover thrust (the altitude MPC may lower the thrust).
 BRAKING_THRUST = 0.75
 
@@ -173,7 +176,7 @@ class AgentController:
         ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
         hz, hp = self.hp_z, self.hp
         alt = self.altitude.update(
-            state[S.Z], vel[2], state[S.PHI], state[S.THETA], self.thrust, ref_p[:hz, 2], ref_v[:hz, 2],
+            state[_Z], vel[2], state[_PHI], state[_THETA], self.thrust, ref_p[:hz, 2], ref_v[:hz, 2],
         )
         thrust = float(alt.u[0])
         z_plan = _fit_horizon(alt.positions, hp)
@@ -184,7 +187,7 @@ class AgentController:
             keep, half, plan_steps, n_agent, n_obstacle = KeepOuts.empty(), HalfSpaces.empty(), {}, 0, 0
         else:
             keep, half, plan_steps, n_agent, n_obstacle = self.constraints(obs, inbox, around)
-        phi, theta, psi = state[S.PHI], state[S.THETA], state[S.PSI]
+        phi, theta, psi = state[_PHI], state[_THETA], state[_PSI]
         realised = np.array(virtual_from_attitude(phi, theta, psi))
         if self.scenario.planar_mpc.thrust_compensation:
             # Decide in hover-thrust units (u_n = u f_t / (m g)), so the x-y model's gain
