@@ -174,7 +174,8 @@ class Simulation:
         a_status, a_fallback, a_time, p_status, p_fallback, p_time, slack, near, n_agent, n_obstacle = (
             getattr(log, name)[k] for name in _LOG_FIELDS)
         for i, cmd in enumerate(cmds):
-            thrust[i], setpoint[i], reference[i] = cmd.thrust, cmd.setpoint, cmd.reference  # offsets; a failed agent's hold
+            thrust[i], setpoint[i] = cmd.thrust, cmd.setpoint
+            reference[i] = cmd.reference  # offsets; a failed agent's hold
             virtual[i], plans[i] = cmd.virtual, cmd.plan
             if cmd.plan_steps:  # per item: cheaper than a fancy assignment up to many dozens
                 row = plan_steps[i]
@@ -183,7 +184,8 @@ class Simulation:
             alt, pl = cmd.altitude, cmd.planar
             a_status[i], a_fallback[i], a_time[i] = _STATUS[alt.status], _FALLBACK[alt.fallback.value], alt.solve_time
             p_status[i], p_fallback[i], p_time[i] = _STATUS[pl.status], _FALLBACK[pl.fallback.value], pl.solve_time
-            slack[i], near[i], n_agent[i], n_obstacle[i] = pl.slack, pl.near_slack, cmd.n_agent_rows, cmd.n_obstacle_rows
+            slack[i], near[i] = pl.slack, pl.near_slack
+            n_agent[i], n_obstacle[i] = cmd.n_agent_rows, cmd.n_obstacle_rows
         self._thrust[:] = thrust
         self._setpoint[:] = setpoint
         if masks.size:
