@@ -32,8 +32,8 @@ from .control.agent import AgentCommand, AgentController, Observation
 from .coordination.messages import PlanMessage
 from .dynamics.vehicle import Vehicle
 from .scenario import Scenario
-from .world import World
 from . import wire
+from .world import World
 
 
 @dataclass(frozen=True)
@@ -133,18 +133,21 @@ def _commands_out(out: list[tuple[AgentCommand, PlanMessage | None]]) -> tuple:
     """A worker's answer to a step as columns (:mod:`.wire`): the commands (their MPC outcomes
     without :data:`_NOT_SENT`, as empty arrays) and the plans broadcast (None for a failed agent)."""
     cls, cols = wire.columns([cmd for cmd, _ in out])
-    cols = tuple((name, how, _lean(col) if name in ("altitude", "planar") else col) for name, how, col in cols)
+    cols = tuple((name, how, _lean(col) if how == wire.NESTED and name in ("altitude", "planar") else col)
+                 for name, how, col in cols)
     sent = [msg for _, msg in out if msg is not None]
     return (cls, cols), [msg is not None for _, msg in out], wire.columns(sent) if sent else None
 
 
 def _lean(outcomes: tuple) -> tuple:
+    """MPC outcomes' columns with :data:`_NOT_SENT` as empty arrays."""
     cls, cols = outcomes
     return cls, tuple((name, wire.STACKED, np.zeros((len(col), 0))) if name in _NOT_SENT else (name, how, col)
                       for name, how, col in cols)
 
 
 def _commands_in(answer: tuple) -> list[tuple[AgentCommand, PlanMessage | None]]:
+    """The commands and plans of :func:`_commands_out`, made again."""
     commands, sent, plans = answer
     plans = iter(wire.rows(plans) if plans is not None else ())
     return [(cmd, next(plans) if ok else None) for cmd, ok in zip(wire.rows(commands), sent)]
