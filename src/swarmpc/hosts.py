@@ -125,25 +125,16 @@ class _Block:
 
 
 #: the MPC outcomes' fields a worker does not send back: the predicted trajectories and moves (the
-#: simulator records neither; the plan carries the positions)
-_NOT_SENT = ("moves", "positions", "velocities")
+#: simulator records neither; the plan carries the positions); they arrive as empty arrays
+_NOT_SENT = frozenset(("moves", "positions", "velocities"))
 
 
 def _commands_out(out: list[tuple[AgentCommand, PlanMessage | None]]) -> tuple:
     """A worker's answer to a step as columns (:mod:`.wire`): the commands (their MPC outcomes
-    without :data:`_NOT_SENT`, as empty arrays) and the plans broadcast (None for a failed agent)."""
-    cls, cols = wire.columns([cmd for cmd, _ in out])
-    cols = tuple((name, how, _lean(col) if how == wire.NESTED and name in ("altitude", "planar") else col)
-                 for name, how, col in cols)
+    without :data:`_NOT_SENT`) and the plans broadcast (None for a failed agent)."""
     sent = [msg for _, msg in out if msg is not None]
-    return (cls, cols), [msg is not None for _, msg in out], wire.columns(sent) if sent else None
-
-
-def _lean(outcomes: tuple) -> tuple:
-    """MPC outcomes' columns with :data:`_NOT_SENT` as empty arrays."""
-    cls, cols = outcomes
-    return cls, tuple((name, wire.STACKED, np.zeros((len(col), 0))) if name in _NOT_SENT else (name, how, col)
-                      for name, how, col in cols)
+    return (wire.columns([cmd for cmd, _ in out], _NOT_SENT), [msg is not None for _, msg in out],
+            wire.columns(sent) if sent else None)
 
 
 def _commands_in(answer: tuple) -> list[tuple[AgentCommand, PlanMessage | None]]:

@@ -18,17 +18,21 @@ import numpy as np
 STACKED, NESTED, LISTED = 0, 1, 2  #: how a field travels
 
 
-def columns(objects: list) -> tuple:
-    """The objects (one dataclass, at least one) as (class, ((field, how, column), ...))."""
+def columns(objects: list, empty: frozenset = frozenset()) -> tuple:
+    """The objects (one dataclass, at least one) as (class, ((field, how, column), ...)); fields
+    named in ``empty`` (at any depth) are not sent: they come back as empty arrays."""
     cls = type(objects[0])
     out = []
     for f in fields(cls):
         if not f.init:
             continue
+        if f.name in empty:
+            out.append((f.name, STACKED, np.zeros((len(objects), 0))))
+            continue
         values = [getattr(o, f.name) for o in objects]
         first = values[0]
         if is_dataclass(first) and all(type(v) is type(first) for v in values):
-            out.append((f.name, NESTED, columns(values)))
+            out.append((f.name, NESTED, columns(values, empty)))
         elif isinstance(first, np.ndarray) and all(
                 isinstance(v, np.ndarray) and v.shape == first.shape and v.dtype == first.dtype for v in values):
             out.append((f.name, STACKED, np.stack(values)))
