@@ -114,7 +114,8 @@ def separating_planes(
         return HalfSpaces.empty(), {}
     msgs = list(inbox.values())
     others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
-    own = [own_history[s] for s in {msg.step for msg in msgs} if s in own_history]  # usually the one of s = k-1
+    made = {msg.sender: msg.step for msg in msgs}  # (what is covered, if every plan is used)
+    own = [own_history[s] for s in set(made.values()) if s in own_history]  # usually the one of s = k-1
     if not own:
         return HalfSpaces.empty(), {}
     mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed  # the kernel pairs by step
@@ -122,8 +123,8 @@ def separating_planes(
         others, mine, own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE,
         tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap,
     )
-    if count == len(msgs):
-        covered = {msg.sender: msg.step for msg in msgs}
+    if count == len(msgs) and len(made) == len(msgs):
+        covered = made
     else:
         covered = {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
     if not covered:
