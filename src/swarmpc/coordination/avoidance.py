@@ -129,7 +129,7 @@ def separating_planes(
         covered = {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
     if not covered:
         return HalfSpaces.empty(), covered
-    steps, _, kind, lead = _plane_layout(tight, first_step, horizon, len(covered))
+    steps, kind, lead = _plane_layout(first_step, horizon, len(covered))
     return HalfSpaces(steps, normal, offset, kind, lead), covered
 
 
@@ -142,12 +142,11 @@ def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=256)
-def _plane_layout(tight: Tightening, first_step: int, horizon: int, pairs: int) -> tuple[np.ndarray, ...]:
+def _plane_layout(first_step: int, horizon: int, pairs: int) -> tuple[np.ndarray, ...]:
     """The rows of :func:`separating_planes` that depend only on the horizon and the number of
-    neighbours: steps, eps(step), kind and lead, tiled per neighbour (computed once, read-only)."""
+    neighbours: steps, kind and lead, tiled per neighbour (computed once, read-only)."""
     steps = np.arange(first_step, horizon + 1)
-    layout = (np.tile(steps, pairs), np.tile(tight.at(steps), pairs),
-              np.full(steps.size * pairs, Kind.AGENT, dtype=int), np.zeros(steps.size * pairs))
+    layout = (np.tile(steps, pairs), np.full(steps.size * pairs, Kind.AGENT, dtype=int), np.zeros(steps.size * pairs))
     for arr in layout:
         arr.setflags(write=False)
     return layout
