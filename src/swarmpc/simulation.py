@@ -36,6 +36,8 @@ from .world import World
 _STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
 _FALLBACK = {"none": 0, "soft": 1, "hold": 2}
 _NO_WIND = np.zeros((0, 3))
+_LOG_FIELDS = ("altitude_status", "altitude_fallback", "altitude_time", "planar_status", "planar_fallback",
+               "planar_time", "planar_slack", "planar_near_slack", "agent_rows", "obstacle_rows")
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,9 @@ class Simulation:
         self._pid = (*(np.tile(g, (n, 1)) for g in (pid.kp, pid.ki, pid.kd)), pid.dt, pid.integral_limit,
                      pid.torque_limit)
         self._integral = np.zeros((n, 3))  # the attitude PIDs' integral states (the inner loop runs here)
+        for agent in self.agents:  # the local controllers' PIDs see theirs (rows of it, advanced in place)
+            agent.pid.integral = self._integral[agent.id]
+        self._plant = plant_arrays(self.vehicle)
         self._thrust = np.full(n, self.vehicle.hover_thrust)  # f_t(k-1) of every agent: the controllers start at hover
         self._setpoint = np.zeros((n, 3))
         self._published = self.fleet.handshake(self.states)  # every agent announces where it is
@@ -128,65 +133,70 @@ class Simulation:
     def step(self) -> None:
         """One control step k: observe, solve, publish, record, then advance the plant (k < K)."""
         k, t = self.k, self.time
-        detection = self.scenario.avoidance.detection_range
         states = self.states
         self._rec.states[k] = states
-        positions = states[:, POS]
         velocities = inertial_velocities(states)
-        observations, masks = self.world.observe(k, t, states, velocities, detection)
-        transport, failures, failed = self.transport, self._failures, self.fleet.failed
-        inputs = []
-        for i, obs in enumerate(observations):
-            fail = bool(failures) and not failed[i] and failures.get(i, np.inf) <= t + 1e-9
-            inputs.append(AgentInput(i, obs, transport.receive(i), fail))
+        detection, local = self.scenario.avoidance.detection_range, len(self.agents)
+        # the local controllers' observations here; worker processes make theirs from the snapshot
+        observations, masks = self.world.observe(k, t, states, velocities, detection,
+                                                 None if local == self.n else range(local))
+        if local < self.n:  # every agent's sensed obstacles, for the record
+            masks = self.world.sense_all_obstacles(states[:, POS], t, detection)[1]
+        observations += [None] * (self.n - local)
+        transport, receive = self.transport, self.transport.receive
+        failing = self._failing(t)
+        inputs = [AgentInput(i, obs, receive(i), i in failing) for i, obs in enumerate(observations)]
         delay = getattr(transport, "delay_steps", None)  # plans older than this can no longer arrive
         outputs = self.fleet.step(inputs, self._published, None if delay is None else k - 2 - delay,
                                   Snapshot(k, t, states, velocities))
-        self._published = []
-        for i, (cmd, msg) in enumerate(outputs):  # publish in agent order, as every agent in turn would
-            if msg is not None:  # a failed agent is silent
-                transport.publish(msg)
-                self._published.append(msg)
-            self._thrust[i], self._setpoint[i] = cmd.thrust, cmd.setpoint
-            self._record(k, i, cmd, masks[i])
+        published = self._published = [msg for _, msg in outputs if msg is not None]  # a failed agent is silent
+        for msg in published:  # publish in agent order, as every agent in turn would
+            transport.publish(msg)
+        self._record(k, [cmd for cmd, _ in outputs], masks)
         if k < self.scenario.steps:
-            self._advance_plant(self.world.wind_at(k, positions, velocities))
-        self.transport.end_step()
+            self._advance_plant(self.world.wind_at(k, states[:, POS], velocities))
+        transport.end_step()
         self.k += 1
 
-    def _record(self, k: int, i: int, cmd, mask: np.ndarray) -> None:
+    def _failing(self, t: float) -> tuple[int, ...]:
+        """Agents whose failure time has come and that have not failed yet."""
+        if not self._failures:
+            return ()
+        failed = self.fleet.failed
+        return tuple(i for i, when in self._failures.items() if not failed[i] and when <= t + 1e-9)
+
+    def _record(self, k: int, cmds: list, masks: np.ndarray) -> None:
+        """Step k's commands (agent order) into the recording, and the thrust and set-points the
+        inner loop holds."""
         rec, log = self._rec, self._log
-        rec.reference[k, i] = cmd.reference  # offsets; a failed agent's hold
-        rec.thrust[k, i] = cmd.thrust
-        used = cmd.plan_steps
-        if len(used) > 8:
-            rec.plan_steps[k, i, list(used)] = list(used.values())
-        elif used:
-            row = rec.plan_steps[k, i]
-            for j, s in used.items():
-                row[j] = s
-        rec.virtual[k, i] = cmd.virtual
-        rec.setpoint[k, i] = cmd.setpoint
-        rec.plans[k, i] = cmd.plan
-        if mask.size:
-            rec.sensed[k, i] = mask
-        log.altitude_status[k, i] = _STATUS[cmd.altitude.status]
-        log.altitude_fallback[k, i] = _FALLBACK[cmd.altitude.fallback.value]
-        log.altitude_time[k, i] = cmd.altitude.solve_time
-        log.planar_status[k, i] = _STATUS[cmd.planar.status]
-        log.planar_fallback[k, i] = _FALLBACK[cmd.planar.fallback.value]
-        log.planar_time[k, i] = cmd.planar.solve_time
-        log.planar_slack[k, i] = cmd.planar.slack
-        log.planar_near_slack[k, i] = cmd.planar.near_slack
-        log.agent_rows[k, i] = cmd.n_agent_rows
-        log.obstacle_rows[k, i] = cmd.n_obstacle_rows
+        thrust, setpoint, reference, virtual, plans, plan_steps = (rec.thrust[k], rec.setpoint[k], rec.reference[k],
+                                                                   rec.virtual[k], rec.plans[k], rec.plan_steps[k])
+        a_status, a_fallback, a_time, p_status, p_fallback, p_time, slack, near, n_agent, n_obstacle = (
+            getattr(log, name)[k] for name in _LOG_FIELDS)
+        for i, cmd in enumerate(cmds):
+            thrust[i], setpoint[i] = cmd.thrust, cmd.setpoint
+            reference[i] = cmd.reference  # offsets; a failed agent's hold
+            virtual[i], plans[i] = cmd.virtual, cmd.plan
+            if cmd.plan_steps:  # per item: cheaper than a fancy assignment up to many dozens
+                row = plan_steps[i]
+                for j, s in cmd.plan_steps.items():
+                    row[j] = s
+            alt, pl = cmd.altitude, cmd.planar
+            a_status[i], a_fallback[i], a_time[i] = _STATUS[alt.status], _FALLBACK[alt.fallback.value], alt.solve_time
+            p_status[i], p_fallback[i], p_time[i] = _STATUS[pl.status], _FALLBACK[pl.fallback.value], pl.solve_time
+            slack[i], near[i] = pl.slack, pl.near_slack
+            n_agent[i], n_obstacle[i] = cmd.n_agent_rows, cmd.n_obstacle_rows
+        self._thrust[:] = thrust
+        self._setpoint[:] = setpoint
+        if masks.size:
+            rec.sensed[k] = masks
 
     def _advance_plant(self, wind: np.ndarray | None = None) -> None:
         """The inner loop (see :mod:`.inner_loop`): every agent's PID and the plant, ``rate_multiple``
         times with inputs held (and ``wind`` (N, 3) m/s, if given, held over the control step).
         The arithmetic is batched over agents, on the vehicles' side: the simulator holds each
         agent's PID integral, its latest thrust and set-point (the controllers may run in other
-        processes, see :mod:`.hosts`); the local controllers' PIDs get their integrals back. With rk45 one
+        processes, see :mod:`.hosts`); the local controllers' PIDs hold views of their rows. With rk45 one
         :class:`~.dynamics.integrators.RK45Plant` serves the whole run: each sub-step starts with
         the step size the previous one proposed (as one continuous ode45 run would)."""
         sub = self.scenario.attitude.rate_multiple
@@ -197,8 +207,8 @@ class Simulation:
         if wind is not None:
             wind = np.ascontiguousarray(wind, dtype=float).reshape(self.n, 3)
         if self.integrator is Integrator.RK4:  # one compiled call: PID + RK4, all sub-steps, all agents
-            pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim, sub,
-                             *plant_arrays(self.vehicle), _NO_WIND if wind is None else wind, wind is not None)
+            finite = pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim, sub,
+                                      *self._plant, _NO_WIND if wind is None else wind, wind is not None)
         else:  # SciPy RK45 per sub-step; one solver for the run, the step size carried (RK45Plant)
             plant = self.__dict__.get("_rk45_plant")
             if plant is None:
@@ -209,10 +219,9 @@ class Simulation:
                 torque = pid_step(states, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim)
                 states = plant_step(states, PlantInputs(thrust, torque, wind), dt_in, self.vehicle, self.integrator,
                                     plant)
+            finite = np.all(np.isfinite(states))
         self.states = states
-        for agent in self.agents:
-            agent.pid.integral[:] = integral[agent.id]
-        if not np.all(np.isfinite(self.states)):
+        if not finite:
             raise FloatingPointError(f"plant state became non-finite at step {self.k}")
 
     def run(self, progress: bool = False) -> SimulationResult:

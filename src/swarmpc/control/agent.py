@@ -25,7 +25,7 @@ from ..coordination.avoidance import (
     separating_planes,
 )
 from ..coordination.constraints import HalfSpaces, KeepOuts
-from ..coordination.messages import PlanMessage
+from ..coordination.messages import PlanMessage, plan_buffer
 from ..coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
@@ -85,6 +85,9 @@ class AvoidanceRows(NamedTuple):
     n_obstacle: int
 
 
+#: State indices as plain ints (NumPy indexes ~4x faster with an int than with an IntEnum member).
+_Z, _PHI, _THETA, _PSI = int(S.Z), int(S.PHI), int(S.THETA), int(S.PSI)
+
 #: Braking rows assume this fraction of the hover thrust (the altitude MPC may lower the thrust).
 BRAKING_THRUST = 0.75
 
@@ -106,13 +109,13 @@ class AgentController:
         self.hp_z = scenario.altitude_mpc.prediction_horizon
         self.hp = scenario.planar_mpc.prediction_horizon
         self._ref_len = max(self.hp_z, self.hp) + 1  # reference at k..k+max(Hp_z, Hp): record, both MPCs
-        self._shift = np.minimum(np.arange(2, self.hp + 2), self.hp)  # _linearization_points: rows 2..Hp, last held
         self._velocity: tuple[Observation, np.ndarray] | None = None  # update's v_I, for message
         self.thrust = vehicle.hover_thrust  # f_t(k-1): start at hover thrust
         self.virtual = np.zeros(2)  # [u_x, u_y](k-1)
         self.virtual_nominal = np.zeros(2)  # the same in hover-thrust units (thrust compensation)
         self.setpoint = np.zeros(3)
         self.plan: np.ndarray | None = None  # own previous plan (Hp+1, 3)
+        self._plan_buffer: np.ndarray | None = None  # self.plan with room for its message's header
         self.last_message: PlanMessage | None = None  # what this agent broadcast last
         self.history: dict[int, PlanMessage] = {}  # own recent broadcasts, by step
         self.failed = False
@@ -127,10 +130,12 @@ class AgentController:
 
     def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Own previous plan shifted to steps k+1..k+Hp (last point held); at k=0 a straight line."""
-        hp = self.hp
-        if self.plan is None:
+        hp, plan = self.hp, self.plan
+        if plan is None:
             return position + np.outer(np.arange(1, hp + 1) * self.ts, velocity)
-        return self.plan[self._shift]  # plans have Hp + 1 rows (handshake and update)
+        out = np.empty((hp, 3))  # rows 2..Hp of the plan (Hp + 1 rows: handshake and update), then Hp again
+        out[:-1], out[-1] = plan[2:], plan[-1]
+        return out
 
     def constraints(self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray) -> AvoidanceRows:
         """Avoidance rows for this step: keep-out spheres (paper, eqs. 20-21, linearised by the
@@ -171,7 +176,7 @@ class AgentController:
         ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
         hz, hp = self.hp_z, self.hp
         alt = self.altitude.update(
-            state[S.Z], vel[2], state[S.PHI], state[S.THETA], self.thrust, ref_p[:hz, 2], ref_v[:hz, 2],
+            state[_Z], vel[2], state[_PHI], state[_THETA], self.thrust, ref_p[:hz, 2], ref_v[:hz, 2],
         )
         thrust = float(alt.u[0])
         z_plan = _fit_horizon(alt.positions, hp)
@@ -182,7 +187,7 @@ class AgentController:
             keep, half, plan_steps, n_agent, n_obstacle = KeepOuts.empty(), HalfSpaces.empty(), {}, 0, 0
         else:
             keep, half, plan_steps, n_agent, n_obstacle = self.constraints(obs, inbox, around)
-        phi, theta, psi = state[S.PHI], state[S.THETA], state[S.PSI]
+        phi, theta, psi = state[_PHI], state[_THETA], state[_PSI]
         realised = np.array(virtual_from_attitude(phi, theta, psi))
         if self.scenario.planar_mpc.thrust_compensation:
             # Decide in hover-thrust units (u_n = u f_t / (m g)), so the x-y model's gain
@@ -206,18 +211,21 @@ class AgentController:
         u_x, u_y = applied.tolist()
         phi_d, theta_d = attitude_setpoint(u_x, u_y, psi)
         self.thrust, self.virtual = thrust, applied
-        self.setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
-        self.plan = np.empty((pl.positions.shape[0] + 1, 3))
+        self.setpoint = setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
+        buffer = self._plan_buffer = plan_buffer(pl.positions.shape[0] + 1)  # the message is made in it
+        self.plan = buffer[2:]
         self.plan[0], self.plan[1:] = state[POS], pl.positions
         return AgentCommand(
-            thrust=thrust, virtual=np.array([u_x, u_y]), setpoint=np.array([phi_d, theta_d, 0.0]), plan=self.plan,
+            thrust=thrust, virtual=np.array([u_x, u_y]), setpoint=setpoint, plan=self.plan,
             altitude=alt, planar=pl, n_agent_rows=n_agent, n_obstacle_rows=n_obstacle,
             plan_steps=plan_steps, reference=ref_now,
         )
 
     def message(self, obs: Observation) -> PlanMessage:
         """The plan to broadcast after :meth:`update`."""
-        vel = self._inertial_velocity(obs)
+        vel, buffer = self._inertial_velocity(obs), self._plan_buffer
+        if buffer is not None and buffer.flags.writeable:  # the plan update made, not yet sent
+            return self._remember(PlanMessage.in_buffer(self.id, obs.step, obs.time, buffer, vel, self.vehicle.radius))
         return self._remember(PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius))
 
     def _inertial_velocity(self, obs: Observation) -> np.ndarray:

@@ -110,53 +110,27 @@ def separating_planes(
     Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
-    if not inbox:
+    if not inbox or not own_history:
         return HalfSpaces.empty(), {}
     msgs = list(inbox.values())
-    msg_steps = [msg.step for msg in msgs]
-    own = [own_history[s] for s in set(msg_steps) if s in own_history]  # usually the one of s = k-1
+    others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
+    made = {msg.sender: msg.step for msg in msgs}  # (what is covered, if every plan is used)
+    own = [own_history[s] for s in set(made.values()) if s in own_history]  # usually the one of s = k-1
     if not own:
         return HalfSpaces.empty(), {}
-    plans, start, length = _stacked([msg.positions for msg in msgs])
-    if len(own) == 1:  # one own plan (ideal links, or one common delay): no stacking
-        own_plans = own[0].positions
-        own_start, own_length = _uniform_layout(1, own_plans.shape[0])
-    else:
-        own_plans, own_start, own_length = _stacked([o.positions for o in own])
-    senders = [msg.sender for msg in msgs]
-    used, normal, offset = separating_rows(
-        plans, start, length, np.array(msg_steps), np.array([msg.radius for msg in msgs]), np.array(senders),
-        own_plans, own_start, own_length, np.array([o.step for o in own]), np.array([o.radius for o in own]),
-        own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE, tight_steps(tight, first_step, horizon),
-        deviation.a_max, deviation.ts, deviation.cap,
+    mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed  # the kernel pairs by step
+    used, count, normal, offset = separating_rows(
+        others, mine, own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE,
+        tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap,
     )
-    if used.all():
-        covered = dict(zip(senders, msg_steps))
+    if count == len(msgs) and len(made) == len(msgs):
+        covered = made
     else:
-        covered = {j: s for j, s, ok in zip(senders, msg_steps, used.tolist()) if ok}
+        covered = {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
     if not covered:
         return HalfSpaces.empty(), covered
-    steps, _, kind, lead = _plane_layout(tight, first_step, horizon, len(covered))
+    steps, kind, lead = _plane_layout(first_step, horizon, len(covered))
     return HalfSpaces(steps, normal, offset, kind, lead), covered
-
-
-def _stacked(plans: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Plans stacked into one (rows, 3) array, with each plan's first row and length."""
-    out = np.concatenate(plans)
-    n, rows = len(plans), plans[0].shape[0]
-    if out.shape[0] == n * rows:  # plans of one length (the usual case)
-        return (out, *_uniform_layout(n, rows))
-    length = np.array([p.shape[0] for p in plans])
-    return out, np.concatenate(([0], np.cumsum(length)[:-1])), length
-
-
-@lru_cache(maxsize=256)
-def _uniform_layout(n: int, rows: int) -> tuple[np.ndarray, np.ndarray]:
-    """First rows and lengths of n stacked plans of ``rows`` rows each (read-only)."""
-    start, length = np.arange(0, n * rows, rows), np.full(n, rows)
-    start.setflags(write=False)
-    length.setflags(write=False)
-    return start, length
 
 
 @lru_cache(maxsize=256)
@@ -168,12 +142,11 @@ def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=256)
-def _plane_layout(tight: Tightening, first_step: int, horizon: int, pairs: int) -> tuple[np.ndarray, ...]:
+def _plane_layout(first_step: int, horizon: int, pairs: int) -> tuple[np.ndarray, ...]:
     """The rows of :func:`separating_planes` that depend only on the horizon and the number of
-    neighbours: steps, eps(step), kind and lead, tiled per neighbour (computed once, read-only)."""
+    neighbours: steps, kind and lead, tiled per neighbour (computed once, read-only)."""
     steps = np.arange(first_step, horizon + 1)
-    layout = (np.tile(steps, pairs), np.tile(tight.at(steps), pairs),
-              np.full(steps.size * pairs, Kind.AGENT, dtype=int), np.zeros(steps.size * pairs))
+    layout = (np.tile(steps, pairs), np.full(steps.size * pairs, Kind.AGENT, dtype=int), np.zeros(steps.size * pairs))
     for arr in layout:
         arr.setflags(write=False)
     return layout

@@ -20,6 +20,9 @@ class PlanMessage:
             row h the prediction for t_{k+h}.
         velocity: (3,) measured inertial velocity at t_k, m/s.
         radius: sender's safe radius r_ag, m.
+
+    ``packed`` (set at creation, read-only): the plan with a header, as the compiled separating
+    planes read stacked plans: row 0 (L, step, sender), row 1 (radius, 0, 0), rows 2..L+1 positions.
     """
 
     sender: int
@@ -28,6 +31,23 @@ class PlanMessage:
     positions: np.ndarray
     velocity: np.ndarray
     radius: float
+
+    def __post_init__(self) -> None:
+        if "packed" not in self.__dict__:  # (set before by in_buffer)
+            self.__dict__["packed"] = _packed(self)
+
+    @classmethod
+    def in_buffer(cls, sender: int, step: int, time: float, buffer: np.ndarray, velocity: np.ndarray,
+                  radius: float) -> "PlanMessage":
+        """The message whose positions are ``buffer[2:]`` (made with :func:`plan_buffer`): its header
+        is written into rows 0-1 and the buffer becomes ``packed`` (read-only), without a copy."""
+        buffer[0, 0], buffer[0, 1], buffer[0, 2] = buffer.shape[0] - 2, step, sender
+        buffer[1, 0], buffer[1, 1], buffer[1, 2] = radius, 0.0, 0.0
+        buffer.setflags(write=False)
+        msg = cls.__new__(cls)  # the fields as __init__ sets them (frozen: through the instance dict)
+        msg.__dict__.update(sender=sender, step=step, time=time, positions=buffer[2:], velocity=velocity,
+                            radius=radius, packed=buffer)
+        return msg
 
     def positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         """Predicted positions for steps ``step+1 .. step+horizon`` as (horizon, 3), and a mask
@@ -48,10 +68,15 @@ class PlanMessage:
         return hit
 
     def __getstate__(self) -> dict:
-        """Pickled (sent to a worker process) without the cache of :meth:`positions_at`."""
+        """Pickled (sent to a worker process) without the cache of :meth:`positions_at` and ``packed``."""
         state = dict(self.__dict__)
         state.pop("_at", None)
+        state.pop("packed", None)
         return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.__dict__["packed"] = _packed(self)
 
     def _positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         last = self.positions.shape[0] - 1
@@ -82,3 +107,18 @@ def _extrapolation(offset: int, horizon: int, last: int) -> tuple:
         if arr is not None:
             arr.setflags(write=False)
     return index, covered, extra, coef
+
+
+def plan_buffer(rows: int) -> np.ndarray:
+    """Room for a plan of ``rows`` positions (at ``[2:]``) and the header of :meth:`PlanMessage.in_buffer`."""
+    return np.empty((rows + 2, 3))
+
+
+def _packed(msg: PlanMessage) -> np.ndarray:
+    """``msg.packed`` (see :class:`PlanMessage`): (L + 2, 3), read-only."""
+    pos = msg.positions
+    out = np.zeros((pos.shape[0] + 2, 3))
+    out[0, 0], out[0, 1], out[0, 2], out[1, 0] = pos.shape[0], msg.step, msg.sender, msg.radius
+    out[2:] = pos
+    out.setflags(write=False)
+    return out
