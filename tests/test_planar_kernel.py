@@ -209,3 +209,44 @@ def test_dropped_rows_change_no_optimum():
             solved += 1
             active += int(np.sum(np.abs(qp.A[2 * hc :] @ reduced.x - qp.lower[2 * hc :]) < 1e-7))
     assert dropped_total > 1000 and solved > 100 and active > 50, (dropped_total, solved, active)
+
+
+def test_row_keys_by_source_stay_put_when_other_rows_come_and_go():
+    """With every row's source known, a row's key is (kind, source, step) in a key space of fixed
+    size, so the warm start finds it again after a neighbour's rows left; one unknown source
+    (-1) and every row is keyed by its index, as before."""
+    sc = load_scenario("case1")
+    n_src = 6
+    mpc = PlanarMPC(sc.planar_mpc, sc.avoidance, sc.dt, TABLE_I, DAQPSolver(), n_sources=n_src)
+    hp, hc = sc.planar_mpc.prediction_horizon, sc.planar_mpc.control_horizon
+    steps = np.tile(np.arange(2, hp + 1), 3)
+    source = np.repeat([4, 1, 5], hp - 1)
+    normal = np.tile([1.0, 0.0, 0.0], (steps.size, 1))
+    offset = np.full(steps.size, 10.0)  # far ahead: no row is implied by the box, all are kept
+    kind = np.full(steps.size, Kind.AGENT)
+    args = (float(-sc.dt * 9.81), sc.planar_mpc.input_bound, np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2),
+            np.zeros((hp, 2)), np.zeros((hp, 2)), np.full(hp, -2.0), np.zeros((hp, 2)))
+
+    def keys(rows: np.ndarray, src: np.ndarray):
+        hs = HalfSpaces(steps[rows], normal[rows], offset[rows], kind[rows], np.zeros(rows.size), src[rows])
+        qp, _, _ = mpc._assemble(hs, *args)
+        assert qp.A.shape[0] >= 2 * hc + rows.size  # every half-space row kept (speed rows may be implied)
+        assert np.all(qp.row_keys[2 * hc + rows.size:] >= qp.n_keys - mpc._n_speed_rows())  # speed rows: last keys
+        return qp.row_keys[: 2 * hc + rows.size], qp.n_keys
+
+    all_rows = np.arange(steps.size)
+    without_first = all_rows[hp - 1:]  # neighbour 4 has gone
+    k_all, n_all = keys(all_rows, source)
+    k_less, n_less = keys(without_first, source)
+    n_speed = mpc._n_speed_rows()
+    assert n_all == n_less == mpc.n_keys_by_source == 2 * hc + len(Kind) * n_src * (hp + 1) + n_speed
+    hs_all, hs_less = k_all[2 * hc:], k_less[2 * hc:]
+    np.testing.assert_array_equal(hs_less, hs_all[hp - 1:])  # the same rows, the same keys
+    want = 2 * hc + (Kind.AGENT * n_src + source) * (hp + 1) + steps
+    np.testing.assert_array_equal(hs_all, want)
+    assert len(set(k_all.tolist())) == k_all.size  # one key per row
+    unknown = source.copy()
+    unknown[7] = -1
+    k_idx, n_idx = keys(all_rows, unknown)
+    assert n_idx == 2 * hc + steps.size + n_speed
+    np.testing.assert_array_equal(k_idx[2 * hc:], 2 * hc + all_rows)

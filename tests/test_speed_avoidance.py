@@ -341,3 +341,46 @@ def test_avoidance_row_counts_are_the_kind_counts(name, formulation):
     sim.run()
     assert seen["rows"] > 0 and (name != "case2" or seen["obstacle"] > 0)
     assert name != "lossy_comms" or seen["unplanned"] > 0
+
+
+def test_every_safe_row_says_what_it_is_about():
+    """In a closed loop with obstacles, lost links and a failure (moving_obstacle, lossy_comms and
+    agent_failure), every half-space row the agents pass to their x-y MPC has a source
+    (HalfSpaces.source): another agent for agent rows, a scenario obstacle for obstacle rows, and
+    one of an obstacle's two rows for braking rows; so the warm start keys rows by source."""
+    import swarmpc
+    from swarmpc.bench import truncated
+    from swarmpc.control.planar import PlanarMPC
+
+    seen = []
+    real = PlanarMPC.update
+
+    def recording(self, *args, **kwargs):
+        seen.append((self, args[8]))  # halfspaces
+        return real(self, *args, **kwargs)
+
+    PlanarMPC.update = recording
+    try:
+        kinds = set()
+        for name in ("moving_obstacle", "lossy_comms", "agent_failure"):
+            sc = truncated(load_scenario(name), 200)
+            seen.clear()
+            sim = swarmpc.Simulation(sc, integrator="rk4")
+            sim.run()
+            owner = {id(a.planar): a.id for a in sim.agents}
+            n, m = len(sc.agents), len(sc.obstacles)
+            for mpc, hs in seen:
+                if not len(hs):
+                    continue
+                kinds.update(hs.kind.tolist())
+                src, kind = hs.source, hs.kind
+                agent, obstacle, braking = kind == Kind.AGENT, kind == Kind.OBSTACLE, kind == Kind.BRAKING
+                assert np.all((src[agent] >= 0) & (src[agent] < n) & (src[agent] != owner[id(mpc)]))
+                assert np.all((src[obstacle] >= 0) & (src[obstacle] < m))
+                assert np.all((src[braking] >= 0) & (src[braking] < 2 * m))
+                keys = set(zip(kind.tolist(), src.tolist(), hs.step.tolist()))
+                assert len(keys) == len(hs)  # one row per (kind, source, step)
+                assert mpc.n_keys_by_source > 0
+    finally:
+        PlanarMPC.update = real
+    assert kinds == {Kind.AGENT, Kind.OBSTACLE, Kind.BRAKING}

@@ -104,7 +104,7 @@ class World:
         velocities = self._reported_velocities
         ends, seen, mask = _within(np.ascontiguousarray(positions, dtype=float), rows, centers, float(detection_range),
                                    False)
-        reports = [SensedObstacle(centers[m], float(self.radii[m]), velocities[m]) for m in range(self.radii.size)]
+        reports = [SensedObstacle(centers[m], float(self.radii[m]), velocities[m], m) for m in range(self.radii.size)]
         seen, out, a = seen.tolist(), [], 0
         for b in ends.tolist():
             out.append(tuple(reports[m] for m in seen[a:b]) if b > a else ())

@@ -130,13 +130,22 @@ def separating_planes(
     if not covered:
         return HalfSpaces.empty(), covered
     steps, kind, lead = _plane_layout(first_step, horizon, len(covered))
-    return HalfSpaces(steps, normal, offset, kind, lead), covered
+    return HalfSpaces(steps, normal, offset, kind, lead, _sources(tuple(covered), horizon - first_step + 1)), covered
 
 
 @lru_cache(maxsize=256)
 def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:
     """eps(h) for h = first_step..horizon (read-only)."""
     out = tight.at(np.arange(first_step, horizon + 1))
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=4096)
+def _sources(ids: tuple[int, ...], per: int) -> np.ndarray:
+    """Each id ``per`` times in a row (read-only): the ``source`` of rows laid out per neighbour
+    or obstacle (``HalfSpaces.source``)."""
+    out = np.repeat(np.array(ids, dtype=np.int64), per)
     out.setflags(write=False)
     return out
 
@@ -198,7 +207,8 @@ def sensed_planes(
     radii = np.full(n, radius + sensed.radius)
     normal, offset = sensed_rows(sensed.positions, sensed.velocities, radii, times, eps, drift, around)
     steps, kind = _rows_layout(horizon, n, Kind.AGENT)
-    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]))
+    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]), _sources(tuple(sensed.agents.tolist()),
+                                                                                     horizon))
 
 
 @lru_cache(maxsize=64)
@@ -230,7 +240,8 @@ def obstacle_planes(
     horizon = around.shape[0]
     normal, offset = obstacle_rows(*_stacked_obstacles(sensed), radius, ts, tight_steps(tight, 1, horizon), around)
     steps, kind = _rows_layout(horizon, len(sensed), Kind.OBSTACLE)
-    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]))
+    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]), _sources(tuple(o.index for o in sensed),
+                                                                                     horizon))
 
 
 def _stacked_obstacles(sensed: tuple[SensedObstacle, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -305,4 +316,6 @@ def braking_planes(
     m = len(sensed)
     lead = np.zeros(2 * m)
     lead[:m] = tau
-    return HalfSpaces(np.full(2 * m, horizon), normal, offset, np.full(2 * m, Kind.BRAKING, dtype=int), lead)
+    index = np.array([o.index for o in sensed], dtype=np.int64)
+    source = np.concatenate((2 * index, 2 * index + 1)) if index.min() >= 0 else np.full(2 * m, -1)  # obstacle, row
+    return HalfSpaces(np.full(2 * m, horizon), normal, offset, np.full(2 * m, Kind.BRAKING, dtype=int), lead, source)

@@ -61,8 +61,10 @@ NO_AGENTS = SensedAgents(np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros(
 
 @dataclass(frozen=True)
 class SensedObstacle:
-    """An obstacle as an agent's sensor reports it: centre (3,) m, radius r_obs m, velocity (3,) m/s."""
+    """An obstacle as an agent's sensor reports it: centre (3,) m, radius r_obs m, velocity (3,) m/s,
+    and the index it is tracked by (-1: untracked)."""
 
     center: np.ndarray
     radius: float
     velocity: np.ndarray
+    index: int = -1
