@@ -12,6 +12,7 @@ import pytest
 import swarmpc
 from swarmpc.bench import truncated
 from swarmpc.control.altitude import Fallback
+from swarmpc.coordination.constraints import KeepOuts
 from swarmpc.scenario import load_scenario, parse_scenario
 
 
@@ -63,3 +64,31 @@ def test_compiled_step_is_the_generic_path_bit_for_bit(name, formulation):
     assert np.any(log_f.altitude_fallback == list(Fallback).index(Fallback.SOFT))  # terminal rows infeasible
     if name == "case2":
         assert log_f.obstacle_rows.max() > 0 and log_f.agent_rows.max() > 0
+
+
+def test_compiled_step_makes_room_for_many_kept_rows():
+    """The compiled step keeps a row buffer for the rows the presolve keeps (64 at first); a
+    problem that keeps more makes it grow and is solved as the generic path solves it."""
+    from swarmpc.control.planar import PlanarMPC
+    from swarmpc.control.qp import DAQPSolver
+    from swarmpc.coordination.constraints import HalfSpaces, Kind
+    from swarmpc.dynamics.vehicle import TABLE_I
+
+    sc = load_scenario("case1")
+    hp = sc.planar_mpc.prediction_horizon
+    fast, slow = (PlanarMPC(sc.planar_mpc, sc.avoidance, sc.dt, TABLE_I, DAQPSolver(warm_start=False))
+                  for _ in range(2))
+    slow.solver = GenericPath(slow.solver)
+    rng = np.random.default_rng(3)
+    m = 300
+    normal = rng.normal(size=(m, 3))
+    normal[:, 2] = 0.0
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    hs = HalfSpaces(rng.integers(2, hp + 1, size=m), normal, rng.uniform(-0.3, 0.05, size=m), np.full(m, Kind.AGENT))
+    args = (np.zeros(2), np.zeros(2), 9.81 * TABLE_I.mass, np.zeros(2), np.zeros((hp, 2)), np.zeros((hp, 2)),
+            np.full(hp, -2.0), KeepOuts.empty(), hs, np.zeros((hp, 3)))
+    a, b = fast.update(*args), slow.update(*args)
+    assert fast._compiled.rows > 64  # it grew
+    np.testing.assert_array_equal(a.moves, b.moves)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert a.status is b.status

@@ -217,7 +217,7 @@ def test_row_keys_by_source_stay_put_when_other_rows_come_and_go():
     (-1) and every row is keyed by its index, as before."""
     sc = load_scenario("case1")
     n_src = 6
-    mpc = PlanarMPC(sc.planar_mpc, sc.avoidance, sc.dt, TABLE_I, DAQPSolver(), n_sources=n_src)
+    mpc = PlanarMPC(sc.planar_mpc, sc.avoidance, sc.dt, TABLE_I, DAQPSolver(), sources=(n_src, 2, 4))
     hp, hc = sc.planar_mpc.prediction_horizon, sc.planar_mpc.control_horizon
     steps = np.tile(np.arange(2, hp + 1), 3)
     source = np.repeat([4, 1, 5], hp - 1)
@@ -239,14 +239,14 @@ def test_row_keys_by_source_stay_put_when_other_rows_come_and_go():
     k_all, n_all = keys(all_rows, source)
     k_less, n_less = keys(without_first, source)
     n_speed = mpc._n_speed_rows()
-    assert n_all == n_less == mpc.n_keys_by_source == 2 * hc + len(Kind) * n_src * (hp + 1) + n_speed
+    assert n_all == n_less == mpc.n_keys_by_source == 2 * hc + (n_src + 2 + 4) * (hp + 1) + n_speed
     hs_all, hs_less = k_all[2 * hc:], k_less[2 * hc:]
     np.testing.assert_array_equal(hs_less, hs_all[hp - 1:])  # the same rows, the same keys
-    want = 2 * hc + (Kind.AGENT * n_src + source) * (hp + 1) + steps
+    want = 2 * hc + source * (hp + 1) + steps  # agent rows' keys come first
     np.testing.assert_array_equal(hs_all, want)
     assert len(set(k_all.tolist())) == k_all.size  # one key per row
     unknown = source.copy()
-    unknown[7] = -1
+    unknown[7] = n_src  # out of range, as -1 (unknown) would be
     k_idx, n_idx = keys(all_rows, unknown)
     assert n_idx == 2 * hc + steps.size + n_speed
     np.testing.assert_array_equal(k_idx[2 * hc:], 2 * hc + all_rows)

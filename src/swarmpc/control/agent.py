@@ -103,8 +103,8 @@ class AgentController:
         kind = (solver or scenario.simulation.solver.value)
         qp_solver = make_solver(kind)
         self.altitude = AltitudeMPC(scenario.altitude_mpc, self.ts, vehicle, qp_solver)
-        sources = max(len(scenario.agents), 2 * len(scenario.obstacles))  # what a row can be about (HalfSpaces.source)
-        self.planar = PlanarMPC(scenario.planar_mpc, scenario.avoidance, self.ts, vehicle, qp_solver, sources)
+        n, m = len(scenario.agents), len(scenario.obstacles)  # what a row can be about, per Kind (HalfSpaces.source)
+        self.planar = PlanarMPC(scenario.planar_mpc, scenario.avoidance, self.ts, vehicle, qp_solver, (n, m, 2 * m))
         self.pid = AttitudePID(scenario.attitude, self.ts / scenario.attitude.rate_multiple)
         self.reference = Reference(scenario.reference, offset=scenario.agents[agent_id].offset)
         self.hp_z = scenario.altitude_mpc.prediction_horizon

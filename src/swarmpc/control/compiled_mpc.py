@@ -56,8 +56,11 @@ def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, sp, sv, lb, ub,
     constants), then :func:`~.daqp_c.warm_solve` on the rows it kept (``ws``: the solver's
     :meth:`~.daqp_c.DaqpCall.workspace`), then, when optimal, the plan into ``pos`` (Hp, 3) and
     ``vel`` (Hp, 2). The solution goes to ``x_out`` (n,). Returns (exit flag, iterations, time in
-    DAQP's C code, x finite)."""
+    DAQP's C code, x finite, 0); when ``a`` has too few rows, nothing is solved and the last
+    entry is the number of rows it needs."""
     m, n_keys = planar_qp(*args, consts, hess, lin, a, lower, upper, keys, free_p, free_v)
+    if m < 0:  # a needs -m rows: the caller makes room and calls again
+        return 0, 0, 0.0, False, -m
     flag, iters, fval, c_time, finite = daqp_c.warm_solve(hess, lin, a[:m], lb, ub, lower[:m], upper[:m], eq[:m],
                                                           keys[:m], n_keys, *ws)
     x = ws[7]  # the solver's x buffer (DaqpCall.workspace)
@@ -65,7 +68,7 @@ def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, sp, sv, lb, ub,
         planar_plan_into(x, gain, sp, sv, free_p, free_v, z_plan, pos, vel)
     for i in range(x_out.shape[0]):
         x_out[i] = x[i]
-    return flag, iters, c_time, finite
+    return flag, iters, c_time, finite, 0
 
 
 class PlanarStep:
@@ -81,6 +84,7 @@ class PlanarStep:
         self._fit(0)
 
     def _fit(self, rows: int) -> None:
+        """Room for ``rows`` rows (those the presolve keeps, not all: far fewer in a large swarm)."""
         self.rows = max(rows, 64)
         mpc = self.mpc
         n = mpc.n
@@ -93,13 +97,13 @@ class PlanarStep:
         """One pass: (x (n,), status, iterations, (positions, velocities) or None when not optimal,
         free_p, free_v); ``total``: the rows before the presolve."""
         mpc = self.mpc
-        if total > self.rows:
-            self._fit(2 * total)
         n, hp = mpc.n, mpc.axis.hp
         x, pos, vel = np.empty(n), np.empty((hp, 3)), np.empty((hp, 2))
-        flag, iters, c_time, finite = planar_step(
-            args, gain, z_plan, self.call.workspace(n, n + total, max(total, mpc.n_keys_by_source)), x, pos, vel,
-            *self._fixed)
+        ws = self.call.workspace(n, n + total, max(total, mpc.n_keys_by_source))
+        flag, iters, c_time, finite, needed = planar_step(args, gain, z_plan, ws, x, pos, vel, *self._fixed)
+        if needed:  # more rows kept than there is room for: make room, once
+            self._fit(2 * needed)
+            flag, iters, c_time, finite, needed = planar_step(args, gain, z_plan, ws, x, pos, vel, *self._fixed)
         mpc.solver.last_c_time = c_time
         if (flag == 1 or flag == 2) and finite:  # as _status_of
             return x, QPStatus.OPTIMAL, iters, (pos, vel), self.free_p, self.free_v

@@ -55,11 +55,11 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
 
     def __init__(
         self, config: PlanarMPCConfig, avoidance: AvoidanceConfig, ts: float, vehicle: Vehicle, solver,
-        n_sources: int = 0,
+        sources: tuple[int, ...] = (),
     ) -> None:
-        """``n_sources``: how many agents or obstacle rows a half-space's ``source`` can name (the
-        warm start then keys rows by (kind, source, step), see :func:`.planar_rows.planar_qp`);
-        0: by index."""
+        """``sources``: per row :class:`Kind`, how many things a half-space's ``source`` can name
+        (agents; obstacles; two rows per obstacle): the warm start then keys rows by (kind,
+        source, step), see :func:`.planar_rows.planar_qp`; empty: by index."""
         self.cfg = config
         self.avoid = avoidance
         self.ts = ts
@@ -91,11 +91,17 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         self._consts = (*self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c, config.q_position,
                         config.q_velocity, config.r, config.plan_consistency, self._slack_h, self._slack_f, self._cum,
                         self._reach, self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
-                        self._lb, self._ub, n_sources, len(Kind))  # planar_qp's constants, in its order
-        n_speed = h.size
-        self.n_keys_by_source = (2 * hc + len(Kind) * n_sources * (config.prediction_horizon + 1) + n_speed
-                                 if n_sources else 0)
+                        self._lb, self._ub, *self._key_layout(sources, config.prediction_horizon))  # planar_qp's
+        count = self._consts[-2]
+        self.n_keys_by_source = (2 * hc + int(count.sum()) * (config.prediction_horizon + 1) + h.size
+                                 if count.size else 0)
         self.solver = solver  # last: also sets self._compiled (CompiledStepOwner)
+
+    @staticmethod
+    def _key_layout(sources: tuple[int, ...], hp: int) -> tuple[np.ndarray, np.ndarray]:
+        """How many sources each kind of row has, and the first key of each kind's rows."""
+        count = np.array(sources, dtype=np.int64).reshape(-1)
+        return count, (np.cumsum(count) - count) * (hp + 1)
 
     # -- problem pieces -------------------------------------------------------------------
     def _slack_weight(self, step: np.ndarray, kind: np.ndarray) -> np.ndarray:
@@ -142,8 +148,9 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         lower, upper, keys = np.empty(total), np.empty(total), np.empty(total, dtype=np.int64)
         hp = self.axis.hp
         free_p, free_v = np.empty((hp, 2)), np.empty((hp, 2))
-        m, n_keys = planar_qp(*self._step_args(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous,
-                                               z_plan, hs), self._consts, hess, lin, a, lower, upper, keys, free_p, free_v)
+        step_args = self._step_args(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan, hs)
+        m, n_keys = planar_qp(*step_args, self._consts, hess, lin, a, lower, upper, keys, free_p, free_v)
+        assert m >= 0  # room for every row
         qp = QuadraticProgram(hess, lin, self._lb, self._ub, a[:m], lower[:m], upper[:m], self._no_eq_rows(m),
                               keys[:m], n_keys)
         return qp, free_p, free_v

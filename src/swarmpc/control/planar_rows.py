@@ -34,19 +34,22 @@ def slack_tables(weight_of, column_of, horizon: int, n_kinds: int) -> tuple[np.n
 
 
 @njit(cache=True)
-def halfspace_rows(step, normal, offset, kind, lead, source, n_src, gain, sp, sv, free_p, free_v, z_plan, weight,
+def halfspace_rows(step, normal, offset, kind, lead, source, src_base, gain, sp, sv, free_p, free_v, z_plan, weight,
                    column, delta, rows, lower, keys, key0):
     """Write the rows that can be active (into ``rows``, compacted in order, each row zeroed first)
-    and their lower bounds (``lower``); returns how many were written.
+    and their lower bounds (``lower``); returns how many can be active. Rows past the room in
+    ``rows`` are counted, not written: the caller then tries again with more room.
 
     A row a^T x >= lower is left out when every x in the box |moves| <= ``delta``, slacks >= 0
     meets it: min_box a^T x = -delta |beta| (|n_x| + |n_y|) sum_j |Sp[h, j] + lead Sv[h, j]| >= lower + 1e-9
     (the slack's coefficient is a weight >= 0: its minimum is at s = 0). The same test as
     :func:`drop_implied_rows`, in O(Hc) per row instead of writing it first. ``keys``: what each
-    written row stands for, for the solver's warm start, plus ``key0``: with ``n_src`` > 0,
-    (kind, source, step) as (kind n_src + source)(Hp + 1) + step (every source in 0..n_src-1);
-    else the row's index i."""
+    written row stands for, for the solver's warm start, plus ``key0``: with ``src_base`` (one
+    entry per kind, the first key of that kind's rows; empty: none), (kind, source, step) as
+    src_base[kind] + source (Hp + 1) + step; else the row's index i."""
     hc = sp.shape[1]
+    by_source = src_base.shape[0] > 0
+    room = rows.shape[0]
     kept = 0
     for i in range(step.shape[0]):
         h = step[i] - 1
@@ -62,6 +65,9 @@ def halfspace_rows(step, normal, offset, kind, lead, source, n_src, gain, sp, sv
             reach += abs(sp[h, j] + ld * sv[h, j])
         if -delta * abs(gain) * (abs(nx) + abs(ny)) * reach >= low_i + 1e-9:
             continue
+        if kept >= room:  # no room: count it only
+            kept += 1
+            continue
         for j in range(rows.shape[1]):
             rows[kept, j] = 0.0
         for j in range(hc):
@@ -70,7 +76,7 @@ def halfspace_rows(step, normal, offset, kind, lead, source, n_src, gain, sp, sv
             rows[kept, hc + j] = ny * s
         rows[kept, column[kind[i], step[i]]] = weight[kind[i], step[i]]
         lower[kept] = low_i
-        keys[kept] = key0 + ((kind[i] * n_src + source[i]) * (free_p.shape[0] + 1) + step[i] if n_src > 0 else i)
+        keys[kept] = key0 + (src_base[kind[i]] + source[i] * (free_p.shape[0] + 1) + step[i] if by_source else i)
         kept += 1
     return kept
 
@@ -113,14 +119,15 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
       u(k-1) is outside it), the half-spaces (:func:`halfspace_rows`), the speed rows (:func:`speed_rows`);
       the half-space and speed rows that the bounds lb <= x <= ub already imply are left out
       (:func:`halfspace_rows`, :func:`drop_implied_rows`; ``ub[0]`` is the move bound). Returns the
-      number of rows kept (the first ones of ``a``) and the size of the key space: ``keys`` gets
-      what each kept row stands for (input rows, then half-space rows by (kind, source, step) when
-      every ``hs_source`` is in 0..n_src-1, else by index, then speed rows), the same key for the
-      same row from step to step, for DAQP's warm start.
+      number of rows kept (the first ones of ``a``; when ``a`` has too few rows for them, minus
+      the number it needs) and the size of the key space: ``keys`` gets what each kept row stands
+      for (input rows, then half-space rows by (kind, source, step) when every row's source is in
+      0..src_count[kind]-1, keyed from src_base[kind] on, else by index, then speed rows), the
+      same key for the same row from step to step, for DAQP's warm start.
     """
     (fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p, sp, sv, gram, gram_c, q1, q2, r, qc,
-     slack_h, slack_f, cum, reach, slack_w, slack_c, spd_d, spd_h, spd_sv, spd_bound, spd_col, lb, ub, n_src,
-     n_kinds) = consts
+     slack_h, slack_f, cum, reach, slack_w, slack_c, spd_d, spd_h, spd_sv, spd_bound, spd_col, lb, ub, src_count,
+     src_base) = consts
     hp, hc = sp.shape
     hess[:, :] = 0.0
     lin[:] = 0.0
@@ -158,15 +165,18 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
     n_in, n_hs = 2 * hc, hs_step.shape[0]
     for i in range(n_in):
         keys[i] = i
-    by_source = n_src > 0  # keys by (kind, source, step) when every row says what it is about
+    n_kinds = src_count.shape[0]
+    by_source = n_kinds > 0  # keys by (kind, source, step) when every row says what it is about
     for i in range(n_hs):
-        if not (0 <= hs_source[i] < n_src and 0 <= hs_kind[i] < n_kinds):
+        if not (0 <= hs_kind[i] < n_kinds and 0 <= hs_source[i] < src_count[hs_kind[i]]):
             by_source = False
-    hs_keys = n_kinds * n_src * (hp + 1) if by_source else n_hs
-    m = n_in + halfspace_rows(hs_step, hs_normal, hs_offset, hs_kind, hs_lead, hs_source, n_src if by_source else 0,
-                              gain, sp, sv, free_p, free_v, z_plan, slack_w, slack_c, ub[0], a[n_in:], lower[n_in:],
-                              keys[n_in:], n_in)
+    hs_keys = (src_base[n_kinds - 1] + src_count[n_kinds - 1] * (hp + 1)) if by_source else n_hs
+    m = n_in + halfspace_rows(hs_step, hs_normal, hs_offset, hs_kind, hs_lead, hs_source,
+                              src_base if by_source else src_base[:0], gain, sp, sv, free_p, free_v, z_plan, slack_w,
+                              slack_c, ub[0], a[n_in:], lower[n_in:], keys[n_in:], n_in)
     n_speed = spd_h.shape[0]
+    if m + n_speed > a.shape[0]:  # not enough room for the rows: say how many (negative)
+        return -(m + n_speed), n_in + hs_keys + n_speed
     speed_rows(gain, spd_d, spd_h, spd_sv, spd_bound, free_v, spd_col, a[m:m + n_speed], lower[m:m + n_speed])
     for i in range(n_speed):
         keys[m + i] = n_in + hs_keys + i
