@@ -12,7 +12,7 @@ from ..scenario import load_scenario
 from .case1 import bench_case1, bench_controller, timed_run
 from .kernels import bench_plant, bench_scaling
 from .probe import perf
-from .report import machine_info
+from .report import cpu_probe, machine_info
 from .scenarios import truncated
 
 
@@ -59,6 +59,7 @@ def run_bench(config: BenchConfig | None = None, log: Callable[[str], None] | No
     report["plant"] = bench_plant(cfg.plant_ns, cfg.plant_repeats)
     report["scaling"] = bench_scaling(cfg.scaling_ns, cfg.scaling_steps, cfg.comm_range, cfg.trace_steps, log)
     report["machine"]["load_average_at_end"] = list(os.getloadavg())
+    report["machine"]["cpu_probe_s_at_end"] = cpu_probe()
     report["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     report["bench_wall_s"] = perf() - t_start
     return report

@@ -32,15 +32,32 @@ def machine_info() -> dict:
         "cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0], "platform": platform.platform(),
         "numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__, "daqp": version("daqp"),
         "load_average_at_start": list(os.getloadavg()),
+        "cpu_probe_s_at_start": cpu_probe(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
+
+
+def cpu_probe() -> float:
+    """Seconds for a fixed pure-Python loop (3e6 integer additions, best of 3): how fast this
+    machine runs Python right now. On a shared virtual machine it moves between runs (0.08-0.14 s
+    on the project's), and the bench's figures move with it; the load average does not show it."""
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        x = 0
+        for i in range(3_000_000):
+            x += i
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def format_report(rep: dict) -> str:
     """A plain-text summary of :func:`run_bench`'s report."""
     m, c1, ctl = rep["machine"], rep["case1"], rep["controller"]
     lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numba {m['numba']}, "
-             f"load average {m['load_average_at_start'][0]:.2f} at start"]
+             f"load average {m['load_average_at_start'][0]:.2f} at start, CPU probe "
+             f"{m['cpu_probe_s_at_start']:.3f} s at start, {m.get('cpu_probe_s_at_end', float('nan')):.3f} s at end "
+             "(a fixed pure-Python loop: lower is faster)"]
     ext = f" (first {c1['steps_run']} steps, extrapolated)" if c1["extrapolated"] else ""
     lines.append(f"\nCase 1 end to end, {c1['agents']} agents, {c1['steps_full']} steps{ext}, "
                  f"median of {c1['repeats']}:")
