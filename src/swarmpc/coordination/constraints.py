@@ -92,6 +92,8 @@ class HalfSpaces(_Rows):
             object.__setattr__(self, "lead", np.zeros(self.step.size))
         if self.source is None:
             object.__setattr__(self, "source", np.full(self.step.size, -1, dtype=np.int64))
+        for name in _field_names(HalfSpaces):  # read-only, as the row set is immutable; and the
+            getattr(self, name).setflags(write=False)  # x-y kernel then sees one array type only
 
 
 def row_norms(vectors: np.ndarray) -> np.ndarray:
