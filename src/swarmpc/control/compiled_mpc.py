@@ -5,7 +5,7 @@ The generic path of :class:`~.planar.PlanarMPC` and :class:`~.altitude.AltitudeM
 through Python), and computes the plan (a third). With DAQP's C entry point available
 (:func:`~.daqp_c.daqp_c_available`), :func:`planar_step` and :func:`altitude_step` do the same
 three things in one call, with the same kernels (:func:`~.planar_rows.planar_qp`,
-:func:`~.altitude.altitude_qp`, :func:`~.daqp_c.warm_solve`) on the same data, so the results are
+:func:`~.altitude_rows.altitude_qp`, :func:`~.daqp_c.warm_solve`) on the same data, so the results are
 the same bit for bit (``tests/test_compiled_mpc.py``); what goes is the Python between them.
 """
 
@@ -23,7 +23,7 @@ from .qp_problem import QPStatus, _status_of
 
 def usable(solver) -> bool:
     """Whether ``solver`` is DAQP through its C entry point (the only solver these kernels call)."""
-    return getattr(solver, "_c", None) is not None
+    return getattr(solver, "c_call", None) is not None
 
 
 class CompiledStepOwner:
@@ -63,7 +63,7 @@ def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, sp, sv, lb, ub,
         return 0, 0, 0.0, False, -m
     flag, iters, fval, c_time, finite = daqp_c.warm_solve(hess, lin, a[:m], lb, ub, lower[:m], upper[:m], eq[:m],
                                                           keys[:m], n_keys, *ws)
-    x = ws[7]  # the solver's x buffer (DaqpCall.workspace)
+    x = ws[daqp_c.WS_X]  # the solver's x buffer
     if _optimal(flag, finite):
         planar_plan_into(x, gain, sp, sv, free_p, free_v, z_plan, pos, vel)
     for i in range(x_out.shape[0]):
@@ -77,7 +77,7 @@ class PlanarStep:
 
     def __init__(self, mpc) -> None:
         self.mpc = mpc
-        self.call = mpc.solver._c
+        self.call = mpc.solver.c_call
         n, hp = mpc.n, mpc.axis.hp
         self.hess, self.lin = np.empty((n, n)), np.empty(n)
         self.free_p, self.free_v = np.empty((hp, 2)), np.empty((hp, 2))
@@ -140,7 +140,7 @@ def altitude_step(args, consts, beta, sp, sv, terminal, soft_w, lb, ub, eq_termi
         iters, c_time, solves = iters + its, c_time + c2, solves + 1
         if solves == 1:
             flag0, finite0 = flag, finite
-    x = ws[7]  # the solver's x buffer (DaqpCall.workspace)
+    x = ws[daqp_c.WS_X]  # the solver's x buffer
     for i in range(hc):
         moves[i] = x[i]
     if _optimal(flag, finite):
@@ -156,7 +156,7 @@ class AltitudeStep:
 
     def __init__(self, mpc) -> None:
         self.mpc = mpc
-        self.call = mpc.solver._c
+        self.call = mpc.solver.c_call
         hc, hp = mpc.hc, mpc.axis.hp
         self.hess, self.lin = np.empty((hc, hc)), np.empty(hc)
         self.a, self.lower, self.upper = np.empty((hc + 2, hc)), np.empty(hc + 2), np.empty(hc + 2)

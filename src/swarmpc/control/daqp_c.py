@@ -203,6 +203,10 @@ class WarmSlot:
         return self
 
 
+#: Index of the x buffer (the solution) in :meth:`DaqpCall.workspace`'s tuple.
+WS_X = 7
+
+
 class DaqpCall:
     """Preallocated C structs and buffers of one solver (grown when a larger QP comes), and its
     warm-start slots, one per problem size n."""
@@ -259,7 +263,7 @@ class DaqpCall:
             H, f, A, qp.lb, qp.ub, qp.lower, qp.upper, qp.eq, _NO_KEYS if keys is None else keys, n_keys, *ws)
         elapsed = time.perf_counter() - t0
         owner.last_c_time = c_time
-        return QPSolution(ws[7][:n].copy(), _status_of(flag, finite), fval, elapsed, iters)
+        return QPSolution(ws[WS_X][:n].copy(), _status_of(flag, finite), fval, elapsed, iters)
 
 
 _NO_KEYS = np.zeros(0, dtype=np.int64)

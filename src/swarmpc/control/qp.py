@@ -76,6 +76,12 @@ class DAQPSolver:
             raise ValueError("warm_start needs the C backend")
         self._c = daqp_c.DaqpCall(self.settings, self.warm_start) if backend == "c" else None
 
+    @property
+    def c_call(self) -> "daqp_c.DaqpCall | None":
+        """The C path's structs, buffers and warm slots (None with the Python binding); the MPCs'
+        compiled steps (:mod:`.compiled_mpc`) solve through it."""
+        return self._c
+
     def solve(self, qp: QuadraticProgram, x0: np.ndarray | None = None) -> QPSolution:
         if self._c is not None:
             return self._c.solve(self, qp)
