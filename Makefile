@@ -12,6 +12,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test]"
+	@echo "compiling the numba kernels (once; cached next to the sources)..."
+	$(BIN)/python -c "from swarmpc.bench import warm_up; print(f'  {warm_up():.1f} s')"
 	touch $(STAMP)
 
 run: $(STAMP)
