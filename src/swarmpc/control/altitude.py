@@ -14,7 +14,7 @@ from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AltitudeMPCConfig
 from . import compiled_mpc
 from .qp import QPSolution, QPStatus, QuadraticProgram
-from .altitude_rows import altitude_qp
+from .altitude_rows import altitude_qp, soften_terminal
 from .tracking import cumulative_rows
 
 
@@ -140,10 +140,8 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
             solutions.append(self.solver.solve(
                 QuadraticProgram(hess, lin, self._lb, self._ub, a, lower, upper, self._eq_terminal)))
             if solutions[-1].status is not QPStatus.OPTIMAL:  # penalise the terminal errors instead
-                w = self._soft_w
-                gain_p, gain_v = beta * axis.sp[-1], beta * axis.sv[-1]
-                hess = hess + w * (np.outer(gain_p, gain_p) + np.outer(gain_v, gain_v))
-                lin = lin + w * (gain_p * err_end[0] + gain_v * err_end[1])
+                hess, lin = hess.copy(), lin.copy()  # the first QP keeps its own
+                soften_terminal(beta, axis.sp, axis.sv, err_end, self._soft_w, hess, lin)
         if not solutions or solutions[-1].status is not QPStatus.OPTIMAL:
             solutions.append(self.solver.solve(
                 QuadraticProgram(hess, lin, self._lb, self._ub, a[:hc], lower[:hc], upper[:hc], self._eq_rows)))

@@ -47,3 +47,17 @@ def altitude_qp(z, z_rate, thrust_prev, beta, z_ref, z_rate_ref, low, up, consts
         lower[hc] = upper[hc] = -err_p[hp - 1]
         lower[hc + 1] = upper[hc + 1] = -err_v[hp - 1]
 
+
+
+@njit(cache=True)
+def soften_terminal(beta, sp, sv, err_end, soft_w, hess, lin):
+    """The terminal rows (10g-h) as a penalty instead, added into ``hess`` and ``lin``:
+    soft_w/2 (e_z(Hp)^2 + ė_z(Hp)^2) in the moves, i.e. H += w (g_p g_p^T + g_v g_v^T),
+    f += w (g_p e_p + g_v e_v) with g = beta (Sp, Sv)[Hp] and ``err_end`` the free response's
+    terminal errors (``soft_w`` = 2 x terminal_soft_weight)."""
+    hp, hc = sp.shape
+    for i in range(hc):
+        gp_i, gv_i = beta * sp[hp - 1, i], beta * sv[hp - 1, i]
+        for j in range(hc):
+            hess[i, j] = hess[i, j] + soft_w * (gp_i * (beta * sp[hp - 1, j]) + gv_i * (beta * sv[hp - 1, j]))
+        lin[i] = lin[i] + soft_w * (gp_i * err_end[0] + gv_i * err_end[1])

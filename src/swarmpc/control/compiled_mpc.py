@@ -16,7 +16,7 @@ from numba import njit
 
 from . import daqp_c
 from ..dynamics.prediction import axis_plan
-from .altitude_rows import altitude_qp
+from .altitude_rows import altitude_qp, soften_terminal
 from .planar_rows import planar_plan_into, planar_qp
 from .qp_problem import QPStatus, _status_of
 
@@ -128,11 +128,7 @@ def altitude_step(args, consts, beta, sp, sv, terminal, soft_w, lb, ub, eq_termi
                                                                 no_keys, -1, *ws)
         solves = 1
         if not _optimal(flag0, finite0):  # infeasible terminal rows: penalise the terminal errors instead
-            for i in range(hc):
-                gp_i, gv_i = beta * sp[hp - 1, i], beta * sv[hp - 1, i]
-                for j in range(hc):
-                    hess[i, j] = hess[i, j] + soft_w * (gp_i * (beta * sp[hp - 1, j]) + gv_i * (beta * sv[hp - 1, j]))
-                lin[i] = lin[i] + soft_w * (gp_i * err_end[0] + gv_i * err_end[1])
+            soften_terminal(beta, sp, sv, err_end, soft_w, hess, lin)
     flag, finite = flag0, finite0
     if solves == 0 or not _optimal(flag0, finite0):
         flag, its, fval, c2, finite = daqp_c.warm_solve(hess, lin, a[:hc], lb, ub, lower[:hc], upper[:hc], eq_rows,
