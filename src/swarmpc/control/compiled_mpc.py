@@ -105,9 +105,8 @@ class PlanarStep:
             self._fit(2 * needed)
             flag, iters, c_time, finite, needed = planar_step(args, gain, z_plan, ws, x, pos, vel, *self._fixed)
         mpc.solver.last_c_time = c_time
-        if (flag == 1 or flag == 2) and finite:  # as _status_of
-            return x, QPStatus.OPTIMAL, iters, (pos, vel), self.free_p, self.free_v
-        return x, _status_of(flag, finite), iters, None, self.free_p, self.free_v
+        status = _status_of(flag, finite)
+        return x, status, iters, ((pos, vel) if status is QPStatus.OPTIMAL else None), self.free_p, self.free_v
 
 
 @njit(cache=True)

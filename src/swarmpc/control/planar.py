@@ -88,11 +88,11 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
                                                     len(Kind))
         self._no_eq: dict[int, np.ndarray] = {}  # number of rows -> all-False eq flags (read-only)
         d, h, sv_h, v_bound = self._speed
+        count, base = self._key_layout(sources, config.prediction_horizon)
         self._consts = (*self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c, config.q_position,
                         config.q_velocity, config.r, config.plan_consistency, self._slack_h, self._slack_f, self._cum,
                         self._reach, self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
-                        self._lb, self._ub, *self._key_layout(sources, config.prediction_horizon))  # planar_qp's
-        count = self._consts[-2]
+                        self._lb, self._ub, count, base)  # planar_qp's, in its order
         self.n_keys_by_source = (2 * hc + int(count.sum()) * (config.prediction_horizon + 1) + h.size
                                  if count.size else 0)
         self.solver = solver  # last: also sets self._compiled (CompiledStepOwner)
