@@ -14,7 +14,8 @@ from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AltitudeMPCConfig
 from . import compiled_mpc
 from .qp import QPSolution, QPStatus, QuadraticProgram
-from .altitude_rows import altitude_qp, soften_terminal
+from . import packed
+from .altitude_rows import altitude_constants, altitude_qp, soften_terminal
 from .tracking import cumulative_rows
 
 
@@ -79,8 +80,9 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
         self._eq_rows = np.zeros(hc, dtype=bool)
         self._eq_terminal = np.concatenate((self._eq_rows, [True, True]))
         self._soft_w = 2.0 * config.terminal_soft_weight
-        self._consts = (self._gamma, *self._response, self.axis.sp, self.axis.sv, self._gram, config.q_position,
-                        config.q_velocity, config.r, self._cum, config.terminal_constraints)  # altitude_qp's, in order
+        consts = (self._gamma, *self._response, self.axis.sp, self.axis.sv, self._gram, config.q_position,
+                  config.q_velocity, config.r, self._cum, config.terminal_constraints)  # altitude_constants' order
+        self._consts = packed.pack_checked(consts, altitude_constants)  # altitude_qp's
         self.solver = solver  # last: also sets self._compiled (CompiledStepOwner)
 
     def update(

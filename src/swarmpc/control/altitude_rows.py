@@ -7,7 +7,23 @@ import numpy as np
 from numba import njit
 
 from ..dynamics.prediction import _free_response
+from .packed import fl, it, mat, vec
 from .tracking import axis_terms_into
+
+
+#: positions in :func:`altitude_constants`' tuple of what :func:`~.compiled_mpc.altitude_step` reads itself
+SP, SV, TERMINAL = 8, 9, 15
+
+
+@njit(cache=True)
+def altitude_constants(f, i, lay):
+    """:attr:`AltitudeMPC._consts <swarmpc.control.altitude.AltitudeMPC>` unpacked (:mod:`.packed`):
+    gamma, the free response's constants, sp, sv, the Gram matrix, q1, q2, r, the input rows, and
+    whether the terminal rows are asked for."""
+    return (fl(f, i, lay, 0), fl(f, i, lay, 1), vec(f, i, lay, 2), vec(f, i, lay, 3), vec(f, i, lay, 4),
+            vec(f, i, lay, 5), vec(f, i, lay, 6), vec(f, i, lay, 7), mat(f, i, lay, SP), mat(f, i, lay, SV),
+            mat(f, i, lay, 10), fl(f, i, lay, 11), fl(f, i, lay, 12), fl(f, i, lay, 13), mat(f, i, lay, 14),
+            it(f, i, lay, TERMINAL) != 0)
 
 
 @njit(cache=True)
@@ -17,10 +33,10 @@ def altitude_qp(z, z_rate, thrust_prev, beta, z_ref, z_rate_ref, low, up, consts
     ``p_free``/``v_free`` (Hp,), the cost (9) into ``hess`` (Hc, Hc) and ``lin`` (Hc,) (zeroed here), the
     rows (10f) u(k+i) - u(k-1) within [low, up] and, when ``terminal``, e_z(Hp) = 0 and
     ė_z(Hp) = 0 (10g-h) into ``a``, ``lower``, ``upper``; the terminal errors of the free response
-    into ``err_end`` (2,). ``consts``: the MPC's constants, in the order unpacked below
-    (:attr:`AltitudeMPC._consts <swarmpc.control.altitude.AltitudeMPC>`)."""
+    into ``err_end`` (2,). ``consts``: the MPC's constants, :class:`~.packed.Packed` (its ``args``)
+    in the order :func:`altitude_constants` unpacks them."""
     (gamma, fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p, sp, sv, gram, q1, q2, r, cum,
-     terminal) = consts
+     terminal) = altitude_constants(*consts)
     hp, hc = sp.shape
     hess[:, :] = 0.0
     lin[:] = 0.0

@@ -16,8 +16,9 @@ from numba import njit
 
 from . import daqp_c
 from ..dynamics.prediction import axis_plan
-from .altitude_rows import altitude_qp, soften_terminal
-from .planar_rows import planar_plan_into, planar_qp
+from . import altitude_rows, planar_rows
+from .altitude_rows import altitude_constants, altitude_qp, soften_terminal
+from .planar_rows import planar_constants, planar_plan_into, planar_qp
 from .qp_problem import QPStatus, _status_of
 
 
@@ -50,8 +51,7 @@ def _optimal(flag, finite):
 
 
 @njit(cache=True)
-def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, sp, sv, lb, ub, hess, lin, a, lower, upper, keys, eq,
-                free_p, free_v):
+def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, hess, lin, a, lower, upper, keys, eq, free_p, free_v):
     """:func:`~.planar_rows.planar_qp` (``args``: its per-step arguments, ``consts``: the MPC's
     constants), then :func:`~.daqp_c.warm_solve` on the rows it kept (``ws``: the solver's
     :meth:`~.daqp_c.DaqpCall.workspace`), then, when optimal, the plan into ``pos`` (Hp, 3) and
@@ -59,6 +59,8 @@ def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, sp, sv, lb, ub,
     DAQP's C code, x finite, 0); when ``a`` has too few rows, nothing is solved and the last
     entry is the number of rows it needs."""
     m, n_keys = planar_qp(*args, consts, hess, lin, a, lower, upper, keys, free_p, free_v)
+    c = planar_constants(*consts)
+    sp, sv, lb, ub = c[planar_rows.SP], c[planar_rows.SV], c[planar_rows.LB], c[planar_rows.UB]
     if m < 0:  # a needs -m rows: the caller makes room and calls again
         return 0, 0, 0.0, False, -m
     flag, iters, fval, c_time, finite = daqp_c.warm_solve(hess, lin, a[:m], lb, ub, lower[:m], upper[:m], eq[:m],
@@ -90,8 +92,8 @@ class PlanarStep:
         n = mpc.n
         self.a, self.lower, self.upper = np.empty((self.rows, n)), np.empty(self.rows), np.empty(self.rows)
         self.keys, self.eq = np.empty(self.rows, dtype=np.int64), np.zeros(self.rows, dtype=bool)
-        self._fixed = (mpc._consts, mpc.axis.sp, mpc.axis.sv, mpc._lb, mpc._ub, self.hess, self.lin, self.a,
-                       self.lower, self.upper, self.keys, self.eq, self.free_p, self.free_v)  # planar_step's last
+        self._fixed = (mpc._consts, self.hess, self.lin, self.a, self.lower, self.upper, self.keys, self.eq,
+                       self.free_p, self.free_v)  # planar_step's last
 
     def solve(self, args: tuple, total: int, gain: float, z_plan: np.ndarray):
         """One pass: (x (n,), status, iterations, (positions, velocities) or None when not optimal,
@@ -110,8 +112,8 @@ class PlanarStep:
 
 
 @njit(cache=True)
-def altitude_step(args, consts, beta, sp, sv, terminal, soft_w, lb, ub, eq_terminal, eq_rows, no_keys, hess, lin, a,
-                  lower, upper, p_free, v_free, err_end, ws, moves, pos, vel):
+def altitude_step(args, consts, beta, soft_w, lb, ub, eq_terminal, eq_rows, no_keys, hess, lin, a, lower, upper, p_free,
+                  v_free, err_end, ws, moves, pos, vel):
     """:meth:`~.altitude.AltitudeMPC.update`'s solves in one call: :func:`~.altitude_rows.altitude_qp`
     (``args``: its per-step arguments, ``consts``: the MPC's constants), the QP with the terminal
     rows (10g-h) when ``terminal``, and when that is not optimal (or without them) the QP without
@@ -120,6 +122,8 @@ def altitude_step(args, consts, beta, sp, sv, terminal, soft_w, lb, ub, eq_termi
     ``pos``/``vel`` (Hp,). Returns (exit flag, x finite) of the first and of the last solve, the
     number of solves, and the iterations and time in DAQP's C code over them."""
     altitude_qp(*args, consts, hess, lin, a, lower, upper, p_free, v_free, err_end)
+    c = altitude_constants(*consts)
+    sp, sv, terminal = c[altitude_rows.SP], c[altitude_rows.SV], c[altitude_rows.TERMINAL]
     hp, hc = sp.shape
     flag0, finite0, iters, c_time, solves = 0, True, 0, 0.0, 0
     if terminal:
@@ -165,8 +169,7 @@ class AltitudeStep:
         hc, hp = mpc.hc, mpc.axis.hp
         moves, pos, vel = np.empty(hc), np.empty(hp), np.empty(hp)
         flag0, finite0, flag, finite, solves, iters, c_time = altitude_step(
-            args, mpc._consts, beta, mpc.axis.sp, mpc.axis.sv, mpc.cfg.terminal_constraints, mpc._soft_w, mpc._lb,
-            mpc._ub, mpc._eq_terminal, mpc._eq_rows, self.no_keys, self.hess, self.lin, self.a, self.lower,
+            args, mpc._consts, beta, mpc._soft_w, mpc._lb, mpc._ub, mpc._eq_terminal, mpc._eq_rows, self.no_keys, self.hess, self.lin, self.a, self.lower,
             self.upper, self.p_free, self.v_free, self.err_end, self.call.workspace(hc, 2 * hc + 2), moves, pos, vel)
         mpc.solver.last_c_time = c_time
         last = _status_of(flag, finite)

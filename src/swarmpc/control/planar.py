@@ -34,7 +34,8 @@ from ..scenario.schema import AvoidanceConfig, Formulation, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
 from . import compiled_mpc
-from .planar_rows import planar_plan, planar_qp, slack_tables
+from . import packed
+from .planar_rows import planar_constants, planar_plan, planar_qp, slack_tables
 from .tracking import cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
@@ -89,10 +90,11 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         self._no_eq: dict[int, np.ndarray] = {}  # number of rows -> all-False eq flags (read-only)
         d, h, sv_h, v_bound = self._speed
         count, base = self._key_layout(sources, config.prediction_horizon)
-        self._consts = (*self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c, config.q_position,
-                        config.q_velocity, config.r, config.plan_consistency, self._slack_h, self._slack_f, self._cum,
-                        self._reach, self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
-                        self._lb, self._ub, count, base)  # planar_qp's, in its order
+        consts = (*self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c, config.q_position,
+                  config.q_velocity, config.r, config.plan_consistency, self._slack_h, self._slack_f, self._cum,
+                  self._reach, self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
+                  self._lb, self._ub, count, base)  # in planar_constants' order
+        self._consts = packed.pack_checked(consts, planar_constants)  # planar_qp's
         self.n_keys_by_source = (2 * hc + int(count.sum()) * (config.prediction_horizon + 1) + h.size
                                  if count.size else 0)
         self.solver = solver  # last: also sets self._compiled (CompiledStepOwner)

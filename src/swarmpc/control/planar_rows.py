@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from ..dynamics.prediction import _free_response, axis_plan
+from .packed import fl, imat, it, ivec, mat, vec
 from .tracking import axis_terms_into
 
 
@@ -101,6 +102,24 @@ def speed_rows(gain, d, h, sv_h, bound, free_v, slack_col, rows, lower):
         lower[i] = bound + (dot + 0.0)
 
 
+#: positions in :func:`planar_constants`' tuple of what :func:`~.compiled_mpc.planar_step` reads itself
+SP, SV, LB, UB = 7, 8, 26, 27
+
+
+@njit(cache=True)
+def planar_constants(f, i, lay):
+    """:attr:`PlanarMPC._consts <swarmpc.control.planar.PlanarMPC>` unpacked (:mod:`.packed`): the
+    free response's constants (:meth:`~swarmpc.dynamics.prediction.CondensedAxis.response_constants`),
+    sp, sv, the two Gram matrices, q1, q2, r, qc, the slack penalties (quadratic, linear), the
+    input rows, the reach, the slack tables, the speed rows' constants, lb, ub, and the key layout."""
+    return (fl(f, i, lay, 0), vec(f, i, lay, 1), vec(f, i, lay, 2), vec(f, i, lay, 3), vec(f, i, lay, 4),
+            vec(f, i, lay, 5), vec(f, i, lay, 6), mat(f, i, lay, SP), mat(f, i, lay, SV), mat(f, i, lay, 9),
+            mat(f, i, lay, 10), fl(f, i, lay, 11), fl(f, i, lay, 12), fl(f, i, lay, 13), fl(f, i, lay, 14),
+            vec(f, i, lay, 15), vec(f, i, lay, 16), mat(f, i, lay, 17), vec(f, i, lay, 18), mat(f, i, lay, 19),
+            imat(f, i, lay, 20), mat(f, i, lay, 21), ivec(f, i, lay, 22), mat(f, i, lay, 23), fl(f, i, lay, 24),
+            it(f, i, lay, 25), vec(f, i, lay, LB), vec(f, i, lay, UB), ivec(f, i, lay, 28), ivec(f, i, lay, 29))
+
+
 @njit(cache=True)
 def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan,
               hs_step, hs_normal, hs_offset, hs_kind, hs_lead, hs_source, consts,
@@ -108,8 +127,8 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
     """The whole x-y QP of :meth:`PlanarMPC.update` in one call, into ``hess`` (n, n) and ``lin``
     (n,) (zeroed here), and ``a`` (2 Hc + m + m_speed, n; its rows are zeroed as they are written,
     the rows past the kept ones are left as they were) and ``lower``/``upper``; the free responses
-    into ``free_p``/``free_v`` (Hp, 2). ``consts``: the MPC's constant arrays and weights, in the
-    order unpacked below (:meth:`PlanarMPC._constants`).
+    into ``free_p``/``free_v`` (Hp, 2). ``consts``: the MPC's constant arrays and weights,
+    :class:`~.packed.Packed` (its ``args``) in the order :func:`planar_constants` unpacks them.
 
     - free response per axis (eqs. 14-15 with all moves zero, :func:`~swarmpc.dynamics.prediction._free_response`);
     - cost (17) per axis: H = 2 beta^2 (q1 Sp^T Sp + q2 Sv^T Sv) + 2 r I (``gram`` is the weighted Gram
@@ -127,7 +146,7 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
     """
     (fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p, sp, sv, gram, gram_c, q1, q2, r, qc,
      slack_h, slack_f, cum, reach, slack_w, slack_c, spd_d, spd_h, spd_sv, spd_bound, spd_col, lb, ub, src_count,
-     src_base) = consts
+     src_base) = planar_constants(*consts)
     hp, hc = sp.shape
     hess[:, :] = 0.0
     lin[:] = 0.0
