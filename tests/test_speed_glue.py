@@ -39,7 +39,11 @@ def test_rotation_matrices_bit_identical():
         for _ in range(300):
             ang = rng.normal(size=(3,) + shape) * rng.choice([0.01, 0.5, 3.0])
             assert np.array_equal(rotation_matrices(*ang), rotation_matrices_reference(*ang))
-    for _ in range(300):
-        state = rng.normal(size=(1, 12))
-        rot = rotation_matrices_reference(state[:, 3], state[:, 4], state[:, 5])
-        assert np.array_equal(inertial_velocities(state), np.einsum("nij,nj->ni", rot, state[:, 6:9]))
+    for n in (1, 3, 40):
+        for _ in range(100):
+            state = rng.normal(size=(n, 12)) * rng.choice([0.01, 0.5, 3.0])
+            rot = rotation_matrices_reference(state[:, 3], state[:, 4], state[:, 5])
+            want = np.einsum("nij,nj->ni", rot, state[:, 6:9])
+            # compiled, summed left to right: within an ulp or two of |R| |v_B| of einsum's pairing
+            tol = 1e-15 * np.abs(state[:, 6:9]).sum(axis=1, keepdims=True)
+            assert np.all(np.abs(inertial_velocities(state) - want) <= tol)

@@ -166,9 +166,28 @@ def state_derivative(
 
 
 def inertial_velocities(states: np.ndarray) -> np.ndarray:
-    """v_I = R v_B (eq. 1a) for states (N, 12) -> (N, 3)."""
-    rot = rotation_matrices(states[:, S.PHI], states[:, S.THETA], states[:, S.PSI])
-    return np.einsum("nij,nj->ni", rot, states[:, VEL_B])
+    """v_I = R v_B (eq. 1a) for states (N, 12) -> (N, 3), in one compiled pass (R's elements as
+    :func:`rotation_matrices` forms them, each row's three products summed left to right:
+    within an ulp or two of ``np.einsum("nij,nj->ni", R, v_B)``, which pairs them its own way)."""
+    states = np.ascontiguousarray(states, dtype=float)
+    out = np.empty((states.shape[0], 3))
+    _inertial_velocities_into(states, out)
+    return out
+
+
+_PHI, _THETA, _PSI, _U = int(S.PHI), int(S.THETA), int(S.PSI), int(S.U)  # plain ints for the kernel
+
+
+@njit(cache=True)
+def _inertial_velocities_into(states, out):
+    for n in range(states.shape[0]):
+        phi, theta, psi = states[n, _PHI], states[n, _THETA], states[n, _PSI]
+        (a, b, c), (d, e, f), (g, h, i) = _rotation_elements_jit(np.cos(phi), np.sin(phi), np.cos(theta),
+                                                                 np.sin(theta), np.cos(psi), np.sin(psi))
+        u, v, w = states[n, _U], states[n, _U + 1], states[n, _U + 2]
+        out[n, 0] = a * u + b * v + c * w
+        out[n, 1] = d * u + e * v + f * w
+        out[n, 2] = g * u + h * v + i * w
 
 
 def euler_rates(states: np.ndarray) -> np.ndarray:
