@@ -77,6 +77,10 @@ class Tightening:
     def at(self, steps: np.ndarray) -> np.ndarray:
         return self.margin + self.growth * np.minimum(steps, self.growth_steps)
 
+    def __getstate__(self) -> dict:
+        """Pickled without what :func:`tight_steps` keeps on it."""
+        return {name: value for name, value in self.__dict__.items() if name != "_steps"}
+
 
 def separating_planes(
     step: int,
@@ -133,11 +137,16 @@ def separating_planes(
     return HalfSpaces(steps, normal, offset, kind, lead, _sources(tuple(covered), horizon - first_step + 1)), covered
 
 
-@lru_cache(maxsize=256)
 def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:
-    """eps(h) for h = first_step..horizon (read-only)."""
-    out = tight.at(np.arange(first_step, horizon + 1))
-    out.setflags(write=False)
+    """eps(h) for h = first_step..horizon (read-only; computed once per range and kept on ``tight``,
+    through its instance dict: hashing a dataclass for a cache key costs more than the lookup)."""
+    memo = tight.__dict__.get("_steps")
+    if memo is None:
+        memo = tight.__dict__["_steps"] = {}
+    out = memo.get((first_step, horizon))
+    if out is None:
+        out = memo[(first_step, horizon)] = tight.at(np.arange(first_step, horizon + 1))
+        out.setflags(write=False)
     return out
 
 
