@@ -206,7 +206,7 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         u_meas = u_prev if u_measured is None else u_measured
         bound = cfg.input_bound if input_bound is None else input_bound
         z_plan = np.ascontiguousarray(z_plan, dtype=float)
-        previous = np.ascontiguousarray(around[:, :2])
+        previous = np.ascontiguousarray(around, dtype=float)  # the kernel reads its x and y columns (no copy)
 
         def solve(hs: HalfSpaces):
             """One QP pass: x, status, iterations, plan (None unless optimal), free responses."""

@@ -127,7 +127,8 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
     """The whole x-y QP of :meth:`PlanarMPC.update` in one call, into ``hess`` (n, n) and ``lin``
     (n,) (zeroed here), and ``a`` (2 Hc + m + m_speed, n; its rows are zeroed as they are written,
     the rows past the kept ones are left as they were) and ``lower``/``upper``; the free responses
-    into ``free_p``/``free_v`` (Hp, 2). ``consts``: the MPC's constant arrays and weights,
+    into ``free_p``/``free_v`` (Hp, 2). ``previous``: the previous plan (Hp, 2 or more), of which
+    the x and y columns are read. ``consts``: the MPC's constant arrays and weights,
     :class:`~.packed.Packed` (its ``args``) in the order :func:`planar_constants` unpacks them.
 
     - free response per axis (eqs. 14-15 with all moves zero, :func:`~swarmpc.dynamics.prediction._free_response`);
