@@ -188,29 +188,39 @@ class AgentController:
             keep, half, plan_steps, n_agent, n_obstacle = KeepOuts.empty(), HalfSpaces.empty(), {}, 0, 0
         else:
             keep, half, plan_steps, n_agent, n_obstacle = self.constraints(obs, inbox, around)
-        phi, theta, psi = state[_PHI], state[_THETA], state[_PSI]
-        realised = np.array(virtual_from_attitude(phi, theta, psi))
-        if self.scenario.planar_mpc.thrust_compensation:
-            # Decide in hover-thrust units (u_n = u f_t / (m g)), so the x-y model's gain
-            # -Ts f_t/m is the constant -Ts g and plans stay valid when the thrust changes;
-            # apply u = u_n m g / f_t(k), within |u| <= input_bound.
-            hover = self.vehicle.hover_thrust
-            pl = self.planar.update(
-                state[POS][:2], vel[:2], hover, self.virtual_nominal, ref_p, ref_v, z_plan, keep, half, around,
-                realised * (self.thrust / hover),
-                input_bound=self.scenario.planar_mpc.input_bound * thrust / hover,
-            )
+        u_prev, u_meas, gain_thrust, input_bound = self._planar_inputs(state, thrust)
+        pl = self.planar.update(state[POS][:2], vel[:2], gain_thrust, u_prev, ref_p, ref_v, z_plan, keep, half, around,
+                                u_meas, input_bound=input_bound)
+        return self._command(state, thrust, alt, pl, n_agent, n_obstacle, plan_steps, ref_now)
+
+    def _planar_inputs(self, state: np.ndarray, thrust: float | None) -> tuple:
+        """The x-y MPC's u(k-1), realised u (11a-b), the thrust of its gain and its input bound.
+
+        With thrust compensation it decides in hover-thrust units (u_n = u f_t / (m g)), so the
+        x-y model's gain -Ts f_t/m is the constant -Ts g and plans stay valid when the thrust
+        changes; :meth:`_command` applies u = u_n m g / f_t(k), within |u| <= input_bound. The
+        bound in those units, input_bound f_t(k) / (m g), needs this step's thrust (None: not known
+        yet, the caller computes it as :func:`~.cascade.cascade_step` does)."""
+        realised = np.array(virtual_from_attitude(state[_PHI], state[_THETA], state[_PSI]))
+        if not self.scenario.planar_mpc.thrust_compensation:
+            return self.virtual, realised, thrust, None
+        hover = self.vehicle.hover_thrust
+        bound = None if thrust is None else self.scenario.planar_mpc.input_bound * thrust / hover
+        return self.virtual_nominal, realised * (self.thrust / hover), hover, bound
+
+    def _command(self, state: np.ndarray, thrust: float, alt: MPCOutcome, pl: MPCOutcome, n_agent: int,
+                 n_obstacle: int, plan_steps: dict[int, int], ref_now: np.ndarray) -> AgentCommand:
+        """The step's command from the two MPCs' outcomes; the agent's plan (for its message) and
+        the inputs it holds until the next step."""
+        if self.scenario.planar_mpc.thrust_compensation:  # back from hover-thrust units (_planar_inputs)
             self.virtual_nominal = pl.u
             bound = self.scenario.planar_mpc.input_bound
-            scale = hover / thrust
+            scale = self.vehicle.hover_thrust / thrust
             applied = np.array([min(max(u * scale, -bound), bound) for u in pl.u.tolist()])  # np.clip, on 2 floats
         else:
-            pl = self.planar.update(
-                state[POS][:2], vel[:2], thrust, self.virtual, ref_p, ref_v, z_plan, keep, half, around, realised,
-            )
             applied = pl.u
         u_x, u_y = applied.tolist()
-        phi_d, theta_d = attitude_setpoint(u_x, u_y, psi)
+        phi_d, theta_d = attitude_setpoint(u_x, u_y, state[_PSI])
         self.thrust, self.virtual = thrust, applied
         self.setpoint = setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
         buffer = self._plan_buffer = plan_buffer(pl.positions.shape[0] + 1)  # the message is made in it

@@ -103,16 +103,29 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
             thrust_prev: f_t(k-1), N.
             z_ref, z_rate_ref: (Hp,) references at k+1..k+Hp.
         """
-        cfg, axis = self.cfg, self.axis
-        beta = float(self._beta_scale * math.cos(phi) * math.cos(theta))  # B_k of (7)
-        args = (float(z), float(z_rate), float(thrust_prev), beta, z_ref, z_rate_ref,
-                self._thrust_lower - thrust_prev, self._thrust_bound - thrust_prev)
+        beta = self.gain(phi, theta)
+        args = self.step_args(z, z_rate, thrust_prev, beta, z_ref, z_rate_ref)
         t0 = time.perf_counter()
         if self._compiled is not None:  # build, solve and plan in one compiled call
-            moves, status, last, solves, iterations, plan, p_free, v_free = self._compiled.solve(args, beta)
+            solved = self._compiled.solve(args, beta)
         else:
-            moves, status, last, solves, iterations, plan, p_free, v_free = self._solve(args, beta)
-        solve_time = time.perf_counter() - t0
+            solved = self._solve(args, beta)
+        return self.outcome(*solved, beta, thrust_prev, time.perf_counter() - t0)
+
+    def gain(self, phi: float, theta: float) -> float:
+        """B_k of (7) at the measured roll and pitch."""
+        return float(self._beta_scale * math.cos(phi) * math.cos(theta))
+
+    def step_args(self, z, z_rate, thrust_prev, beta, z_ref, z_rate_ref) -> tuple:
+        """:func:`~.altitude_rows.altitude_qp`'s per-step arguments."""
+        return (float(z), float(z_rate), float(thrust_prev), beta, z_ref, z_rate_ref,
+                self._thrust_lower - thrust_prev, self._thrust_bound - thrust_prev)
+
+    def outcome(self, moves, status, last, solves, iterations, plan, p_free, v_free, beta, thrust_prev,
+                solve_time) -> MPCOutcome:
+        """The step's result from what the solves gave (:meth:`_solve`'s tuple): the fallback, the
+        plan (the previous thrust held when the last solve failed) and the thrust f_t(k) within (10f)."""
+        cfg, axis = self.cfg, self.axis
         fallback = Fallback.NONE if solves == 1 or not cfg.terminal_constraints else Fallback.SOFT
         if last is not QPStatus.OPTIMAL:
             fallback, moves, plan = Fallback.HOLD, np.zeros(cfg.control_horizon), None

@@ -240,8 +240,15 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
                     break
                 sol_x, plan = x, pass_plan
                 around = plan[0]
-        elapsed = time.perf_counter() - t0
+        return self.outcome(sol_x, status, iterations, plan, free_p, free_v, z_plan, gain, u_prev, bound,
+                            time.perf_counter() - t0)
 
+    def outcome(self, sol_x, status, iterations, plan, free_p, free_v, z_plan, gain, u_prev, bound,
+                elapsed) -> MPCOutcome:
+        """The step's result from its solution ``sol_x`` (None: none usable, the inputs are held)
+        and ``plan`` (None: to be computed from ``sol_x``): u(k) = u(k-1) + Δu(k) within the bound
+        (or back towards it at the allowed rate), and the slacks used."""
+        hc = self.hc
         fallback = Fallback.NONE
         if sol_x is None:
             fallback, sol_x = Fallback.HOLD, np.zeros(self.n)
