@@ -84,6 +84,15 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
                     probe.add("solve_in_daqp", c_time)
 
                 step.solve = _timed(step.solve, fused)
+        cascade = getattr(agent, "_cascade", None)
+        if cascade is not None:  # the whole step in one compiled call (control/cascade.py): its own clocks
+            def whole(_dt, _a, cascade=cascade, solver=agent.altitude.solver):
+                if cascade.taken:  # (else the Python path ran: the wrappers above timed it)
+                    probe.add("avoidance_rows", cascade.last_split[0])
+                    probe.add("solve", solver.last_c_time)
+                    probe.add("solve_in_daqp", solver.last_c_time)
+
+            cascade.update = _timed(cascade.update, whole)
     tr = sim.transport
     tr.publish = _timed(tr.publish, lambda dt, a: probe.add("messaging", dt, a[0].sender))
     tr.receive = _timed(tr.receive, lambda dt, a: probe.add("messaging", dt, a[0]))

@@ -34,6 +34,7 @@ from ..reference import Reference
 from ..scenario.schema import Formulation, HoverReference, Scenario
 from .altitude import AltitudeMPC, MPCOutcome
 from .attitude import AttitudePID
+from .cascade import Cascade
 from .planar import PlanarMPC
 from .qp import make_solver
 from .setpoints import attitude_setpoint, virtual_from_attitude
@@ -128,6 +129,7 @@ class AgentController:
         self.braking = Braking(
             decel=BRAKING_THRUST * pl.input_bound * g, jerk=g * pl.delta_bound / self.ts, lag=pl.attitude_lag
         )
+        self._cascade = Cascade(self) if Cascade.usable(self) else None
 
     def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Own previous plan shifted to steps k+1..k+Hp (last point held); at k=0 a straight line."""
@@ -175,6 +177,10 @@ class AgentController:
         # the references at k..k+max(Hp_z, Hp) once; row 0 is recorded, each MPC takes the next Hp
         ref_p, ref_v = self.reference.on_grid(obs.time, self.ts, self._ref_len)
         ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
+        if self._cascade is not None:  # the usual case (planes only) in one compiled call
+            command = self._cascade.update(obs, inbox, vel, ref_now, ref_p, ref_v)
+            if command is not None:
+                return command
         hz, hp = self.hp_z, self.hp
         alt = self.altitude.update(
             state[_Z], vel[2], state[_PHI], state[_THETA], self.thrust, ref_p[:hz, 2], ref_v[:hz, 2],

@@ -95,13 +95,18 @@ class PlanarStep:
         self._fixed = (mpc._consts, self.hess, self.lin, self.a, self.lower, self.upper, self.keys, self.eq,
                        self.free_p, self.free_v)  # planar_step's last
 
+    def workspace(self, total: int) -> tuple:
+        """DAQP's workspace for up to ``total`` rows before the presolve."""
+        mpc = self.mpc
+        return self.call.workspace(mpc.n, mpc.n + total, max(total, mpc.n_keys_by_source))
+
     def solve(self, args: tuple, total: int, gain: float, z_plan: np.ndarray):
         """One pass: (x (n,), status, iterations, (positions, velocities) or None when not optimal,
         free_p, free_v); ``total``: the rows before the presolve."""
         mpc = self.mpc
         n, hp = mpc.n, mpc.axis.hp
         x, pos, vel = np.empty(n), np.empty((hp, 3)), np.empty((hp, 2))
-        ws = self.call.workspace(n, n + total, max(total, mpc.n_keys_by_source))
+        ws = self.workspace(total)
         flag, iters, c_time, finite, needed = planar_step(args, gain, z_plan, ws, x, pos, vel, *self._fixed)
         if needed:  # more rows kept than there is room for: make room, once
             self._fit(2 * needed)
@@ -150,6 +155,10 @@ def altitude_step(args, consts, beta, soft_w, lb, ub, eq_terminal, eq_rows, no_k
     return flag0, finite0, flag, finite, solves, iters, c_time
 
 
+#: positions of the free response in :attr:`AltitudeStep.fixed`
+ALT_P_FREE, ALT_V_FREE = 11, 12
+
+
 class AltitudeStep:
     """:func:`altitude_step` for one :class:`~.altitude.AltitudeMPC`, with its buffers."""
 
@@ -161,6 +170,8 @@ class AltitudeStep:
         self.a, self.lower, self.upper = np.empty((hc + 2, hc)), np.empty(hc + 2), np.empty(hc + 2)
         self.p_free, self.v_free, self.err_end = np.empty(hp), np.empty(hp), np.empty(2)
         self.no_keys = np.zeros(0, dtype=np.int64)
+        self.fixed = (mpc._soft_w, mpc._lb, mpc._ub, mpc._eq_terminal, mpc._eq_rows, self.no_keys, self.hess,
+                      self.lin, self.a, self.lower, self.upper, self.p_free, self.v_free, self.err_end)  # after beta
 
     def solve(self, args: tuple, beta: float):
         """(moves (Hc,), status of the first solve, status of the last, solves, iterations, plan or
@@ -169,9 +180,16 @@ class AltitudeStep:
         hc, hp = mpc.hc, mpc.axis.hp
         moves, pos, vel = np.empty(hc), np.empty(hp), np.empty(hp)
         flag0, finite0, flag, finite, solves, iters, c_time = altitude_step(
-            args, mpc._consts, beta, mpc._soft_w, mpc._lb, mpc._ub, mpc._eq_terminal, mpc._eq_rows, self.no_keys, self.hess, self.lin, self.a, self.lower,
-            self.upper, self.p_free, self.v_free, self.err_end, self.call.workspace(hc, 2 * hc + 2), moves, pos, vel)
+            args, mpc._consts, beta, *self.fixed, self.workspace(), moves, pos, vel)
         mpc.solver.last_c_time = c_time
+        return self.result(moves, flag0, finite0, flag, finite, solves, iters, pos, vel)
+
+    def workspace(self) -> tuple:
+        hc = self.mpc.hc
+        return self.call.workspace(hc, 2 * hc + 2)
+
+    def result(self, moves, flag0, finite0, flag, finite, solves, iters, pos, vel) -> tuple:
+        """:meth:`solve`'s tuple from :func:`altitude_step`'s outputs."""
         last = _status_of(flag, finite)
         plan = (pos, vel) if last is QPStatus.OPTIMAL else None
         return moves, _status_of(flag0, finite0), last, solves, iters, plan, self.p_free, self.v_free

@@ -60,6 +60,9 @@ def obstacle_keepouts(
 #: Plans older than this (control steps) are not used for planes; the neighbour is sensed instead.
 MAX_PLAN_AGE = 5
 
+#: The first prediction step with a separating plane (p(1) is fixed by the measured state).
+PLANE_FIRST_STEP = 2
+
 
 @dataclass(frozen=True)
 class Tightening:
@@ -89,7 +92,7 @@ def separating_planes(
     horizon: int,
     tight: Tightening,
     deviation: "DeviationBound",
-    first_step: int = 2,
+    first_step: int = PLANE_FIRST_STEP,
 ) -> tuple[HalfSpaces, dict[int, int]]:
     """Safe formulation: one plane per neighbour and prediction step that both agents agree on.
 
@@ -116,25 +119,40 @@ def separating_planes(
     """
     if not inbox or not own_history:
         return HalfSpaces.empty(), {}
+    msgs, others, mine, me, made = stacked_plans(inbox, own_history)
+    if mine is None:
+        return HalfSpaces.empty(), {}
+    used, count, normal, offset = separating_rows(
+        others, mine, me, step, horizon, first_step - 1, MAX_PLAN_AGE,
+        tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap,
+    )
+    covered = covered_by(msgs, made, used, count)
+    if not covered:
+        return HalfSpaces.empty(), covered
+    steps, kind, lead = _plane_layout(first_step, horizon, len(covered))
+    return HalfSpaces(steps, normal, offset, kind, lead, _sources(tuple(covered), horizon - first_step + 1)), covered
+
+
+def stacked_plans(inbox: dict[int, PlanMessage], own_history: dict[int, PlanMessage]) -> tuple:
+    """What :func:`~.compiled.separating_rows` takes: the received plans (in inbox order) and the
+    own plans of the steps they were made at, each stacked as ``PlanMessage.packed``; also the
+    messages, the own id and {sender: step made}. The own plans are None when none of those steps
+    is in ``own_history``."""
     msgs = list(inbox.values())
     others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
     made = {msg.sender: msg.step for msg in msgs}  # (what is covered, if every plan is used)
     own = [own_history[s] for s in set(made.values()) if s in own_history]  # usually the one of s = k-1
     if not own:
-        return HalfSpaces.empty(), {}
+        return msgs, others, None, -1, made
     mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed  # the kernel pairs by step
-    used, count, normal, offset = separating_rows(
-        others, mine, own[0].sender, step, horizon, first_step - 1, MAX_PLAN_AGE,
-        tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap,
-    )
+    return msgs, others, mine, own[0].sender, made
+
+
+def covered_by(msgs: list[PlanMessage], made: dict[int, int], used: np.ndarray, count: int) -> dict[int, int]:
+    """{neighbour: step s of the plan pair} of the plans :func:`~.compiled.separating_rows` used."""
     if count == len(msgs) and len(made) == len(msgs):
-        covered = made
-    else:
-        covered = {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
-    if not covered:
-        return HalfSpaces.empty(), covered
-    steps, kind, lead = _plane_layout(first_step, horizon, len(covered))
-    return HalfSpaces(steps, normal, offset, kind, lead, _sources(tuple(covered), horizon - first_step + 1)), covered
+        return made
+    return {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
 
 
 def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:

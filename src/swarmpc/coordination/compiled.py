@@ -132,6 +132,34 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
 
 
 @njit(cache=True)
+def plane_layout(others, used, first, horizon, sensed):
+    """The rest of the rows :func:`separating_rows` made from the plans ``others`` it ``used``,
+    laid out as ``avoidance.separating_planes`` does: step (first..horizon per plan used), kind
+    (0, AGENT), lead (0) and source (the plan's sender); and whether every sensed neighbour
+    (ids ``sensed``) is among the senders used."""
+    _, _, _, _, senders = _layout(others)
+    m = horizon - first + 1
+    count = 0
+    for a in range(used.shape[0]):
+        count += used[a]
+    step, kind = np.empty(count * m, np.int64), np.zeros(count * m, np.int64)
+    lead, source = np.zeros(count * m), np.empty(count * m, np.int64)
+    row = 0
+    for a in range(used.shape[0]):
+        if used[a]:
+            for h in range(m):
+                step[row], source[row] = first + h, senders[a]
+                row += 1
+    covered = True
+    for j in sensed:
+        seen = False
+        for a in range(used.shape[0]):
+            seen = seen or (used[a] and senders[a] == j)
+        covered = covered and seen
+    return step, kind, lead, source, covered
+
+
+@njit(cache=True)
 def tangent_rows(points, center, distance):
     """Tangent half-spaces of keep-out spheres ``center`` (m, 3), radius ``distance`` (m,), seen from
     ``points`` (m, 3): normal (m, 3) unit, offset (m,)."""

@@ -1,0 +1,84 @@
+"""The agent's step in one compiled call (control/cascade.py) gives the same closed loop, bit for
+bit, as the Python path through the same kernels, on runs that take it most of the time and
+leave it where they must: obstacles in range, lost and delayed plans (planes from older plan
+pairs, neighbours heard by none but the sensor), a failed agent, thrust compensation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import swarmpc
+from swarmpc.bench import truncated
+from swarmpc.control import cascade
+from swarmpc.scenario import load_scenario, parse_scenario
+
+FIELDS = ("states", "thrust", "virtual", "setpoint", "plans", "reference", "sensed", "plan_steps")
+
+
+def _scenario(name: str, steps: int, **planar):
+    data = load_scenario(name).model_dump(mode="json")
+    data["planar_mpc"].update(planar)
+    return truncated(parse_scenario(data), steps)
+
+
+def _run(sc, compiled: bool, monkeypatch):
+    taken = {"compiled": 0, "python": 0}
+    real = cascade.Cascade.update
+
+    def counted(self, *args):
+        out = real(self, *args)
+        taken["compiled" if out is not None else "python"] += 1
+        return out
+
+    with monkeypatch.context() as m:
+        m.setattr(cascade.Cascade, "update", counted)
+        sim = swarmpc.Simulation(sc, integrator="rk4")
+        for agent in sim.agents:
+            assert agent._cascade is not None
+            if not compiled:
+                agent._cascade = None
+        return sim.run(), taken
+
+
+@pytest.mark.parametrize("name,steps,planar,share", [
+    ("case1", 300, {}, 1.0),
+    ("case1", 200, {"thrust_compensation": True}, 1.0),
+    ("case2", 300, {}, 0.3),  # the obstacles come into range: the Python path then
+    ("lossy_comms", 300, {}, 0.3),
+    ("agent_failure", 300, {}, 0.3),
+])
+def test_compiled_agent_step_is_the_python_path_bit_for_bit(name, steps, planar, share, monkeypatch):
+    sc = _scenario(name, steps, **planar)
+    fast, taken = _run(sc, True, monkeypatch)
+    slow, untaken = _run(sc, False, monkeypatch)
+    total = taken["compiled"] + taken["python"]
+    assert taken["compiled"] >= share * total > 0 and untaken["compiled"] == 0  # it was taken (and not)
+    if share < 1.0:
+        assert taken["python"] > 0  # and left where it must be
+    for field in FIELDS:
+        np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field), err_msg=field)
+    for field in ("altitude_status", "altitude_fallback", "planar_status", "planar_fallback", "planar_slack",
+                  "planar_near_slack", "agent_rows", "obstacle_rows"):
+        np.testing.assert_array_equal(getattr(fast.solver, field), getattr(slow.solver, field), err_msg=field)
+
+
+def test_an_unheard_neighbour_in_range_leaves_the_compiled_step_before_any_solve(monkeypatch):
+    """The kernel checks coverage first: returning None must leave the solvers' warm starts as they
+    were (else the Python path that follows would start from another active set)."""
+    sc = _scenario("case1", 5)
+    sim = swarmpc.Simulation(sc, integrator="rk4")
+    sim.step()
+    agent = sim.agents[0]
+    obs = sim.world.observe(sim.k, sim.time, sim.states, swarmpc.dynamics.rigid_body.inertial_velocities(sim.states),
+                            sc.avoidance.detection_range)[0][0]
+    inbox = dict(sim.transport.receive(0))
+    assert len(obs.neighbours) and inbox
+    del inbox[int(obs.neighbours.agents[0])]  # a neighbour in range whose plan did not arrive
+    slots = agent.planar.solver.c_call.slots
+    before = {n: (s.lam.copy(), s.info.copy()) for n, s in slots.items()}
+    vel = obs.velocity
+    ref_p, ref_v = agent.reference.on_grid(obs.time, agent.ts, agent._ref_len)
+    assert agent._cascade.update(obs, inbox, vel, ref_p[0], ref_p[1:], ref_v[1:]) is None
+    for n, (lam, info) in before.items():
+        assert np.array_equal(slots[n].lam, lam) and np.array_equal(slots[n].info, info)
