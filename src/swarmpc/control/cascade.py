@@ -28,7 +28,7 @@ from ..coordination.compiled import plane_layout, separating_rows
 from ..dynamics.prediction import axis_plan
 from ..dynamics.state import S
 from ..scenario.schema import Formulation
-from . import altitude_rows, compiled_mpc
+from . import altitude_rows, compiled_mpc, daqp_c, planar_rows
 from .compiled_mpc import _optimal, altitude_step, planar_step
 from .qp_problem import QPStatus, _status_of
 
@@ -44,40 +44,45 @@ def _now(buf):
 
 
 @njit(cache=True)
-def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_ws, moves, a_pos, a_vel, thrust_bounds,
-                 state, vel, plan, ref_p, ref_v, ts, mass, u_prev, u_meas, compensate, hover, input_bound,
-                 pl_fixed, pl_ws, x, pos, pvel, clock):
+def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust_bounds, state, vel, plan, ref_p,
+                 ref_v, ts, mass, u_prev, u_meas, compensate, hover, input_bound, pl_fixed, ws, clock):
     """The step of :meth:`~.agent.AgentController.update` for planes only (module docstring).
 
     ``planes``: :func:`~swarmpc.coordination.compiled.separating_rows`' arguments and the sensed
-    neighbours' ids; ``alt_*``, ``moves``, ``a_pos``, ``a_vel``: :func:`~.compiled_mpc.altitude_step`'s;
+    neighbours' ids; ``alt_*``: :func:`~.compiled_mpc.altitude_step`'s, its DAQP workspace being
+    ``ws`` (the x-y MPC's: one solver) with the altitude's warm-start slot ``alt_slot``;
     ``thrust_bounds`` (10f); ``state``, ``vel``: the measured state (12,) and v_I (3,); ``plan``:
     the own previous plan (Hp+1, 3); ``ref_p``/``ref_v``: the references at k+1.. (rows, 3);
     ``u_prev``/``u_meas``: the x-y MPC's u(k-1) and realised u; with ``compensate`` (thrust
     compensation) its gain is that of ``hover`` and its bound ``input_bound`` f_t(k) / hover;
-    ``pl_fixed``, ``pl_ws``, ``x``, ``pos``, ``pvel``: :func:`~.compiled_mpc.planar_step`'s.
+    ``pl_fixed``: :func:`~.compiled_mpc.planar_step`'s constants and buffers.
 
-    Returns (covered, the planes' used mask and count, the altitude step's outputs, f_t(k), the
-    fitted altitude plan, the x-y gain and bound, the x-y step's outputs, the rows its buffer was
-    grown to or 0, and the seconds taken by the planes, the altitude MPC and the x-y MPC). When a
-    sensed neighbour is not covered nothing is solved (covered False)."""
+    Returns (covered, the planes' used mask and count, the altitude step's outputs and its moves,
+    positions and velocities, f_t(k), the fitted altitude plan, the x-y gain and bound, the x-y
+    step's outputs, x, positions and velocities, the rows its buffer was grown to or 0, and the
+    seconds taken by the planes, the altitude MPC and the x-y MPC). When a sensed neighbour is
+    not covered nothing is solved (covered False)."""
     t0 = _now(clock)
     others, mine, me, step, first, max_age, eps, a_max, dev_ts, cap, sensed = planes
     hp = plan.shape[0] - 1
     used, count, normal, offset = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max, dev_ts, cap)
     hs_step, hs_kind, hs_lead, hs_source, covered = plane_layout(others, used, first + 1, hp, sensed)
-    z_plan = np.empty(hp)
+    alt_c = altitude_rows.altitude_constants(*alt_consts)
+    hp_z, hc_z = alt_c[altitude_rows.SP].shape
+    moves, a_pos, a_vel, z_plan = np.empty(hc_z), np.empty(hp_z), np.empty(hp_z), np.empty(hp)
+    x = np.empty(planar_rows.planar_constants(*pl_fixed[0])[planar_rows.LB].shape[0])
+    pos, pvel = np.empty((hp, 3)), np.empty((hp, 2))
     if not covered:
-        return (False, used, count, 0, True, 0, True, 0, 0, 0.0, 0.0, z_plan, 0.0, 0.0, 0, 0, 0.0, True, 0,
-                0.0, 0.0, 0.0)
+        return (False, used, count, 0, True, 0, True, 0, 0, 0.0, moves, a_pos, a_vel, 0.0, z_plan, 0.0, 0.0, 0, 0,
+                0.0, True, x, pos, pvel, 0, 0.0, 0.0, 0.0)
     t1 = _now(clock)
     # the altitude MPC, and its thrust (AltitudeMPC.outcome: the previous thrust held when it fails)
+    alt_ws = ws[:daqp_c.WS_SLOT] + alt_slot
     flag0, finite0, flag, finite, solves, iters_a, c_alt = altitude_step(alt_args, alt_consts, beta, *alt_fixed,
                                                                          alt_ws, moves, a_pos, a_vel)
     if not _optimal(flag, finite):
-        c = altitude_rows.altitude_constants(*alt_consts)
         moves[:] = 0.0
-        p, v = axis_plan(moves, beta, c[altitude_rows.SP], c[altitude_rows.SV], alt_fixed[compiled_mpc.ALT_P_FREE],
+        p, v = axis_plan(moves, beta, alt_c[altitude_rows.SP], alt_c[altitude_rows.SV], alt_fixed[compiled_mpc.ALT_P_FREE],
                          alt_fixed[compiled_mpc.ALT_V_FREE])
         a_pos[:] = p
         a_vel[:] = v
@@ -96,17 +101,17 @@ def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_ws, moves, a
     bound = input_bound * thrust / hover if compensate else input_bound
     args = (state[0:2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around, z_plan,
             hs_step, normal, offset, hs_kind, hs_lead, hs_source)
-    flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, pl_ws, x, pos, pvel, *pl_fixed)
+    flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, *pl_fixed)
     grown = 0
     if needed:  # as PlanarStep.solve: room for the rows kept (the caller keeps the larger buffers)
         consts, hess, lin, a, lower, upper, keys, eq, free_p, free_v = pl_fixed
         grown = max(2 * needed, 64)
         flag_p, iters_p, c_pl, finite_p, needed = planar_step(
-            args, gain, z_plan, pl_ws, x, pos, pvel, consts, hess, lin, np.empty((grown, a.shape[1])),
+            args, gain, z_plan, ws, x, pos, pvel, consts, hess, lin, np.empty((grown, a.shape[1])),
             np.empty(grown), np.empty(grown), np.empty(grown, np.int64), np.zeros(grown, np.bool_), free_p, free_v)
     t3 = _now(clock)
-    return (True, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, thrust, z_plan, gain, bound,
-            flag_p, iters_p, c_pl, finite_p, grown, t1 - t0, t2 - t1, t3 - t2)
+    return (True, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos, a_vel, thrust,
+            z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t1 - t0, t2 - t1, t3 - t2)
 
 
 class Cascade:
@@ -145,17 +150,16 @@ class Cascade:
         alt_args = alt.step_args(state[_Z], vel[2], thrust_prev, beta, ref_p[:ag.hp_z, 2], ref_v[:ag.hp_z, 2])
         u_prev, u_meas, _, _ = ag._planar_inputs(state, None)
         alt_ws = a_step.workspace()  # altitude first, as the Python path asks
-        pl_ws = p_step.workspace(2 * pl.hc + len(msgs) * self.rows_per_plan + pl._n_speed_rows())
+        ws = p_step.workspace(2 * pl.hc + len(msgs) * self.rows_per_plan + pl._n_speed_rows())
         dev, cfg = ag.deviation, ag.scenario.planar_mpc
         planes = (others, mine, me, obs.step, PLANE_FIRST_STEP - 1, MAX_PLAN_AGE,
                   tight_steps(ag.tightening, PLANE_FIRST_STEP, hp), dev.a_max, dev.ts, dev.cap, obs.neighbours.agents)
-        moves, a_pos, a_vel = np.empty(alt.hc), np.empty(alt.axis.hp), np.empty(alt.axis.hp)
-        x, pos, pvel = np.empty(pl.n), np.empty((hp, 3)), np.empty((hp, 2))
-        (covered, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, thrust, z_plan, gain, bound,
-         flag_p, iters_p, c_pl, finite_p, grown, t_planes, t_alt, t_pl) = cascade_step(
-            planes, alt_args, alt._consts, beta, a_step.fixed, alt_ws, moves, a_pos, a_vel, self.thrust_bounds,
-            state, vel, ag.plan, ref_p, ref_v, ag.ts, ag.vehicle.mass, u_prev, u_meas, cfg.thrust_compensation,
-            ag.vehicle.hover_thrust, cfg.input_bound, p_step._fixed, pl_ws, x, pos, pvel, self.clock)
+        (covered, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos, a_vel, thrust,
+         z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t_planes, t_alt,
+         t_pl) = cascade_step(
+            planes, alt_args, alt._consts, beta, a_step.fixed, alt_ws[daqp_c.WS_SLOT:], self.thrust_bounds, state,
+            vel, ag.plan, ref_p, ref_v, ag.ts, ag.vehicle.mass, u_prev, u_meas, cfg.thrust_compensation,
+            ag.vehicle.hover_thrust, cfg.input_bound, p_step._fixed, ws, self.clock)
         if not covered:
             return None
         self.taken = True

@@ -203,8 +203,9 @@ class WarmSlot:
         return self
 
 
-#: Index of the x buffer (the solution) in :meth:`DaqpCall.workspace`'s tuple.
-WS_X = 7
+#: Index of the x buffer (the solution) in :meth:`DaqpCall.workspace`'s tuple, and of the first
+#: of its warm-start slot's arrays (the part before is the same for every problem size).
+WS_X, WS_SLOT = 7, 10
 
 
 class DaqpCall:
