@@ -8,7 +8,7 @@ import sys
 from dataclasses import dataclass
 from typing import Callable
 
-from ..scenario import load_scenario
+from ..scenario import load_scenario, parse_scenario
 from .case1 import bench_case1, bench_controller, timed_run
 from .kernels import bench_plant, bench_scaling
 from .probe import perf
@@ -38,11 +38,16 @@ class BenchConfig:
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) the kernels and import everything; seconds taken."""
+    """Compile (or load from numba's cache) the kernels and import everything; seconds taken.
+    Case 1 takes the compiled agent step (control/cascade.py); Case 2's start, with the
+    obstacle moved into range, the Python path through the same kernels."""
     t0 = perf()
     sc = truncated(load_scenario("case1"), 3)
     for integ in ("rk45", "rk4"):
         timed_run(sc, integrator=integ)
+    data = truncated(load_scenario("case2"), 3).model_dump(mode="json")
+    data["obstacles"] = [{"center": [0.5, 0.5, -0.5], "radius": 0.2}]
+    timed_run(parse_scenario(data), integrator="rk4")
     return perf() - t0
 
 
