@@ -140,11 +140,13 @@ class AgentController:
         out[:-1], out[-1] = plan[2:], plan[-1]
         return out
 
-    def constraints(self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray) -> AvoidanceRows:
+    def constraints(self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray,
+                    planes: tuple[HalfSpaces, dict[int, int]] | None = None) -> AvoidanceRows:
         """Avoidance rows for this step: keep-out spheres (paper, eqs. 20-21, linearised by the
         planar MPC) or separating and tangent planes (safe formulation). Neighbours without a usable
         plan (lost, delayed, failed) but within sensing range are kept out as moving spheres.
-        Also returns, per neighbour covered by a separating plane, the step of the plan pair used."""
+        Also returns, per neighbour covered by a separating plane, the step of the plan pair used.
+        ``planes``: this step's separating planes and whom they cover, if already made."""
         av, r = self.scenario.avoidance, self.vehicle.radius
         if av.formulation is Formulation.PAPER:
             agents = neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin)
@@ -153,7 +155,9 @@ class AgentController:
                                             self.deviation)
             keep = KeepOuts.concat([agents, obstacles, unheard])
             return AvoidanceRows(keep, HalfSpaces.empty(), {}, len(agents) + len(unheard), len(obstacles))
-        planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
+        if planes is None:
+            planes = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
+        planes, covered = planes
         unplanned = obs.neighbours.without(covered)
         if not len(unplanned) and not obs.obstacles:  # the usual case: planes only
             return AvoidanceRows(KeepOuts.empty(), planes, covered, len(planes), 0)
@@ -177,8 +181,9 @@ class AgentController:
         # the references at k..k+max(Hp_z, Hp) once; row 0 is recorded, each MPC takes the next Hp
         ref_p, ref_v = self.reference.on_grid(obs.time, self.ts, self._ref_len)
         ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
+        planes = None
         if self._cascade is not None:  # the usual case (planes only) in one compiled call
-            command = self._cascade.update(obs, inbox, vel, ref_now, ref_p, ref_v)
+            command, planes = self._cascade.update(obs, inbox, vel, ref_now, ref_p, ref_v)
             if command is not None:
                 return command
         hz, hp = self.hp_z, self.hp
@@ -193,7 +198,7 @@ class AgentController:
         if self.failed:
             keep, half, plan_steps, n_agent, n_obstacle = KeepOuts.empty(), HalfSpaces.empty(), {}, 0, 0
         else:
-            keep, half, plan_steps, n_agent, n_obstacle = self.constraints(obs, inbox, around)
+            keep, half, plan_steps, n_agent, n_obstacle = self.constraints(obs, inbox, around, planes)
         u_prev, u_meas, gain_thrust, input_bound = self._planar_inputs(state, thrust)
         pl = self.planar.update(state[POS][:2], vel[:2], gain_thrust, u_prev, ref_p, ref_v, z_plan, keep, half, around,
                                 u_meas, input_bound=input_bound)

@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, types
 
-from ..coordination.avoidance import MAX_PLAN_AGE, PLANE_FIRST_STEP, covered_by, stacked_plans, tight_steps
+from ..coordination.avoidance import (MAX_PLAN_AGE, PLANE_FIRST_STEP, covered_by, plane_rows, stacked_plans,
+                                      tight_steps)
 from ..coordination.compiled import plane_layout, separating_rows
 from ..dynamics.prediction import axis_plan
 from ..dynamics.state import S
@@ -57,11 +58,11 @@ def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust
     compensation) its gain is that of ``hover`` and its bound ``input_bound`` f_t(k) / hover;
     ``pl_fixed``: :func:`~.compiled_mpc.planar_step`'s constants and buffers.
 
-    Returns (covered, the planes' used mask and count, the altitude step's outputs and its moves,
+    Returns (covered, the planes' used mask, count, normals and offsets, the altitude step's outputs and its moves,
     positions and velocities, f_t(k), the fitted altitude plan, the x-y gain and bound, the x-y
     step's outputs, x, positions and velocities, the rows its buffer was grown to or 0, and the
     seconds taken by the planes, the altitude MPC and the x-y MPC). When a sensed neighbour is
-    not covered nothing is solved (covered False)."""
+    not covered nothing is solved (covered False): only the planes are made."""
     t0 = _now(clock)
     others, mine, me, step, first, max_age, eps, a_max, dev_ts, cap, sensed = planes
     hp = plan.shape[0] - 1
@@ -73,8 +74,8 @@ def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust
     x = np.empty(planar_rows.planar_constants(*pl_fixed[0])[planar_rows.LB].shape[0])
     pos, pvel = np.empty((hp, 3)), np.empty((hp, 2))
     if not covered:
-        return (False, used, count, 0, True, 0, True, 0, 0, 0.0, moves, a_pos, a_vel, 0.0, z_plan, 0.0, 0.0, 0, 0,
-                0.0, True, x, pos, pvel, 0, 0.0, 0.0, 0.0)
+        return (False, used, count, normal, offset, 0, True, 0, True, 0, 0, 0.0, moves, a_pos, a_vel, 0.0, z_plan,
+                0.0, 0.0, 0, 0, 0.0, True, x, pos, pvel, 0, 0.0, 0.0, 0.0)
     t1 = _now(clock)
     # the altitude MPC, and its thrust (AltitudeMPC.outcome: the previous thrust held when it fails)
     alt_ws = ws[:daqp_c.WS_SLOT] + alt_slot
@@ -110,8 +111,9 @@ def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust
             args, gain, z_plan, ws, x, pos, pvel, consts, hess, lin, np.empty((grown, a.shape[1])),
             np.empty(grown), np.empty(grown), np.empty(grown, np.int64), np.zeros(grown, np.bool_), free_p, free_v)
     t3 = _now(clock)
-    return (True, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos, a_vel, thrust,
-            z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t1 - t0, t2 - t1, t3 - t2)
+    return (True, used, count, normal, offset, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos,
+            a_vel, thrust, z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t1 - t0, t2 - t1,
+            t3 - t2)
 
 
 class Cascade:
@@ -133,17 +135,19 @@ class Cascade:
         return agent.scenario.avoidance.formulation is Formulation.SAFE
 
     def update(self, obs, inbox, vel, ref_now, ref_p, ref_v):
-        """The agent's command for this step, or None when it must take the Python path."""
+        """(the agent's command for this step, None) or, when it must take the Python path, (None,
+        the separating planes and whom they cover, if they were made: see
+        :meth:`~.agent.AgentController.constraints`)."""
         ag = self.agent
         alt, pl = ag.altitude, ag.planar
         a_step, p_step = alt._compiled, pl._compiled
         self.taken = False
         if (a_step is None or p_step is None or ag.failed or obs.obstacles or not inbox or not ag.history
                 or ag.plan is None):
-            return None
+            return None, None
         msgs, others, mine, me, made = stacked_plans(inbox, ag.history)
         if mine is None:
-            return None
+            return None, None
         state, hp = obs.state, ag.hp
         beta = alt.gain(state[_PHI], state[_THETA])
         thrust_prev = ag.thrust
@@ -154,14 +158,14 @@ class Cascade:
         dev, cfg = ag.deviation, ag.scenario.planar_mpc
         planes = (others, mine, me, obs.step, PLANE_FIRST_STEP - 1, MAX_PLAN_AGE,
                   tight_steps(ag.tightening, PLANE_FIRST_STEP, hp), dev.a_max, dev.ts, dev.cap, obs.neighbours.agents)
-        (covered, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos, a_vel, thrust,
-         z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t_planes, t_alt,
+        (covered, used, count, normal, offset, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos,
+         a_vel, thrust, z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t_planes, t_alt,
          t_pl) = cascade_step(
             planes, alt_args, alt._consts, beta, a_step.fixed, alt_ws[daqp_c.WS_SLOT:], self.thrust_bounds, state,
             vel, ag.plan, ref_p, ref_v, ag.ts, ag.vehicle.mass, u_prev, u_meas, cfg.thrust_compensation,
             ag.vehicle.hover_thrust, cfg.input_bound, p_step._fixed, ws, self.clock)
-        if not covered:
-            return None
+        if not covered:  # the planes are made: the Python path takes them
+            return None, plane_rows(normal, offset, covered_by(msgs, made, used, count), PLANE_FIRST_STEP, hp)
         self.taken = True
         if grown:
             p_step._fit(grown)
@@ -174,4 +178,4 @@ class Cascade:
         pl_out = pl.outcome(x if optimal else None, status, iters_p, (pos, pvel) if optimal else None,
                             p_step.free_p, p_step.free_v, z_plan, gain, u_prev, bound, t_pl)
         plan_steps = covered_by(msgs, made, used, count)
-        return ag._command(state, thrust, alt_out, pl_out, count * self.rows_per_plan, 0, plan_steps, ref_now)
+        return ag._command(state, thrust, alt_out, pl_out, count * self.rows_per_plan, 0, plan_steps, ref_now), None

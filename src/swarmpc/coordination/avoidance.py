@@ -126,7 +126,13 @@ def separating_planes(
         others, mine, me, step, horizon, first_step - 1, MAX_PLAN_AGE,
         tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap,
     )
-    covered = covered_by(msgs, made, used, count)
+    return plane_rows(normal, offset, covered_by(msgs, made, used, count), first_step, horizon)
+
+
+def plane_rows(normal: np.ndarray, offset: np.ndarray, covered: dict[int, int], first_step: int,
+               horizon: int) -> tuple[HalfSpaces, dict[int, int]]:
+    """:func:`separating_planes`' result from :func:`~.compiled.separating_rows`' rows and the
+    neighbours they cover."""
     if not covered:
         return HalfSpaces.empty(), covered
     steps, kind, lead = _plane_layout(first_step, horizon, len(covered))
