@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from swarmpc.control.packed import Packed, fl, imat, it, ivec, mat, pack_checked, vec
+from swarmpc.control.packed import Packed, item, mat, pack_checked, vec
 
 ITEMS = (2.5, np.arange(6.0).reshape(2, 3), 7, np.array([3, 1, 4]), np.arange(4.0), np.ones((0, 2)),
          np.arange(6).reshape(3, 2), True)
@@ -15,14 +15,14 @@ ITEMS = (2.5, np.arange(6.0).reshape(2, 3), 7, np.array([3, 1, 4]), np.arange(4.
 
 @njit
 def _unpack(f, i, lay):
-    return (fl(f, i, lay, 0), mat(f, i, lay, 1), it(f, i, lay, 2), ivec(f, i, lay, 3), vec(f, i, lay, 4),
-            mat(f, i, lay, 5), imat(f, i, lay, 6), it(f, i, lay, 7) != 0)
+    return (item(f, lay, 0), mat(f, lay, 1), item(i, lay, 2), vec(i, lay, 3), vec(f, lay, 4),
+            mat(f, lay, 5), mat(i, lay, 6), item(i, lay, 7) != 0)
 
 
 @njit
 def _unpack_swapped(f, i, lay):  # items 3 and 4 read as each other's kind
-    return (fl(f, i, lay, 0), mat(f, i, lay, 1), it(f, i, lay, 2), vec(f, i, lay, 3), ivec(f, i, lay, 4),
-            mat(f, i, lay, 5), imat(f, i, lay, 6), it(f, i, lay, 7) != 0)
+    return (item(f, lay, 0), mat(f, lay, 1), item(i, lay, 2), vec(f, lay, 3), vec(i, lay, 4),
+            mat(f, lay, 5), mat(i, lay, 6), item(i, lay, 7) != 0)
 
 
 def test_items_come_back_with_their_values_shapes_and_kinds():

@@ -7,7 +7,7 @@ import numpy as np
 from numba import njit
 
 from ..dynamics.prediction import _free_response
-from .packed import fl, it, mat, vec
+from .packed import item, mat, vec
 from .tracking import axis_terms_into
 
 
@@ -20,10 +20,10 @@ def altitude_constants(f, i, lay):
     """:attr:`AltitudeMPC._consts <swarmpc.control.altitude.AltitudeMPC>` unpacked (:mod:`.packed`):
     gamma, the free response's constants, sp, sv, the Gram matrix, q1, q2, r, the input rows, and
     whether the terminal rows are asked for."""
-    return (fl(f, i, lay, 0), fl(f, i, lay, 1), vec(f, i, lay, 2), vec(f, i, lay, 3), vec(f, i, lay, 4),
-            vec(f, i, lay, 5), vec(f, i, lay, 6), vec(f, i, lay, 7), mat(f, i, lay, SP), mat(f, i, lay, SV),
-            mat(f, i, lay, 10), fl(f, i, lay, 11), fl(f, i, lay, 12), fl(f, i, lay, 13), mat(f, i, lay, 14),
-            it(f, i, lay, TERMINAL) != 0)
+    return (item(f, lay, 0), item(f, lay, 1), vec(f, lay, 2), vec(f, lay, 3), vec(f, lay, 4),
+            vec(f, lay, 5), vec(f, lay, 6), vec(f, lay, 7), mat(f, lay, SP), mat(f, lay, SV),
+            mat(f, lay, 10), item(f, lay, 11), item(f, lay, 12), item(f, lay, 13), mat(f, lay, 14),
+            item(i, lay, TERMINAL) != 0)
 
 
 @njit(cache=True)

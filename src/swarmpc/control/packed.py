@@ -4,8 +4,7 @@ numba converts every array argument of a compiled function on every call (~0.1 Â
 ``docs/speed_notes.md``); the x-y MPC's constants alone are 23 arrays. :class:`Packed` copies a
 sequence of constants (floats, ints, bools and float or int arrays of one or two dimensions) end
 to end into one float64 and one int64 buffer, with a layout table; compiled code reads item i
-back with :func:`fl`, :func:`it`, :func:`vec`, :func:`mat`, :func:`ivec` or :func:`imat` (views,
-no copy). Each MPC's unpacking function lists its items in the order the MPC packs them, and the
+back from the buffer it went to with :func:`item`, :func:`vec` or :func:`mat` (views, no copy). Each MPC's unpacking function lists its items in the order the MPC packs them, and the
 MPC checks at construction that the unpacked items equal the originals (:func:`pack_checked`).
 """
 
@@ -45,43 +44,23 @@ class Packed:
 
 
 @njit(cache=True, inline="always")
-def fl(floats, ints, layout, i):
-    """Item i as a float."""
-    return floats[layout[i, _OFF]]
+def item(buf, layout, i):
+    """Item i as a scalar of ``buf`` (``floats`` or ``ints``, as packed)."""
+    return buf[layout[i, _OFF]]
 
 
 @njit(cache=True, inline="always")
-def it(floats, ints, layout, i):
-    """Item i as an int."""
-    return ints[layout[i, _OFF]]
-
-
-@njit(cache=True, inline="always")
-def vec(floats, ints, layout, i):
-    """Item i as a float array (rows,)."""
+def vec(buf, layout, i):
+    """Item i as an array (rows,) of ``buf``."""
     o = layout[i, _OFF]
-    return floats[o:o + layout[i, _ROWS]]
+    return buf[o:o + layout[i, _ROWS]]
 
 
 @njit(cache=True, inline="always")
-def mat(floats, ints, layout, i):
-    """Item i as a float array (rows, columns)."""
+def mat(buf, layout, i):
+    """Item i as an array (rows, columns) of ``buf``."""
     o, r, c = layout[i, _OFF], layout[i, _ROWS], layout[i, _COLS]
-    return floats[o:o + r * c].reshape((r, c))
-
-
-@njit(cache=True, inline="always")
-def ivec(floats, ints, layout, i):
-    """Item i as an int array (rows,)."""
-    o = layout[i, _OFF]
-    return ints[o:o + layout[i, _ROWS]]
-
-
-@njit(cache=True, inline="always")
-def imat(floats, ints, layout, i):
-    """Item i as an int array (rows, columns)."""
-    o, r, c = layout[i, _OFF], layout[i, _ROWS], layout[i, _COLS]
-    return ints[o:o + r * c].reshape((r, c))
+    return buf[o:o + r * c].reshape((r, c))
 
 
 def pack_checked(items: Sequence, unpack: Callable) -> tuple:

@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from ..dynamics.prediction import _free_response, axis_plan
-from .packed import fl, imat, it, ivec, mat, vec
+from .packed import item, mat, vec
 from .tracking import axis_terms_into
 
 
@@ -112,12 +112,12 @@ def planar_constants(f, i, lay):
     free response's constants (:meth:`~swarmpc.dynamics.prediction.CondensedAxis.response_constants`),
     sp, sv, the two Gram matrices, q1, q2, r, qc, the slack penalties (quadratic, linear), the
     input rows, the reach, the slack tables, the speed rows' constants, lb, ub, and the key layout."""
-    return (fl(f, i, lay, 0), vec(f, i, lay, 1), vec(f, i, lay, 2), vec(f, i, lay, 3), vec(f, i, lay, 4),
-            vec(f, i, lay, 5), vec(f, i, lay, 6), mat(f, i, lay, SP), mat(f, i, lay, SV), mat(f, i, lay, 9),
-            mat(f, i, lay, 10), fl(f, i, lay, 11), fl(f, i, lay, 12), fl(f, i, lay, 13), fl(f, i, lay, 14),
-            vec(f, i, lay, 15), vec(f, i, lay, 16), mat(f, i, lay, 17), vec(f, i, lay, 18), mat(f, i, lay, 19),
-            imat(f, i, lay, 20), mat(f, i, lay, 21), ivec(f, i, lay, 22), mat(f, i, lay, 23), fl(f, i, lay, 24),
-            it(f, i, lay, 25), vec(f, i, lay, LB), vec(f, i, lay, UB), ivec(f, i, lay, 28), ivec(f, i, lay, 29))
+    return (item(f, lay, 0), vec(f, lay, 1), vec(f, lay, 2), vec(f, lay, 3), vec(f, lay, 4),
+            vec(f, lay, 5), vec(f, lay, 6), mat(f, lay, SP), mat(f, lay, SV), mat(f, lay, 9),
+            mat(f, lay, 10), item(f, lay, 11), item(f, lay, 12), item(f, lay, 13), item(f, lay, 14),
+            vec(f, lay, 15), vec(f, lay, 16), mat(f, lay, 17), vec(f, lay, 18), mat(f, lay, 19),
+            mat(i, lay, 20), mat(f, lay, 21), vec(i, lay, 22), mat(f, lay, 23), item(f, lay, 24),
+            item(i, lay, 25), vec(f, lay, LB), vec(f, lay, UB), vec(i, lay, 28), vec(i, lay, 29))
 
 
 @njit(cache=True)
