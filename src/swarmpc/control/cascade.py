@@ -58,9 +58,9 @@ def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust
     compensation) its gain is that of ``hover`` and its bound ``input_bound`` f_t(k) / hover;
     ``pl_fixed``: :func:`~.compiled_mpc.planar_step`'s constants and buffers.
 
-    Returns (covered, the planes' used mask, count, normals and offsets, the altitude step's outputs and its moves,
-    positions and velocities, f_t(k), the fitted altitude plan, the x-y gain and bound, the x-y
-    step's outputs, x, positions and velocities, the rows its buffer was grown to or 0, and the
+    Returns (covered, the planes' used mask, count, normals and offsets, the altitude step's
+    outputs and its moves, positions and velocities, f_t(k), the fitted altitude plan, the x-y gain
+    and bound, the x-y step's outputs, x, positions and velocities, the rows its buffer was grown to or 0, and the
     seconds taken by the planes, the altitude MPC and the x-y MPC). When a sensed neighbour is
     not covered nothing is solved (covered False): only the planes are made."""
     t0 = _now(clock)
@@ -83,8 +83,8 @@ def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust
                                                                          alt_ws, moves, a_pos, a_vel)
     if not _optimal(flag, finite):
         moves[:] = 0.0
-        p, v = axis_plan(moves, beta, alt_c[altitude_rows.SP], alt_c[altitude_rows.SV], alt_fixed[compiled_mpc.ALT_P_FREE],
-                         alt_fixed[compiled_mpc.ALT_V_FREE])
+        p, v = axis_plan(moves, beta, alt_c[altitude_rows.SP], alt_c[altitude_rows.SV],
+                         alt_fixed[compiled_mpc.ALT_P_FREE], alt_fixed[compiled_mpc.ALT_V_FREE])
         a_pos[:] = p
         a_vel[:] = v
     thrust = min(max(alt_args[2] + moves[0], thrust_bounds[0]), thrust_bounds[1])

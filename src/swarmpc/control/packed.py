@@ -4,8 +4,9 @@ numba converts every array argument of a compiled function on every call (~0.1 Â
 ``docs/speed_notes.md``); the x-y MPC's constants alone are 23 arrays. :class:`Packed` copies a
 sequence of constants (floats, ints, bools and float or int arrays of one or two dimensions) end
 to end into one float64 and one int64 buffer, with a layout table; compiled code reads item i
-back from the buffer it went to with :func:`item`, :func:`vec` or :func:`mat` (views, no copy). Each MPC's unpacking function lists its items in the order the MPC packs them, and the
-MPC checks at construction that the unpacked items equal the originals (:func:`pack_checked`).
+back from the buffer it went to with :func:`item`, :func:`vec` or :func:`mat` (views, no copy).
+Each MPC's unpacking function lists its items in the order the MPC packs them, and the MPC
+checks at construction that the unpacked items equal the originals (:func:`pack_checked`).
 """
 
 from __future__ import annotations
