@@ -10,7 +10,7 @@ import pytest
 
 import swarmpc
 from swarmpc.bench import truncated
-from swarmpc.control import cascade
+from swarmpc.control import cascade, compiled_mpc
 from swarmpc.coordination.avoidance import separating_planes
 from swarmpc.scenario import load_scenario, parse_scenario
 
@@ -24,16 +24,21 @@ def _scenario(name: str, steps: int, **planar):
 
 
 def _run(sc, compiled: bool, monkeypatch):
-    taken = {"compiled": 0, "python": 0}
-    real = cascade.Cascade.update
+    taken = {"compiled": 0, "python": 0, "grown": 0}
+    real, fit = cascade.Cascade.update, compiled_mpc.PlanarStep._fit
 
     def counted(self, *args):
         out = real(self, *args)
         taken["compiled" if out[0] is not None else "python"] += 1
         return out
 
+    def grown(self, rows):  # the x-y row buffer made larger (in the compiled step: inside the call)
+        taken["grown"] += rows > 0
+        return fit(self, rows)
+
     with monkeypatch.context() as m:
         m.setattr(cascade.Cascade, "update", counted)
+        m.setattr(compiled_mpc.PlanarStep, "_fit", grown)
         sim = swarmpc.Simulation(sc, integrator="rk4")
         for agent in sim.agents:
             assert agent._cascade is not None
@@ -57,6 +62,8 @@ def test_compiled_agent_step_is_the_python_path_bit_for_bit(name, steps, planar,
     assert taken["compiled"] >= share * total > 0 and untaken["compiled"] == 0  # it was taken (and not)
     if share < 1.0:
         assert taken["python"] > 0  # and left where it must be
+    else:
+        assert taken["grown"] > 0  # the row buffer grew inside the compiled step, and the run is still the same
     for field in FIELDS:
         np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field), err_msg=field)
     for field in ("altitude_status", "altitude_fallback", "planar_status", "planar_fallback", "planar_slack",
