@@ -45,17 +45,19 @@ def _now(buf):
 
 
 @njit(cache=True)
-def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust_bounds, state, vel, plan, ref_p,
-                 ref_v, ts, mass, u_prev, u_meas, compensate, hover, input_bound, pl_fixed, ws, clock):
+def cascade_step(planes, plane_consts, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust_bounds, state, vel,
+                 plan, ref_p, ref_v, u_prev, u_meas, xy_consts, pl_fixed, ws, clock):
     """The step of :meth:`~.agent.AgentController.update` for planes only (module docstring).
 
-    ``planes``: :func:`~swarmpc.coordination.compiled.separating_rows`' arguments and the sensed
-    neighbours' ids; ``alt_*``: :func:`~.compiled_mpc.altitude_step`'s, its DAQP workspace being
-    ``ws`` (the x-y MPC's: one solver) with the altitude's warm-start slot ``alt_slot``;
+    ``planes``, ``plane_consts``: :func:`~swarmpc.coordination.compiled.separating_rows`' arguments
+    (those that change, with the sensed neighbours' ids, and those that do not); ``alt_*``:
+    :func:`~.compiled_mpc.altitude_step`'s, its DAQP workspace being ``ws`` (the x-y MPC's: one
+    solver) with the altitude's warm-start slot ``alt_slot``;
     ``thrust_bounds`` (10f); ``state``, ``vel``: the measured state (12,) and v_I (3,); ``plan``:
     the own previous plan (Hp+1, 3); ``ref_p``/``ref_v``: the references at k+1.. (rows, 3);
-    ``u_prev``/``u_meas``: the x-y MPC's u(k-1) and realised u; with ``compensate`` (thrust
-    compensation) its gain is that of ``hover`` and its bound ``input_bound`` f_t(k) / hover;
+    ``u_prev``/``u_meas``: the x-y MPC's u(k-1) and realised u; ``xy_consts``: Ts, m, and with
+    ``compensate`` (thrust compensation) its gain is that of ``hover`` and its bound
+    ``input_bound`` f_t(k) / hover;
     ``pl_fixed``: :func:`~.compiled_mpc.planar_step`'s constants and buffers.
 
     Returns (covered, the planes' used mask, count, normals and offsets, the altitude step's
@@ -64,7 +66,9 @@ def cascade_step(planes, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust
     seconds taken by the planes, the altitude MPC and the x-y MPC). When a sensed neighbour is
     not covered nothing is solved (covered False): only the planes are made."""
     t0 = _now(clock)
-    others, mine, me, step, first, max_age, eps, a_max, dev_ts, cap, sensed = planes
+    others, mine, me, step, sensed = planes
+    first, max_age, eps, a_max, dev_ts, cap = plane_consts
+    ts, mass, compensate, hover, input_bound = xy_consts
     hp = plan.shape[0] - 1
     used, count, normal, offset = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max, dev_ts, cap)
     hs_step, hs_kind, hs_lead, hs_source, covered = plane_layout(others, used, first + 1, hp, sensed)
@@ -125,6 +129,11 @@ class Cascade:
         alt, pl = agent.altitude, agent.planar
         self.thrust_bounds = np.array([alt._thrust_lower, alt.cfg.thrust_bound])
         self.rows_per_plan = agent.hp - PLANE_FIRST_STEP + 1
+        dev, cfg = agent.deviation, agent.scenario.planar_mpc
+        eps = tight_steps(agent.tightening, PLANE_FIRST_STEP, agent.hp)
+        self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, eps, dev.a_max, dev.ts, dev.cap)  # constant per agent
+        self.xy_consts = (agent.ts, agent.vehicle.mass, cfg.thrust_compensation, agent.vehicle.hover_thrust,
+                          cfg.input_bound)
         self.last_split = (0.0, 0.0, 0.0)  # seconds: planes, altitude MPC, x-y MPC (for the bench's probe)
         self.taken = False  # whether the last update took the compiled step
 
@@ -155,15 +164,13 @@ class Cascade:
         u_prev, u_meas, _, _ = ag._planar_inputs(state, None)
         alt_ws = a_step.workspace()  # altitude first, as the Python path asks
         ws = p_step.workspace(2 * pl.hc + len(msgs) * self.rows_per_plan + pl._n_speed_rows())
-        dev, cfg = ag.deviation, ag.scenario.planar_mpc
-        planes = (others, mine, me, obs.step, PLANE_FIRST_STEP - 1, MAX_PLAN_AGE,
-                  tight_steps(ag.tightening, PLANE_FIRST_STEP, hp), dev.a_max, dev.ts, dev.cap, obs.neighbours.agents)
+        planes = (others, mine, me, obs.step, obs.neighbours.agents)
         (covered, used, count, normal, offset, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos,
          a_vel, thrust, z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t_planes, t_alt,
          t_pl) = cascade_step(
-            planes, alt_args, alt._consts, beta, a_step.fixed, alt_ws[daqp_c.WS_SLOT:], self.thrust_bounds, state,
-            vel, ag.plan, ref_p, ref_v, ag.ts, ag.vehicle.mass, u_prev, u_meas, cfg.thrust_compensation,
-            ag.vehicle.hover_thrust, cfg.input_bound, p_step._fixed, ws, self.clock)
+            planes, self.plane_consts, alt_args, alt._consts, beta, a_step.fixed, alt_ws[daqp_c.WS_SLOT:],
+            self.thrust_bounds, state, vel, ag.plan, ref_p, ref_v, u_prev, u_meas, self.xy_consts, p_step._fixed, ws,
+            self.clock)
         if not covered:  # the planes are made: the Python path takes them
             return None, plane_rows(normal, offset, covered_by(msgs, made, used, count), PLANE_FIRST_STEP, hp)
         self.taken = True
