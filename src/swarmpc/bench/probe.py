@@ -18,7 +18,8 @@ perf = time.perf_counter
 
 #: Categories of controller time per agent-step (seconds, summed over the calls of that agent-step).
 CONTROLLER_PARTS = ("qp_assembly", "solve", "pid", "messaging")
-DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "plant", "inner_loop", "simulator")
+DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "compiled_step_altitude", "compiled_step_planar", "plant",
+                "inner_loop", "simulator")
 
 
 @dataclass
@@ -32,7 +33,8 @@ class Probe:
     t: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        names = ("update", "solve", "solve_in_daqp", "avoidance_rows", "messaging", "pid", "plant", "inner_loop")
+        names = ("update", "solve", "solve_in_daqp", "avoidance_rows", "compiled_step_altitude", "compiled_step_planar",
+                 "messaging", "pid", "plant", "inner_loop")
         self.t = {name: np.zeros((self.steps, self.n)) for name in names}
         self.step_time = np.zeros(self.steps)
 
@@ -88,7 +90,10 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
         if cascade is not None:  # the whole step in one compiled call (control/cascade.py): its own clocks
             def whole(_dt, _a, cascade=cascade, solver=agent.altitude.solver):
                 if cascade.taken:  # (else the Python path ran: the wrappers above timed it)
-                    probe.add("avoidance_rows", cascade.last_split[0])
+                    planes, altitude, planar = cascade.last_split  # the call's own clock
+                    probe.add("avoidance_rows", planes)
+                    probe.add("compiled_step_altitude", altitude)
+                    probe.add("compiled_step_planar", planar)
                     probe.add("solve", solver.last_c_time)
                     probe.add("solve_in_daqp", solver.last_c_time)
 
@@ -150,6 +155,8 @@ def controller_split(probe: Probe, skip: int = 1) -> dict:
     details = {
         "avoidance_rows": t["avoidance_rows"],
         "solve_in_daqp": t["solve_in_daqp"],
+        "compiled_step_altitude": t["compiled_step_altitude"],  # inside the one-call agent step (cascade.py)
+        "compiled_step_planar": t["compiled_step_planar"],
         "plant": t["plant"],
         "inner_loop": t["inner_loop"],
         "simulator": simulator,

@@ -81,11 +81,11 @@ def format_report(rep: dict) -> str:
         lines.append(f"\nController per agent-step, case1 ({integ} plant), µs: median / p99")
         for part in ("controller_total",) + CONTROLLER_PARTS:
             if part not in s:
-                lines.append(f"  {part:<18} (in inner_loop below)")
+                lines.append(f"  {part:<24} (in inner_loop below)")
                 continue
-            lines.append(f"  {part:<18} {s[part]['median']:8.1f} / {s[part]['p99']:8.1f}")
+            lines.append(f"  {part:<24} {s[part]['median']:8.1f} / {s[part]['p99']:8.1f}")
         for part, v in s["of_which"].items():
-            lines.append(f"    {part:<16} {v['median']:8.1f} / {v['p99']:8.1f}")
+            lines.append(f"    {part:<22} {v['median']:8.1f} / {v['p99']:8.1f}")
     lines.append(f"\nPlant inner loop, {rep['plant']['unit']}:")
     for key, r in rep["plant"].items():
         if key.startswith("N="):
