@@ -26,11 +26,10 @@ from numba import njit, types
 from ..coordination.avoidance import (MAX_PLAN_AGE, PLANE_FIRST_STEP, covered_by, plane_rows, stacked_plans,
                                       tight_steps)
 from ..coordination.compiled import plane_layout, separating_rows
-from ..dynamics.prediction import axis_plan
 from ..dynamics.state import S
 from ..scenario.schema import Formulation
-from . import altitude_rows, compiled_mpc, daqp_c, planar_rows
-from .compiled_mpc import _optimal, altitude_step, planar_step
+from . import altitude_rows, daqp_c, planar_rows
+from .compiled_mpc import altitude_step, planar_step
 from .qp_problem import QPStatus, _status_of
 
 _clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.voidptr))
@@ -81,16 +80,10 @@ def cascade_step(planes, plane_consts, alt_args, alt_consts, beta, alt_fixed, al
         return (False, used, count, normal, offset, 0, True, 0, True, 0, 0, 0.0, moves, a_pos, a_vel, 0.0, z_plan,
                 0.0, 0.0, 0, 0, 0.0, True, x, pos, pvel, 0, 0.0, 0.0, 0.0)
     t1 = _now(clock)
-    # the altitude MPC, and its thrust (AltitudeMPC.outcome: the previous thrust held when it fails)
+    # the altitude MPC (its moves zero and its plan the held thrust's when it fails), and its thrust
     alt_ws = ws[:daqp_c.WS_SLOT] + alt_slot
     flag0, finite0, flag, finite, solves, iters_a, c_alt = altitude_step(alt_args, alt_consts, beta, *alt_fixed,
                                                                          alt_ws, moves, a_pos, a_vel)
-    if not _optimal(flag, finite):
-        moves[:] = 0.0
-        p, v = axis_plan(moves, beta, alt_c[altitude_rows.SP], alt_c[altitude_rows.SV],
-                         alt_fixed[compiled_mpc.ALT_P_FREE], alt_fixed[compiled_mpc.ALT_V_FREE])
-        a_pos[:] = p
-        a_vel[:] = v
     thrust = min(max(alt_args[2] + moves[0], thrust_bounds[0]), thrust_bounds[1])
     t2 = _now(clock)
     # the x-y MPC (AgentController.update, _fit_horizon, _linearization_points, PlanarMPC.update)

@@ -123,9 +123,10 @@ def altitude_step(args, consts, beta, soft_w, lb, ub, eq_terminal, eq_rows, no_k
     (``args``: its per-step arguments, ``consts``: the MPC's constants), the QP with the terminal
     rows (10g-h) when ``terminal``, and when that is not optimal (or without them) the QP without
     those rows, the terminal errors then penalised by ``soft_w`` (2 x terminal_soft_weight) when
-    they were asked for. The last solve's x goes to ``moves`` (Hc,), its plan (when optimal) to
-    ``pos``/``vel`` (Hp,). Returns (exit flag, x finite) of the first and of the last solve, the
-    number of solves, and the iterations and time in DAQP's C code over them."""
+    they were asked for. The last solve's x goes to ``moves`` (Hc,), or zeros when it is not
+    optimal (the previous thrust held, as :meth:`~.altitude.AltitudeMPC.outcome` does), and the
+    plan of ``moves`` to ``pos``/``vel`` (Hp,). Returns (exit flag, x finite) of the first and of
+    the last solve, the number of solves, and the iterations and time in DAQP's C code over them."""
     altitude_qp(*args, consts, hess, lin, a, lower, upper, p_free, v_free, err_end)
     c = altitude_constants(*consts)
     sp, sv, terminal = c[altitude_rows.SP], c[altitude_rows.SV], c[altitude_rows.TERMINAL]
@@ -145,18 +146,14 @@ def altitude_step(args, consts, beta, soft_w, lb, ub, eq_terminal, eq_rows, no_k
         if solves == 1:
             flag0, finite0 = flag, finite
     x = ws[daqp_c.WS_X]  # the solver's x buffer
+    held = not _optimal(flag, finite)
     for i in range(hc):
-        moves[i] = x[i]
-    if _optimal(flag, finite):
-        p, v = axis_plan(moves, beta, sp, sv, p_free, v_free)
-        for i in range(hp):
-            pos[i] = p[i]
-            vel[i] = v[i]
+        moves[i] = 0.0 if held else x[i]
+    p, v = axis_plan(moves, beta, sp, sv, p_free, v_free)
+    for i in range(hp):
+        pos[i] = p[i]
+        vel[i] = v[i]
     return flag0, finite0, flag, finite, solves, iters, c_time
-
-
-#: positions of the free response in :attr:`AltitudeStep.fixed`
-ALT_P_FREE, ALT_V_FREE = 11, 12
 
 
 class AltitudeStep:
