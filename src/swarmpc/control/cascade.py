@@ -59,7 +59,7 @@ def cascade_step(planes, plane_consts, alt_args, alt_consts, beta, alt_fixed, al
     ``input_bound`` f_t(k) / hover;
     ``pl_fixed``: :func:`~.compiled_mpc.planar_step`'s constants and buffers.
 
-    Returns (covered, the planes' used mask, count, normals and offsets, the altitude step's
+    Returns (covered, the planes' used mask, count and rows, the altitude step's
     outputs and its moves, positions and velocities, f_t(k), the fitted altitude plan, the x-y gain
     and bound, the x-y step's outputs, x, positions and velocities, the rows its buffer was grown to or 0, and the
     seconds taken by the planes, the altitude MPC and the x-y MPC). When a sensed neighbour is
@@ -71,14 +71,15 @@ def cascade_step(planes, plane_consts, alt_args, alt_consts, beta, alt_fixed, al
     hp = plan.shape[0] - 1
     used, count, normal, offset = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max, dev_ts, cap)
     hs_step, hs_kind, hs_lead, hs_source, covered = plane_layout(others, used, first + 1, hp, sensed)
+    hs = (hs_step, normal, offset, hs_kind, hs_lead, hs_source)  # the rows, in HalfSpaces' field order
     alt_c = altitude_rows.altitude_constants(*alt_consts)
     hp_z, hc_z = alt_c[altitude_rows.SP].shape
     moves, a_pos, a_vel, z_plan = np.empty(hc_z), np.empty(hp_z), np.empty(hp_z), np.empty(hp)
     x = np.empty(planar_rows.planar_constants(*pl_fixed[0])[planar_rows.LB].shape[0])
     pos, pvel = np.empty((hp, 3)), np.empty((hp, 2))
     if not covered:
-        return (False, used, count, normal, offset, 0, True, 0, True, 0, 0, 0.0, moves, a_pos, a_vel, 0.0, z_plan,
-                0.0, 0.0, 0, 0, 0.0, True, x, pos, pvel, 0, 0.0, 0.0, 0.0)
+        return (False, used, count, hs, 0, True, 0, True, 0, 0, 0.0, moves, a_pos, a_vel, 0.0, z_plan, 0.0, 0.0, 0, 0,
+                0.0, True, x, pos, pvel, 0, 0.0, 0.0, 0.0)
     t1 = _now(clock)
     # the altitude MPC (its moves zero and its plan the held thrust's when it fails), and its thrust
     alt_ws = ws[:daqp_c.WS_SLOT] + alt_slot
@@ -97,8 +98,7 @@ def cascade_step(planes, plane_consts, alt_args, alt_consts, beta, alt_fixed, al
     gain_thrust = hover if compensate else thrust
     gain = -ts * gain_thrust / mass
     bound = input_bound * thrust / hover if compensate else input_bound
-    args = (state[0:2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around, z_plan,
-            hs_step, normal, offset, hs_kind, hs_lead, hs_source)
+    args = (state[0:2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around, z_plan) + hs
     flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, *pl_fixed)
     grown = 0
     if needed:  # as PlanarStep.solve: room for the rows kept (the caller keeps the larger buffers)
@@ -108,9 +108,8 @@ def cascade_step(planes, plane_consts, alt_args, alt_consts, beta, alt_fixed, al
             args, gain, z_plan, ws, x, pos, pvel, consts, hess, lin, np.empty((grown, a.shape[1])),
             np.empty(grown), np.empty(grown), np.empty(grown, np.int64), np.zeros(grown, np.bool_), free_p, free_v)
     t3 = _now(clock)
-    return (True, used, count, normal, offset, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos,
-            a_vel, thrust, z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t1 - t0, t2 - t1,
-            t3 - t2)
+    return (True, used, count, hs, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos, a_vel, thrust,
+            z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t1 - t0, t2 - t1, t3 - t2)
 
 
 class Cascade:
@@ -150,7 +149,7 @@ class Cascade:
         msgs, others, mine, me, made = stacked_plans(inbox, ag.history)
         if mine is None:
             return None, None
-        state, hp = obs.state, ag.hp
+        state = obs.state
         beta = alt.gain(state[_PHI], state[_THETA])
         thrust_prev = ag.thrust
         alt_args = alt.step_args(state[_Z], vel[2], thrust_prev, beta, ref_p[:ag.hp_z, 2], ref_v[:ag.hp_z, 2])
@@ -158,14 +157,14 @@ class Cascade:
         alt_ws = a_step.workspace()  # altitude first, as the Python path asks
         ws = p_step.workspace(2 * pl.hc + len(msgs) * self.rows_per_plan + pl._n_speed_rows())
         planes = (others, mine, me, obs.step, obs.neighbours.agents)
-        (covered, used, count, normal, offset, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos,
-         a_vel, thrust, z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t_planes, t_alt,
+        (covered, used, count, rows, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos, a_vel,
+         thrust, z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t_planes, t_alt,
          t_pl) = cascade_step(
             planes, self.plane_consts, alt_args, alt._consts, beta, a_step.fixed, alt_ws[daqp_c.WS_SLOT:],
             self.thrust_bounds, state, vel, ag.plan, ref_p, ref_v, u_prev, u_meas, self.xy_consts, p_step._fixed, ws,
             self.clock)
         if not covered:  # the planes are made: the Python path takes them
-            return None, plane_rows(normal, offset, covered_by(msgs, made, used, count), PLANE_FIRST_STEP, hp)
+            return None, plane_rows(rows, covered_by(msgs, made, used, count))
         self.taken = True
         if grown:
             p_step._fit(grown)

@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .compiled import braking_rows, obstacle_rows, sensed_rows, separating_rows
+from .compiled import braking_rows, obstacle_rows, plane_layout, sensed_rows, separating_rows
 from .constraints import HalfSpaces, KeepOuts, Kind
 from .messages import PlanMessage
 from .sensing import NO_AGENTS, SensedAgent, SensedAgents, SensedObstacle  # noqa: F401 (re-exported)
@@ -126,17 +126,20 @@ def separating_planes(
         others, mine, me, step, horizon, first_step - 1, MAX_PLAN_AGE,
         tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap,
     )
-    return plane_rows(normal, offset, covered_by(msgs, made, used, count), first_step, horizon)
+    steps, kind, lead, source, _ = plane_layout(others, used, first_step, horizon, _NO_IDS)
+    return plane_rows((steps, normal, offset, kind, lead, source), covered_by(msgs, made, used, count))
 
 
-def plane_rows(normal: np.ndarray, offset: np.ndarray, covered: dict[int, int], first_step: int,
-               horizon: int) -> tuple[HalfSpaces, dict[int, int]]:
-    """:func:`separating_planes`' result from :func:`~.compiled.separating_rows`' rows and the
-    neighbours they cover."""
+_NO_IDS = np.zeros(0, dtype=np.intp)  # no sensed neighbours to check coverage of
+
+
+def plane_rows(rows: tuple[np.ndarray, ...], covered: dict[int, int]) -> tuple[HalfSpaces, dict[int, int]]:
+    """:func:`separating_planes`' result from the rows of :func:`~.compiled.separating_rows` and
+    :func:`~.compiled.plane_layout` (in :class:`HalfSpaces`' field order) and the neighbours
+    they cover."""
     if not covered:
         return HalfSpaces.empty(), covered
-    steps, kind, lead = _plane_layout(first_step, horizon, len(covered))
-    return HalfSpaces(steps, normal, offset, kind, lead, _sources(tuple(covered), horizon - first_step + 1)), covered
+    return HalfSpaces(*rows), covered
 
 
 def stacked_plans(inbox: dict[int, PlanMessage], own_history: dict[int, PlanMessage]) -> tuple:
@@ -181,17 +184,6 @@ def _sources(ids: tuple[int, ...], per: int) -> np.ndarray:
     out = np.repeat(np.array(ids, dtype=np.int64), per)
     out.setflags(write=False)
     return out
-
-
-@lru_cache(maxsize=256)
-def _plane_layout(first_step: int, horizon: int, pairs: int) -> tuple[np.ndarray, ...]:
-    """The rows of :func:`separating_planes` that depend only on the horizon and the number of
-    neighbours: steps, kind and lead, tiled per neighbour (computed once, read-only)."""
-    steps = np.arange(first_step, horizon + 1)
-    layout = (np.tile(steps, pairs), np.full(steps.size * pairs, Kind.AGENT, dtype=int), np.zeros(steps.size * pairs))
-    for arr in layout:
-        arr.setflags(write=False)
-    return layout
 
 
 @dataclass(frozen=True)

@@ -133,10 +133,10 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
 
 @njit(cache=True)
 def plane_layout(others, used, first, horizon, sensed):
-    """The rest of the rows :func:`separating_rows` made from the plans ``others`` it ``used``,
-    laid out as ``avoidance.separating_planes`` does: step (first..horizon per plan used), kind
-    (0, AGENT), lead (0) and source (the plan's sender); and whether every sensed neighbour
-    (ids ``sensed``) is among the senders used."""
+    """The rest of the rows :func:`separating_rows` made from the plans ``others`` it ``used``
+    (``avoidance.separating_planes`` and the one-call agent step both take them from here): step
+    (first..horizon per plan used), kind (0, AGENT), lead (0) and source (the plan's sender); and
+    whether every sensed neighbour (ids ``sensed``) is among the senders used."""
     _, _, _, _, senders = _layout(others)
     m = horizon - first + 1
     count = 0
