@@ -37,7 +37,7 @@ from .attitude import AttitudePID
 from .cascade import Cascade
 from .planar import PlanarMPC
 from .qp import make_solver
-from .setpoints import attitude_setpoint, virtual_from_attitude
+from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
 
 
 @dataclass(frozen=True)
@@ -225,9 +225,9 @@ class AgentController:
         the inputs it holds until the next step."""
         if self.scenario.planar_mpc.thrust_compensation:  # back from hover-thrust units (_planar_inputs)
             self.virtual_nominal = pl.u
-            bound = self.scenario.planar_mpc.input_bound
-            scale = self.vehicle.hover_thrust / thrust
-            applied = np.array([min(max(u * scale, -bound), bound) for u in pl.u.tolist()])  # np.clip, on 2 floats
+            u_n = pl.u.tolist()
+            applied = np.array(from_hover_units(u_n[0], u_n[1], self.vehicle.hover_thrust, thrust,
+                                                self.scenario.planar_mpc.input_bound))
         else:
             applied = pl.u
         u_x, u_y = applied.tolist()

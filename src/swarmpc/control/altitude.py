@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from enum import Enum
 from typing import NamedTuple
@@ -15,7 +14,7 @@ from ..scenario.schema import AltitudeMPCConfig
 from . import compiled_mpc
 from .qp import QPSolution, QPStatus, QuadraticProgram
 from . import packed
-from .altitude_rows import altitude_constants, altitude_qp, soften_terminal
+from .altitude_rows import adaptive_gain, altitude_constants, altitude_qp, clipped_thrust, soften_terminal
 from .tracking import cumulative_rows
 
 
@@ -114,7 +113,7 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
 
     def gain(self, phi: float, theta: float) -> float:
         """B_k of (7) at the measured roll and pitch."""
-        return float(self._beta_scale * math.cos(phi) * math.cos(theta))
+        return adaptive_gain(self._beta_scale, float(phi), float(theta))
 
     def step_args(self, z, z_rate, thrust_prev, beta, z_ref, z_rate_ref) -> tuple:
         """:func:`~.altitude_rows.altitude_qp`'s per-step arguments."""
@@ -132,11 +131,8 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
         if plan is None:
             plan = axis_plan(moves, beta, axis.sp, axis.sv, p_free, v_free)
         positions, velocities = plan
-        thrust = float(min(max(thrust_prev + moves[0], self._thrust_lower), cfg.thrust_bound))  # np.clip, for a scalar
-        return MPCOutcome(
-            u=np.array([thrust]), moves=moves, positions=positions, velocities=velocities,
-            status=status, fallback=fallback, solve_time=solve_time, iterations=iterations,
-        )
+        thrust = clipped_thrust(float(thrust_prev), float(moves[0]), self._thrust_lower, self._thrust_bound)
+        return MPCOutcome(np.array([thrust]), moves, positions, velocities, status, fallback, solve_time, iterations)
 
     def _solve(self, args: tuple, beta: float):
         """The generic path of :class:`~.compiled_mpc.AltitudeStep`'s ``solve`` (any solver), with

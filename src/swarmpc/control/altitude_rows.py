@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -24,6 +26,18 @@ def altitude_constants(f, i, lay):
             vec(f, lay, 5), vec(f, lay, 6), vec(f, lay, 7), mat(f, lay, SP), mat(f, lay, SV),
             mat(f, lay, 10), item(f, lay, 11), item(f, lay, 12), item(f, lay, 13), mat(f, lay, 14),
             item(i, lay, TERMINAL) != 0)
+
+
+@njit(cache=True)
+def adaptive_gain(scale, phi, theta):
+    """B_k of (7), -(Ts/m) cos(phi) cos(theta) at the measured roll and pitch (``scale`` = -Ts/m)."""
+    return scale * math.cos(phi) * math.cos(theta)
+
+
+@njit(cache=True)
+def clipped_thrust(thrust_prev, move, lower, upper):
+    """f_t(k) = f_t(k-1) + Δf_t(k) within the thrust bounds (10f), N."""
+    return min(max(thrust_prev + move, lower), upper)
 
 
 @njit(cache=True)

@@ -35,7 +35,7 @@ from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
 from . import compiled_mpc
 from . import packed
-from .planar_rows import planar_constants, planar_plan, planar_qp, slack_tables
+from .planar_rows import planar_constants, planar_input, planar_plan, planar_qp, slack_tables
 from .tracking import cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
@@ -76,6 +76,7 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         self._lb = np.concatenate((np.full(2 * hc, -config.delta_bound), np.zeros(N_SLACK)))
         self._ub = np.concatenate((np.full(2 * hc, config.delta_bound), np.full(N_SLACK, SLACK_CAP)))
         self._prev_x = np.zeros(self.n)
+        self.slack_at = (2 * hc + int(Kind.AGENT), 2 * hc + int(Kind.OBSTACLE), 2 * hc + NEAR)  # in x: planar_input's
         # constant per MPC, computed once (the same values as the per-step expressions they replace)
         w2, w1 = avoidance.slack_weight, avoidance.slack_linear_weight
         scale = np.array([1.0, 1.0, BRAKING_FACTOR, 1.0, NEAR_FACTOR])
@@ -256,16 +257,9 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
             plan = self._plan(sol_x, gain, free_p, free_v, z_plan)
         self._prev_x = sol_x
         positions, velocities = plan
-        ux, uy = float(u_prev[0]), float(u_prev[1])
-        lim = max(bound, abs(ux), abs(uy))  # u(k-1) outside a shrunk bound returns at the allowed rate
-        x = sol_x.tolist()  # Python floats: cheaper to pick from than the array
-        u = np.array([min(max(ux + x[0], -lim), lim), min(max(uy + x[hc], -lim), lim)])  # np.clip
-        agent_s, obstacle_s, near_s = x[2 * hc + Kind.AGENT], x[2 * hc + Kind.OBSTACLE], x[2 * hc + NEAR]
-        return MPCOutcome(
-            u=u, moves=sol_x[: 2 * hc], positions=positions, velocities=velocities,
-            status=status, fallback=fallback, solve_time=elapsed, iterations=iterations,
-            slack=max(agent_s, obstacle_s, near_s, 0.0), near_slack=max(near_s, 0.0),
-        )
+        u = np.empty(2)
+        slack, near = planar_input(u_prev, np.ascontiguousarray(sol_x, dtype=float), hc, float(bound), self.slack_at, u)
+        return MPCOutcome(u, sol_x[: 2 * hc], positions, velocities, status, fallback, elapsed, iterations, slack, near)
 
     def _no_eq_rows(self, m: int) -> np.ndarray:
         """All-False equality flags for m rows (shared, read-only)."""

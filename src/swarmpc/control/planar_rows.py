@@ -256,3 +256,17 @@ def planar_plan_into(x, gain, sp, sv, free_p, free_v, z_plan, pos, vel):
             vel[i, ax] = v[i]
     for i in range(hp):
         pos[i, 2] = z_plan[i]
+
+
+@njit(cache=True)
+def planar_input(u_prev, x, hc, bound, slacks, u_out):
+    """u(k) = u(k-1) + Δu(k) of decision x into ``u_out`` (2,), within |u| <= ``bound`` or, when
+    u(k-1) lies outside it (the bound shrank), within |u(k-1)|: back towards it at the allowed
+    rate. Returns the largest slack used (at least 0) and the near slack used, of the slacks at
+    ``slacks`` (the indices of s_agent, s_obstacle and s_near in x)."""
+    ux, uy = u_prev[0], u_prev[1]
+    lim = max(bound, abs(ux), abs(uy))
+    u_out[0] = min(max(ux + x[0], -lim), lim)
+    u_out[1] = min(max(uy + x[hc], -lim), lim)
+    near = x[slacks[2]]
+    return max(x[slacks[0]], x[slacks[1]], near, 0.0), max(near, 0.0)
