@@ -11,7 +11,6 @@ import pytest
 import swarmpc
 from swarmpc.bench import truncated
 from swarmpc.control import cascade, compiled_mpc
-from swarmpc.coordination.avoidance import separating_planes
 from swarmpc.scenario import load_scenario, parse_scenario
 
 FIELDS = ("states", "thrust", "virtual", "setpoint", "plans", "reference", "sensed", "plan_steps")
@@ -29,7 +28,7 @@ def _run(sc, compiled: bool, monkeypatch):
 
     def counted(self, *args):
         out = real(self, *args)
-        taken["compiled" if out[0] is not None else "python"] += 1
+        taken["compiled" if out is not None else "python"] += 1
         return out
 
     def grown(self, rows):  # the x-y row buffer made larger (in the compiled step: inside the call)
@@ -72,9 +71,9 @@ def test_compiled_agent_step_is_the_python_path_bit_for_bit(name, steps, planar,
 
 
 def test_an_unheard_neighbour_in_range_leaves_the_compiled_step_before_any_solve(monkeypatch):
-    """The kernel checks coverage before solving: handing over must leave the solvers' warm starts as
+    """The kernel checks coverage before solving: leaving must leave the solvers' warm starts as
     they were (else the Python path that follows would start from another active set), and the
-    planes it hands over must be those the Python path would make."""
+    agent's inputs, plan and buffers untouched."""
     sc = _scenario("case1", 5)
     sim = swarmpc.Simulation(sc, integrator="rk4")
     sim.step()
@@ -86,13 +85,15 @@ def test_an_unheard_neighbour_in_range_leaves_the_compiled_step_before_any_solve
     del inbox[int(obs.neighbours.agents[0])]  # a neighbour in range whose plan did not arrive
     slots = agent.planar.solver.c_call.slots
     before = {n: (s.lam.copy(), s.info.copy()) for n, s in slots.items()}
+    held = (agent.thrust, agent.virtual.copy(), agent.setpoint.copy(), agent.plan.copy(), agent.planar._prev_x.copy())
     vel = obs.velocity
     ref_p, ref_v = agent.reference.on_grid(obs.time, agent.ts, agent._ref_len)
-    command, (planes, covered) = agent._cascade.update(obs, inbox, vel, ref_p[0], ref_p[1:], ref_v[1:])
-    assert command is None and set(covered) == set(inbox) and len(planes) == len(inbox) * (agent.hp - 1)
+    assert agent._cascade.update(obs, inbox, vel, ref_p[0], ref_p[1:], ref_v[1:]) is None
+    assert not agent._cascade.taken
     for n, (lam, info) in before.items():
         assert np.array_equal(slots[n].lam, lam) and np.array_equal(slots[n].info, info)
-    want, want_covered = separating_planes(obs.step, agent.history, inbox, agent.hp, agent.tightening, agent.deviation)
-    assert covered == want_covered  # the planes handed over are the Python path's own
-    for field in ("step", "normal", "offset", "kind", "lead", "source"):
-        assert np.array_equal(getattr(planes, field), getattr(want, field))
+    now = (agent.thrust, agent.virtual, agent.setpoint, agent.plan, agent.planar._prev_x)
+    assert all(np.array_equal(a, b) for a, b in zip(held, now))
+    # and the Python path then covers the neighbour by a sensed plane, the others by separating planes
+    command = agent.update(obs, inbox)
+    assert set(command.plan_steps) == set(inbox) and command.n_agent_rows > len(inbox) * (agent.hp - 1)

@@ -324,8 +324,8 @@ def test_avoidance_row_counts_are_the_kind_counts(name, formulation):
     for agent in sim.agents:
         inner = agent.constraints
 
-        def check(obs, inbox, around, planes=None, inner=inner):
-            rows = inner(obs, inbox, around, planes)
+        def check(obs, inbox, around, inner=inner):
+            rows = inner(obs, inbox, around)
             for part in (rows.keep, rows.half):
                 assert part.kind.dtype.kind == "i"
             assert rows.n_agent == np.count_nonzero(rows.keep.kind == Kind.AGENT) + np.count_nonzero(

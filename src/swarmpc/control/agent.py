@@ -54,7 +54,7 @@ class Observation:
     velocity: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class AgentCommand:
     """Result of one MPC step of one agent.
 
@@ -73,6 +73,15 @@ class AgentCommand:
     n_obstacle_rows: int
     plan_steps: dict[int, int] = field(default_factory=dict)  # neighbour -> step s of the plan pair its planes used
     reference: np.ndarray | None = None
+
+    def __init__(self, thrust: float, virtual: np.ndarray, setpoint: np.ndarray, plan: np.ndarray,
+                 altitude: MPCOutcome, planar: MPCOutcome, n_agent_rows: int, n_obstacle_rows: int,
+                 plan_steps: dict[int, int] | None = None, reference: np.ndarray | None = None) -> None:
+        """The dataclass's fields, set through the instance dict (frozen; one update instead of a
+        call per field: a command is made every agent-step)."""
+        self.__dict__.update(thrust=thrust, virtual=virtual, setpoint=setpoint, plan=plan, altitude=altitude,
+                             planar=planar, n_agent_rows=n_agent_rows, n_obstacle_rows=n_obstacle_rows,
+                             plan_steps={} if plan_steps is None else plan_steps, reference=reference)
 
 
 class AvoidanceRows(NamedTuple):
@@ -140,13 +149,11 @@ class AgentController:
         out[:-1], out[-1] = plan[2:], plan[-1]
         return out
 
-    def constraints(self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray,
-                    planes: tuple[HalfSpaces, dict[int, int]] | None = None) -> AvoidanceRows:
+    def constraints(self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray) -> AvoidanceRows:
         """Avoidance rows for this step: keep-out spheres (paper, eqs. 20-21, linearised by the
         planar MPC) or separating and tangent planes (safe formulation). Neighbours without a usable
         plan (lost, delayed, failed) but within sensing range are kept out as moving spheres.
-        Also returns, per neighbour covered by a separating plane, the step of the plan pair used.
-        ``planes``: this step's separating planes and whom they cover, if already made."""
+        Also returns, per neighbour covered by a separating plane, the step of the plan pair used."""
         av, r = self.scenario.avoidance, self.vehicle.radius
         if av.formulation is Formulation.PAPER:
             agents = neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin)
@@ -155,9 +162,7 @@ class AgentController:
                                             self.deviation)
             keep = KeepOuts.concat([agents, obstacles, unheard])
             return AvoidanceRows(keep, HalfSpaces.empty(), {}, len(agents) + len(unheard), len(obstacles))
-        if planes is None:
-            planes = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
-        planes, covered = planes
+        planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
         unplanned = obs.neighbours.without(covered)
         if not len(unplanned) and not obs.obstacles:  # the usual case: planes only
             return AvoidanceRows(KeepOuts.empty(), planes, covered, len(planes), 0)
@@ -181,9 +186,8 @@ class AgentController:
         # the references at k..k+max(Hp_z, Hp) once; row 0 is recorded, each MPC takes the next Hp
         ref_p, ref_v = self.reference.on_grid(obs.time, self.ts, self._ref_len)
         ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
-        planes = None
         if self._cascade is not None:  # the usual case (planes only) in one compiled call
-            command, planes = self._cascade.update(obs, inbox, vel, ref_now, ref_p, ref_v)
+            command = self._cascade.update(obs, inbox, vel, ref_now, ref_p, ref_v)
             if command is not None:
                 return command
         hz, hp = self.hp_z, self.hp
@@ -198,7 +202,7 @@ class AgentController:
         if self.failed:
             keep, half, plan_steps, n_agent, n_obstacle = KeepOuts.empty(), HalfSpaces.empty(), {}, 0, 0
         else:
-            keep, half, plan_steps, n_agent, n_obstacle = self.constraints(obs, inbox, around, planes)
+            keep, half, plan_steps, n_agent, n_obstacle = self.constraints(obs, inbox, around)
         u_prev, u_meas, gain_thrust, input_bound = self._planar_inputs(state, thrust)
         pl = self.planar.update(state[POS][:2], vel[:2], gain_thrust, u_prev, ref_p, ref_v, z_plan, keep, half, around,
                                 u_meas, input_bound=input_bound)
@@ -223,25 +227,28 @@ class AgentController:
                  n_obstacle: int, plan_steps: dict[int, int], ref_now: np.ndarray) -> AgentCommand:
         """The step's command from the two MPCs' outcomes; the agent's plan (for its message) and
         the inputs it holds until the next step."""
+        u_x, u_y = pl.u.tolist()
         if self.scenario.planar_mpc.thrust_compensation:  # back from hover-thrust units (_planar_inputs)
-            self.virtual_nominal = pl.u
-            u_n = pl.u.tolist()
-            applied = np.array(from_hover_units(u_n[0], u_n[1], self.vehicle.hover_thrust, thrust,
-                                                self.scenario.planar_mpc.input_bound))
+            u_x, u_y = from_hover_units(u_x, u_y, self.vehicle.hover_thrust, thrust, self.scenario.planar_mpc.input_bound)
+            applied = np.array([u_x, u_y])
         else:
             applied = pl.u
-        u_x, u_y = applied.tolist()
-        phi_d, theta_d = attitude_setpoint(u_x, u_y, state[_PSI])
-        self.thrust, self.virtual = thrust, applied
-        self.setpoint = setpoint = np.array([phi_d, theta_d, 0.0])  # psi_d = 0 (paper, Sec. IV-A)
-        buffer = self._plan_buffer = plan_buffer(pl.positions.shape[0] + 1)  # the message is made in it
-        self.plan = buffer[2:]
-        self.plan[0], self.plan[1:] = state[POS], pl.positions
-        return AgentCommand(
-            thrust=thrust, virtual=np.array([u_x, u_y]), setpoint=setpoint, plan=self.plan,
-            altitude=alt, planar=pl, n_agent_rows=n_agent, n_obstacle_rows=n_obstacle,
-            plan_steps=plan_steps, reference=ref_now,
-        )
+        setpoint = np.array([*attitude_setpoint(u_x, u_y, state[_PSI]), 0.0])  # psi_d = 0 (paper, Sec. IV-A)
+        buffer = plan_buffer(pl.positions.shape[0] + 1)  # the message is made in it
+        buffer[2], buffer[3:] = state[POS], pl.positions
+        return self._commit(thrust, applied, setpoint, buffer, alt, pl, n_agent, n_obstacle, plan_steps, ref_now)
+
+    def _commit(self, thrust: float, applied: np.ndarray, setpoint: np.ndarray, buffer: np.ndarray, alt: MPCOutcome,
+                pl: MPCOutcome, n_agent: int, n_obstacle: int, plan_steps: dict[int, int],
+                ref_now: np.ndarray) -> AgentCommand:
+        """The step's command, and what the agent holds until the next step: f_t(k), the input
+        applied, the x-y MPC's own u(k) (in hover-thrust units with thrust compensation), the
+        set-point and the plan (at ``buffer[2:]``, where its message is made)."""
+        if self.scenario.planar_mpc.thrust_compensation:
+            self.virtual_nominal = pl.u
+        self.thrust, self.virtual, self.setpoint, self._plan_buffer = thrust, applied, setpoint, buffer
+        self.plan = plan = buffer[2:]
+        return AgentCommand(thrust, applied, setpoint, plan, alt, pl, n_agent, n_obstacle, plan_steps, ref_now)
 
     def message(self, obs: Observation) -> PlanMessage:
         """The plan to broadcast after :meth:`update`."""

@@ -125,14 +125,20 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
         """The step's result from what the solves gave (:meth:`_solve`'s tuple): the fallback, the
         plan (the previous thrust held when the last solve failed) and the thrust f_t(k) within (10f)."""
         cfg, axis = self.cfg, self.axis
-        fallback = Fallback.NONE if solves == 1 or not cfg.terminal_constraints else Fallback.SOFT
+        fallback = self.fallback(solves, last)
         if last is not QPStatus.OPTIMAL:
-            fallback, moves, plan = Fallback.HOLD, np.zeros(cfg.control_horizon), None
+            moves, plan = np.zeros(cfg.control_horizon), None
         if plan is None:
             plan = axis_plan(moves, beta, axis.sp, axis.sv, p_free, v_free)
         positions, velocities = plan
         thrust = clipped_thrust(float(thrust_prev), float(moves[0]), self._thrust_lower, self._thrust_bound)
         return MPCOutcome(np.array([thrust]), moves, positions, velocities, status, fallback, solve_time, iterations)
+
+    def fallback(self, solves: int, last: QPStatus) -> Fallback:
+        """What the step fell back to, from the number of solves and the last one's status."""
+        if last is not QPStatus.OPTIMAL:
+            return Fallback.HOLD
+        return Fallback.NONE if solves == 1 or not self.cfg.terminal_constraints else Fallback.SOFT
 
     def _solve(self, args: tuple, beta: float):
         """The generic path of :class:`~.compiled_mpc.AltitudeStep`'s ``solve`` (any solver), with

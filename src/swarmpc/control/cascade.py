@@ -2,20 +2,22 @@
 case: the safe formulation with planes only (every sensed neighbour covered by a separating
 plane, no obstacle sensed), both MPCs on DAQP's C path.
 
-:func:`cascade_step` runs the kernels :meth:`~.agent.AgentController.update` calls one after the
-other — the separating planes (:func:`~swarmpc.coordination.compiled.separating_rows`), the
-altitude step (:func:`~.compiled_mpc.altitude_step`), the x-y step
-(:func:`~.compiled_mpc.planar_step`) — with the arithmetic between them (the thrust f_t(k),
-the altitude plan fitted to the x-y horizon, the linearisation points, the x-y model's gain and
-input bound) written as the Python path writes it, on the same data, so the result is the same
-bit for bit (``tests/test_cascade.py``). The Python before and after (inputs, outcomes, the
-command) is the agent's and the MPCs' own (:meth:`~.altitude.AltitudeMPC.outcome`,
-:meth:`~.planar.PlanarMPC.outcome`, :meth:`~.agent.AgentController._command`). What goes is
-the Python between the kernels, and numba's conversion of their arguments three times over.
+:func:`cascade_step` runs what :meth:`~.agent.AgentController.update` runs, in the same order
+on the same data, through the same compiled code: the separating planes
+(:func:`~swarmpc.coordination.compiled.separating_rows`), the altitude step's arguments and the
+step (:func:`~.compiled_mpc.altitude_step`), the thrust, the x-y inputs, the altitude plan
+fitted to the x-y horizon and the linearisation points, the x-y step
+(:func:`~.compiled_mpc.planar_step`), the x-y input and slacks
+(:func:`~.planar_rows.planar_input`), the input applied and the set-point
+(:mod:`.setpoints`), and the new plan, written where its message is made. So the result is the
+same bit for bit (``tests/test_cascade.py``). What is left in Python is making the outcome and
+command objects, from views of one output buffer: a numba call pays ~0.35 µs for each array it
+returns, ~0.06 µs for each it is passed (``docs/speed_notes.md``).
 
 Any other step (an obstacle or an unheard neighbour in range, another solver or formulation, a
 failed agent) takes the Python path: the kernel looks at the sensed neighbours before solving
-anything and returns at once when one is not covered.
+anything and returns at once when one is not covered (the Python path then makes the planes
+again).
 """
 
 from __future__ import annotations
@@ -23,18 +25,22 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, types
 
-from ..coordination.avoidance import (MAX_PLAN_AGE, PLANE_FIRST_STEP, covered_by, plane_rows, stacked_plans,
-                                      tight_steps)
+from ..coordination.avoidance import MAX_PLAN_AGE, PLANE_FIRST_STEP, covered_by, stacked_plans, tight_steps
 from ..coordination.compiled import plane_layout, separating_rows
-from ..dynamics.state import S
+from ..coordination.messages import plan_buffer
+from ..dynamics.state import POS, S
 from ..scenario.schema import Formulation
 from . import altitude_rows, daqp_c, planar_rows
-from .compiled_mpc import altitude_step, planar_step
+from .altitude import Fallback, MPCOutcome
+from .compiled_mpc import _optimal, altitude_step, planar_step
+from .planar_rows import planar_plan_into
 from .qp_problem import QPStatus, _status_of
+from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
 
 _clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.voidptr))
 _MONOTONIC = 1  # CLOCK_MONOTONIC (Linux), as time.perf_counter
-_Z, _PHI, _THETA = int(S.Z), int(S.PHI), int(S.THETA)
+_Z, _PHI, _THETA, _PSI = int(S.Z), int(S.PHI), int(S.THETA), int(S.PSI)
+_P0, _P1 = POS.start, POS.stop  # x, y, z
 
 
 @njit(cache=True)
@@ -44,53 +50,82 @@ def _now(buf):
 
 
 @njit(cache=True)
-def cascade_step(planes, plane_consts, alt_args, alt_consts, beta, alt_fixed, alt_slot, thrust_bounds, state, vel,
-                 plan, ref_p, ref_v, u_prev, u_meas, xy_consts, pl_fixed, ws, clock):
+def out_layout(hc_z, hp_z, n, hp):
+    """Where :func:`cascade_step` writes into its ``out`` buffer: the offsets of the altitude moves
+    (Hc_z,), its positions and velocities (Hp_z,), the x-y decision x (n,), the x-y velocities
+    (Hp, 2), f_t(k) (1,), the x-y input u(k) (2,), the input applied (2,) and the attitude
+    set-point (3,), then the buffer's size."""
+    o_apos = hc_z
+    o_avel = o_apos + hp_z
+    o_x = o_avel + hp_z
+    o_pvel = o_x + n
+    o_thrust = o_pvel + 2 * hp
+    o_u = o_thrust + 1
+    o_applied = o_u + 2
+    o_set = o_applied + 2
+    return 0, o_apos, o_avel, o_x, o_pvel, o_thrust, o_u, o_applied, o_set, o_set + 3
+
+
+@njit(cache=True)
+def cascade_step(planes, plane_consts, alt_consts, alt_fixed, alt_slot, agent_consts, state, vel, thrust_prev, plan,
+                 ref_p, ref_v, u_prev, pl_fixed, slack_at, ws, out, buffer, clock):
     """The step of :meth:`~.agent.AgentController.update` for planes only (module docstring).
 
     ``planes``, ``plane_consts``: :func:`~swarmpc.coordination.compiled.separating_rows`' arguments
-    (those that change, with the sensed neighbours' ids, and those that do not); ``alt_*``:
-    :func:`~.compiled_mpc.altitude_step`'s, its DAQP workspace being ``ws`` (the x-y MPC's: one
-    solver) with the altitude's warm-start slot ``alt_slot``;
-    ``thrust_bounds`` (10f); ``state``, ``vel``: the measured state (12,) and v_I (3,); ``plan``:
-    the own previous plan (Hp+1, 3); ``ref_p``/``ref_v``: the references at k+1.. (rows, 3);
-    ``u_prev``/``u_meas``: the x-y MPC's u(k-1) and realised u; ``xy_consts``: Ts, m, and with
-    ``compensate`` (thrust compensation) its gain is that of ``hover`` and its bound
-    ``input_bound`` f_t(k) / hover;
-    ``pl_fixed``: :func:`~.compiled_mpc.planar_step`'s constants and buffers.
+    (those that change, with the sensed neighbours' ids, and those that do not); ``alt_consts``,
+    ``alt_fixed``: :func:`~.compiled_mpc.altitude_step`'s constants and buffers, its DAQP
+    workspace being ``ws`` (the x-y MPC's: one solver) with the altitude's warm-start slot
+    ``alt_slot``; ``agent_consts``: -Ts/m, the thrust bounds (10f), Ts, m, whether thrust
+    compensation is on, the hover thrust and the input bound; ``state``, ``vel``: the measured
+    state (12,) and v_I (3,); ``thrust_prev``: f_t(k-1); ``plan``: the own previous plan (Hp+1, 3);
+    ``ref_p``/``ref_v``: the references at k+1.. (rows, 3); ``u_prev``: the x-y MPC's u(k-1);
+    ``pl_fixed``: :func:`~.compiled_mpc.planar_step`'s constants and buffers; ``slack_at``:
+    :func:`~.planar_rows.planar_input`'s.
 
-    Returns (covered, the planes' used mask, count and rows, the altitude step's
-    outputs and its moves, positions and velocities, f_t(k), the fitted altitude plan, the x-y gain
-    and bound, the x-y step's outputs, x, positions and velocities, the rows its buffer was grown to or 0, and the
-    seconds taken by the planes, the altitude MPC and the x-y MPC). When a sensed neighbour is
-    not covered nothing is solved (covered False): only the planes are made."""
+    Writes the step's vectors into ``out`` (:func:`out_layout`) and the agent's new plan into
+    ``buffer`` (Hp+3, 3) at rows 2.. (:func:`~swarmpc.coordination.messages.plan_buffer`).
+    Returns (covered, the planes' used mask and count, the altitude step's exit flags and
+    finiteness (first, last), solves, iterations and DAQP time, the x-y step's exit flag,
+    iterations, DAQP time and finiteness, f_t(k), the slack and near slack used, the rows the x-y
+    buffer was grown to or 0, and the seconds taken by the planes, the altitude MPC and the x-y
+    MPC). When a sensed neighbour is not covered nothing is solved (covered False)."""
     t0 = _now(clock)
     others, mine, me, step, sensed = planes
     first, max_age, eps, a_max, dev_ts, cap = plane_consts
-    ts, mass, compensate, hover, input_bound = xy_consts
+    beta_scale, thrust_lower, thrust_upper, ts, mass, compensate, hover, input_bound = agent_consts
     hp = plan.shape[0] - 1
     used, count, normal, offset = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max, dev_ts, cap)
     hs_step, hs_kind, hs_lead, hs_source, covered = plane_layout(others, used, first + 1, hp, sensed)
-    hs = (hs_step, normal, offset, hs_kind, hs_lead, hs_source)  # the rows, in HalfSpaces' field order
+    if not covered:
+        return False, used, count, 0, True, 0, True, 0, 0, 0.0, 0, 0, 0.0, True, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0
+    t1 = _now(clock)
+    # the altitude MPC (AltitudeMPC.gain, step_args and update), its moves zero and its plan the
+    # held thrust's when it fails, and its thrust (AltitudeMPC.outcome)
     alt_c = altitude_rows.altitude_constants(*alt_consts)
     hp_z, hc_z = alt_c[altitude_rows.SP].shape
-    moves, a_pos, a_vel, z_plan = np.empty(hc_z), np.empty(hp_z), np.empty(hp_z), np.empty(hp)
-    x = np.empty(planar_rows.planar_constants(*pl_fixed[0])[planar_rows.LB].shape[0])
-    pos, pvel = np.empty((hp, 3)), np.empty((hp, 2))
-    if not covered:
-        return (False, used, count, hs, 0, True, 0, True, 0, 0, 0.0, moves, a_pos, a_vel, 0.0, z_plan, 0.0, 0.0, 0, 0,
-                0.0, True, x, pos, pvel, 0, 0.0, 0.0, 0.0)
-    t1 = _now(clock)
-    # the altitude MPC (its moves zero and its plan the held thrust's when it fails), and its thrust
+    pl_c = planar_rows.planar_constants(*pl_fixed[0])
+    sp_xy, sv_xy = pl_c[planar_rows.SP], pl_c[planar_rows.SV]
+    hc, n = sp_xy.shape[1], pl_c[planar_rows.LB].shape[0]
+    o_moves, o_apos, o_avel, o_x, o_pvel, o_thrust, o_u, o_applied, o_set, _ = out_layout(hc_z, hp_z, n, hp)
+    moves, a_pos, a_vel = out[o_moves:o_apos], out[o_apos:o_avel], out[o_avel:o_x]
+    phi, theta, psi = state[_PHI], state[_THETA], state[_PSI]
+    beta = altitude_rows.adaptive_gain(beta_scale, phi, theta)
+    alt_args = (state[_Z], vel[2], thrust_prev, beta, ref_p[:hp_z, 2], ref_v[:hp_z, 2], thrust_lower - thrust_prev,
+                thrust_upper - thrust_prev)
     alt_ws = ws[:daqp_c.WS_SLOT] + alt_slot
     flag0, finite0, flag, finite, solves, iters_a, c_alt = altitude_step(alt_args, alt_consts, beta, *alt_fixed,
                                                                          alt_ws, moves, a_pos, a_vel)
-    thrust = min(max(alt_args[2] + moves[0], thrust_bounds[0]), thrust_bounds[1])
+    thrust = altitude_rows.clipped_thrust(thrust_prev, moves[0], thrust_lower, thrust_upper)
+    out[o_thrust] = thrust
     t2 = _now(clock)
-    # the x-y MPC (AgentController.update, _fit_horizon, _linearization_points, PlanarMPC.update)
-    n_alt = a_pos.shape[0]
+    # the x-y MPC (AgentController._planar_inputs, _fit_horizon, _linearization_points, PlanarMPC.update)
+    rx, ry = virtual_from_attitude(phi, theta, psi)
+    u_meas = np.empty(2)
+    scale = thrust_prev / hover if compensate else 1.0
+    u_meas[0], u_meas[1] = (rx * scale, ry * scale) if compensate else (rx, ry)
+    z_plan = np.empty(hp)
     for i in range(hp):
-        z_plan[i] = a_pos[i] if i < n_alt else a_pos[n_alt - 1]
+        z_plan[i] = a_pos[i] if i < hp_z else a_pos[hp_z - 1]
     around = np.empty((hp, 3))
     around[:-1] = plan[2:]
     around[-1] = plan[-1]
@@ -98,7 +133,9 @@ def cascade_step(planes, plane_consts, alt_args, alt_consts, beta, alt_fixed, al
     gain_thrust = hover if compensate else thrust
     gain = -ts * gain_thrust / mass
     bound = input_bound * thrust / hover if compensate else input_bound
-    args = (state[0:2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around, z_plan) + hs
+    hs = (hs_step, normal, offset, hs_kind, hs_lead, hs_source)  # the rows, in HalfSpaces' field order
+    args = (state[_P0:_P0 + 2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around, z_plan) + hs
+    x, pos, pvel = out[o_x:o_pvel], buffer[3:], out[o_pvel:o_thrust].reshape((hp, 2))
     flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, *pl_fixed)
     grown = 0
     if needed:  # as PlanarStep.solve: room for the rows kept (the caller keeps the larger buffers)
@@ -107,9 +144,20 @@ def cascade_step(planes, plane_consts, alt_args, alt_consts, beta, alt_fixed, al
         flag_p, iters_p, c_pl, finite_p, needed = planar_step(
             args, gain, z_plan, ws, x, pos, pvel, consts, hess, lin, np.empty((grown, a.shape[1])),
             np.empty(grown), np.empty(grown), np.empty(grown, np.int64), np.zeros(grown, np.bool_), free_p, free_v)
+    if not _optimal(flag_p, finite_p):  # as PlanarMPC.outcome: the inputs held, the plan of no moves
+        x[:] = 0.0
+        planar_plan_into(x, gain, sp_xy, sv_xy, pl_fixed[-2], pl_fixed[-1], z_plan, pos, pvel)
+    u = out[o_u:o_applied]
+    slack, near = planar_rows.planar_input(u_prev, x, hc, bound, slack_at, u)
+    # the command (AgentController._command): the input applied, the set-point, the plan
+    a0, a1 = from_hover_units(u[0], u[1], hover, thrust, input_bound) if compensate else (u[0], u[1])
+    out[o_applied], out[o_applied + 1] = a0, a1
+    out[o_set], out[o_set + 1] = attitude_setpoint(a0, a1, psi)
+    out[o_set + 2] = 0.0  # psi_d = 0 (paper, Sec. IV-A)
+    buffer[2] = state[_P0:_P1]
     t3 = _now(clock)
-    return (True, used, count, hs, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos, a_vel, thrust,
-            z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t1 - t0, t2 - t1, t3 - t2)
+    return (True, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, flag_p, iters_p, c_pl, finite_p,
+            thrust, slack, near, grown, t1 - t0, t2 - t1, t3 - t2)
 
 
 class Cascade:
@@ -119,13 +167,21 @@ class Cascade:
         self.agent = agent
         self.clock = np.zeros(2, dtype=np.int64)
         alt, pl = agent.altitude, agent.planar
-        self.thrust_bounds = np.array([alt._thrust_lower, alt.cfg.thrust_bound])
         self.rows_per_plan = agent.hp - PLANE_FIRST_STEP + 1
-        dev, cfg = agent.deviation, agent.scenario.planar_mpc
+        dev, cfg, vehicle = agent.deviation, agent.scenario.planar_mpc, agent.vehicle
         eps = tight_steps(agent.tightening, PLANE_FIRST_STEP, agent.hp)
         self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, eps, dev.a_max, dev.ts, dev.cap)  # constant per agent
-        self.xy_consts = (agent.ts, agent.vehicle.mass, cfg.thrust_compensation, agent.vehicle.hover_thrust,
-                          cfg.input_bound)
+        self.compensate = cfg.thrust_compensation
+        self.agent_consts = (alt._beta_scale, float(alt._thrust_lower), float(alt._thrust_bound), agent.ts,
+                             vehicle.mass, self.compensate, vehicle.hover_thrust, float(cfg.input_bound))
+        hc_z, hp_z, n, hp = alt.hc, agent.hp_z, pl.n, agent.hp
+        o = out_layout(hc_z, hp_z, n, hp)
+        self.size = o[-1]
+        # out's views: altitude moves, positions, velocities, thrust; x, x-y moves, velocities, u, applied, set-point
+        self.views = (slice(o[0], o[1]), slice(o[1], o[2]), slice(o[2], o[3]), slice(o[5], o[6]), slice(o[3], o[4]),
+                      slice(o[3], o[3] + 2 * pl.hc), slice(o[4], o[5]), slice(o[6], o[7]),
+                      slice(o[7], o[8]) if self.compensate else slice(o[6], o[7]), slice(o[8], o[9]))
+        self.pvel_shape = (hp, 2)
         self.last_split = (0.0, 0.0, 0.0)  # seconds: planes, altitude MPC, x-y MPC (for the bench's probe)
         self.taken = False  # whether the last update took the compiled step
 
@@ -136,45 +192,40 @@ class Cascade:
         return agent.scenario.avoidance.formulation is Formulation.SAFE
 
     def update(self, obs, inbox, vel, ref_now, ref_p, ref_v):
-        """(the agent's command for this step, None) or, when it must take the Python path, (None,
-        the separating planes and whom they cover, if they were made: see
-        :meth:`~.agent.AgentController.constraints`)."""
+        """The agent's command for this step, or None when it must take the Python path."""
         ag = self.agent
         alt, pl = ag.altitude, ag.planar
         a_step, p_step = alt._compiled, pl._compiled
         self.taken = False
         if (a_step is None or p_step is None or ag.failed or obs.obstacles or not inbox or not ag.history
                 or ag.plan is None):
-            return None, None
+            return None
         msgs, others, mine, me, made = stacked_plans(inbox, ag.history)
         if mine is None:
-            return None, None
-        state = obs.state
-        beta = alt.gain(state[_PHI], state[_THETA])
-        thrust_prev = ag.thrust
-        alt_args = alt.step_args(state[_Z], vel[2], thrust_prev, beta, ref_p[:ag.hp_z, 2], ref_v[:ag.hp_z, 2])
-        u_prev, u_meas, _, _ = ag._planar_inputs(state, None)
+            return None
+        u_prev = ag.virtual_nominal if self.compensate else ag.virtual
         alt_ws = a_step.workspace()  # altitude first, as the Python path asks
         ws = p_step.workspace(2 * pl.hc + len(msgs) * self.rows_per_plan + pl._n_speed_rows())
-        planes = (others, mine, me, obs.step, obs.neighbours.agents)
-        (covered, used, count, rows, flag0, finite0, flag, finite, solves, iters_a, c_alt, moves, a_pos, a_vel,
-         thrust, z_plan, gain, bound, flag_p, iters_p, c_pl, finite_p, x, pos, pvel, grown, t_planes, t_alt,
-         t_pl) = cascade_step(
-            planes, self.plane_consts, alt_args, alt._consts, beta, a_step.fixed, alt_ws[daqp_c.WS_SLOT:],
-            self.thrust_bounds, state, vel, ag.plan, ref_p, ref_v, u_prev, u_meas, self.xy_consts, p_step._fixed, ws,
-            self.clock)
-        if not covered:  # the planes are made: the Python path takes them
-            return None, plane_rows(rows, covered_by(msgs, made, used, count))
+        out, buffer = np.empty(self.size), plan_buffer(ag.hp + 1)
+        (covered, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, flag_p, iters_p, c_pl, finite_p,
+         thrust, slack, near, grown, t_planes, t_alt, t_pl) = cascade_step(
+            (others, mine, me, obs.step, obs.neighbours.agents), self.plane_consts, alt._consts, a_step.fixed,
+            alt_ws[daqp_c.WS_SLOT:], self.agent_consts, obs.state, vel, ag.thrust, ag.plan, ref_p, ref_v, u_prev,
+            p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
+        if not covered:  # nothing solved: the Python path makes the planes again, and the rest
+            return None
         self.taken = True
         if grown:
             p_step._fit(grown)
         self.last_split = (t_planes, t_alt, t_pl)
         alt.solver.last_c_time = c_alt + c_pl  # one solver: both MPCs' DAQP time this step
-        alt_out = alt.outcome(*a_step.result(moves, flag0, finite0, flag, finite, solves, iters_a, a_pos, a_vel),
-                              beta, thrust_prev, t_alt)
+        v = self.views
+        last = _status_of(flag, finite)
+        alt_out = MPCOutcome(out[v[3]], out[v[0]], out[v[1]], out[v[2]], _status_of(flag0, finite0),
+                             alt.fallback(solves, last), t_alt, iters_a)
         status = _status_of(flag_p, finite_p)
-        optimal = status is QPStatus.OPTIMAL
-        pl_out = pl.outcome(x if optimal else None, status, iters_p, (pos, pvel) if optimal else None,
-                            p_step.free_p, p_step.free_v, z_plan, gain, u_prev, bound, t_pl)
-        plan_steps = covered_by(msgs, made, used, count)
-        return ag._command(state, thrust, alt_out, pl_out, count * self.rows_per_plan, 0, plan_steps, ref_now), None
+        pl._prev_x = out[v[4]]
+        pl_out = MPCOutcome(out[v[7]], out[v[5]], buffer[3:], out[v[6]].reshape(self.pvel_shape), status,
+                            Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p, slack, near)
+        return ag._commit(thrust, out[v[8]], out[v[9]], buffer, alt_out, pl_out, count * self.rows_per_plan, 0,
+                          covered_by(msgs, made, used, count), ref_now)
