@@ -84,3 +84,21 @@ def test_grid_scenario():
 def test_bench_rejects_a_folder_as_json(tmp_path, capsys):
     assert main(["bench", "--quick", "--json", str(tmp_path)]) == 2
     assert "expected a file path" in capsys.readouterr().err
+
+
+def test_a_timed_call_inside_another_does_not_add_its_wrappers_cost():
+    """The probe's wrappers nest (a solve inside ``update``): the outer time is net of the inner
+    wrapper's bookkeeping, here made slow on purpose (5 ms against calls of well under 1 ms)."""
+    import time
+
+    from swarmpc.bench.probe import _Overhead, _timed_with
+
+    overhead, seen = _Overhead(), {}
+    inner = _timed_with(lambda: None, lambda dt, _a: time.sleep(0.005) or seen.setdefault("inner", dt),
+                        overhead=overhead)
+    outer = _timed_with(lambda: [inner() for _ in range(3)], lambda dt, _a: seen.setdefault("outer", dt),
+                        overhead=overhead)
+    t0 = time.perf_counter()
+    outer()
+    wall = time.perf_counter() - t0
+    assert wall > 0.015 and 0 < seen["outer"] < 0.002 and overhead.spent > 0.015

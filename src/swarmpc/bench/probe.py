@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
+from functools import partial
 from dataclasses import dataclass, field
 from typing import Callable, Iterator
 
@@ -22,6 +23,14 @@ DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "compiled_step_altitude", "co
                 "inner_loop", "simulator")
 
 
+class _Overhead:
+    """Seconds the wrappers spent on themselves (their entry, their bookkeeping), so far: a timed
+    call inside another (a solve inside ``update``) must not add its wrapper's cost to the outer one."""
+
+    def __init__(self) -> None:
+        self.spent = 0.0
+
+
 @dataclass
 class Probe:
     """Per-(step, agent) accumulators of wall time in seconds, filled by the wrappers below."""
@@ -31,6 +40,7 @@ class Probe:
     k: int = 0
     agent: int = 0
     t: dict[str, np.ndarray] = field(default_factory=dict)
+    overhead: _Overhead = field(default_factory=_Overhead)  # the wrappers' own cost (not in any part)
 
     def __post_init__(self) -> None:
         names = ("update", "solve", "solve_in_daqp", "avoidance_rows", "compiled_step_altitude", "compiled_step_planar",
@@ -46,15 +56,23 @@ class Probe:
         self.t[name][self.k, :] += dt / self.n
 
 
-def _timed(fn: Callable, on_done: Callable[[float, tuple], None], before: Callable[[tuple], None] | None = None):
+def _timed_with(fn: Callable, on_done: Callable[[float, tuple], None],
+                before: Callable[[tuple], None] | None = None, *, overhead: _Overhead):
+    """``fn`` timed: ``on_done(seconds, args)`` after each call, the seconds net of the wrappers
+    timed inside it (their own cost goes to ``overhead``, for the wrapper around this one)."""
     def wrapper(*args, **kwargs):
+        enter = perf()
         if before is not None:
             before(args)
+        spent0 = overhead.spent
         t0 = perf()
         try:
             return fn(*args, **kwargs)
         finally:
-            on_done(perf() - t0, args)
+            t1 = perf()
+            inner = overhead.spent - spent0
+            on_done(t1 - t0 - inner, args)
+            overhead.spent = spent0 + inner + (t0 - enter) + (perf() - t1)
 
     wrapper.__wrapped__ = fn
     return wrapper
@@ -63,6 +81,7 @@ def _timed(fn: Callable, on_done: Callable[[float, tuple], None], before: Callab
 @contextmanager
 def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
     """Wrap ``sim``'s agents, solvers, transport and inner-loop functions with timers (restored after)."""
+    _timed = partial(_timed_with, overhead=probe.overhead)  # one account for all the wrappers of this run
     for i, agent in enumerate(sim.agents):
         def set_agent(_args, i=i):
             probe.agent = i
@@ -123,9 +142,10 @@ def profile_run(sim: Simulation, steps: int) -> Probe:
     with instrumented(sim, probe):
         for k in range(steps):
             probe.k = k
+            spent0 = probe.overhead.spent
             t0 = perf()
             sim.step()
-            probe.step_time[k] = perf() - t0
+            probe.step_time[k] = perf() - t0 - (probe.overhead.spent - spent0)
     return probe
 
 

@@ -182,8 +182,24 @@ class Cascade:
                       slice(o[3], o[3] + 2 * pl.hc), slice(o[4], o[5]), slice(o[6], o[7]),
                       slice(o[7], o[8]) if self.compensate else slice(o[6], o[7]), slice(o[8], o[9]))
         self.pvel_shape = (hp, 2)
+        self._fixed_rows = 2 * pl.hc + pl._n_speed_rows()  # x-y rows besides the planes (before the presolve)
+        self._ws = None  # (rows, the solvers' generations, altitude slot, workspace): _workspace's
         self.last_split = (0.0, 0.0, 0.0)  # seconds: planes, altitude MPC, x-y MPC (for the bench's probe)
         self.taken = False  # whether the last update took the compiled step
+
+    def _workspace(self, a_step, p_step, n_plans: int) -> tuple:
+        """The altitude MPC's warm-start slot and the solver's workspace for ``n_plans`` plans'
+        planes, as the MPCs' steps make them (altitude first, as the Python path asks); kept
+        while the solver makes no other workspace and the rows fit."""
+        total = self._fixed_rows + n_plans * self.rows_per_plan
+        kept = self._ws
+        made = (a_step.call.generation, p_step.call.generation)
+        if kept is not None and total <= kept[0] and kept[1] == made:
+            return kept[2], kept[3]
+        alt_slot = a_step.workspace()[daqp_c.WS_SLOT:]
+        ws = p_step.workspace(total)
+        self._ws = (total, (a_step.call.generation, p_step.call.generation), alt_slot, ws)
+        return alt_slot, ws
 
     @staticmethod
     def usable(agent) -> bool:
@@ -204,13 +220,12 @@ class Cascade:
         if mine is None:
             return None
         u_prev = ag.virtual_nominal if self.compensate else ag.virtual
-        alt_ws = a_step.workspace()  # altitude first, as the Python path asks
-        ws = p_step.workspace(2 * pl.hc + len(msgs) * self.rows_per_plan + pl._n_speed_rows())
+        alt_slot, ws = self._workspace(a_step, p_step, len(msgs))
         out, buffer = np.empty(self.size), plan_buffer(ag.hp + 1)
         (covered, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, flag_p, iters_p, c_pl, finite_p,
          thrust, slack, near, grown, t_planes, t_alt, t_pl) = cascade_step(
             (others, mine, me, obs.step, obs.neighbours.agents), self.plane_consts, alt._consts, a_step.fixed,
-            alt_ws[daqp_c.WS_SLOT:], self.agent_consts, obs.state, vel, ag.thrust, ag.plan, ref_p, ref_v, u_prev,
+            alt_slot, self.agent_consts, obs.state, vel, ag.thrust, ag.plan, ref_p, ref_v, u_prev,
             p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
         if not covered:  # nothing solved: the Python path makes the planes again, and the rest
             return None

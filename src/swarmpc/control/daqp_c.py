@@ -219,6 +219,7 @@ class DaqpCall:
         _defaults_fn(ctypes.addressof(self._settings))
         for key, value in settings.items():
             setattr(self._settings, key, value)
+        self.generation = 0  # how many workspaces were made: a caller's copy of one is current while this stays
         self._prob, self._res = _Problem(), _Result()
         self._settings_a = np.frombuffer(self._settings, dtype=np.uint8)
         self._prob_a = np.frombuffer(self._prob, dtype=np.int64)
@@ -245,6 +246,7 @@ class DaqpCall:
         if slot is None:
             slot = self.slots[n] = WarmSlot()
         slot.fit(m, n_keys)
+        self.generation += 1
         ws = (self._settings_a, self._prob_a, self._res_a, self._res_f, self._bu, self._bl, self._sense, self._x,
               self._lam, self.warm_start, slot.lam, slot.keyed, slot.prev, slot.info)
         self._workspaces[n] = (min(self._bu.shape[0], slot.lam.shape[0]), slot.keyed.shape[0], ws)
