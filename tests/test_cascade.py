@@ -70,30 +70,31 @@ def test_compiled_agent_step_is_the_python_path_bit_for_bit(name, steps, planar,
         np.testing.assert_array_equal(getattr(fast.solver, field), getattr(slow.solver, field), err_msg=field)
 
 
-def test_an_unheard_neighbour_in_range_leaves_the_compiled_step_before_any_solve(monkeypatch):
-    """The kernel checks coverage before solving: leaving must leave the solvers' warm starts as
-    they were (else the Python path that follows would start from another active set), and the
-    agent's inputs, plan and buffers untouched."""
+def test_an_unheard_neighbour_in_range_gets_the_python_paths_sensed_planes():
+    """A neighbour in sensing range whose plan did not arrive: the compiled step adds its tangent
+    planes (``avoidance.sensed_planes``) after the separating planes, as the Python path does; the
+    same step through each gives the same command, bit for bit, and both count its rows."""
     sc = _scenario("case1", 5)
-    sim = swarmpc.Simulation(sc, integrator="rk4")
-    sim.step()
-    agent = sim.agents[0]
-    obs = sim.world.observe(sim.k, sim.time, sim.states, swarmpc.dynamics.rigid_body.inertial_velocities(sim.states),
-                            sc.avoidance.detection_range)[0][0]
-    inbox = dict(sim.transport.receive(0))
-    assert len(obs.neighbours) and inbox
-    del inbox[int(obs.neighbours.agents[0])]  # a neighbour in range whose plan did not arrive
-    slots = agent.planar.solver.c_call.slots
-    before = {n: (s.lam.copy(), s.info.copy()) for n, s in slots.items()}
-    held = (agent.thrust, agent.virtual.copy(), agent.setpoint.copy(), agent.plan.copy(), agent.planar._prev_x.copy())
-    vel = obs.velocity
-    ref_p, ref_v = agent.reference.on_grid(obs.time, agent.ts, agent._ref_len)
-    assert agent._cascade.update(obs, inbox, vel, ref_p[0], ref_p[1:], ref_v[1:]) is None
-    assert not agent._cascade.taken
-    for n, (lam, info) in before.items():
-        assert np.array_equal(slots[n].lam, lam) and np.array_equal(slots[n].info, info)
-    now = (agent.thrust, agent.virtual, agent.setpoint, agent.plan, agent.planar._prev_x)
-    assert all(np.array_equal(a, b) for a, b in zip(held, now))
-    # and the Python path then covers the neighbour by a sensed plane, the others by separating planes
-    command = agent.update(obs, inbox)
-    assert set(command.plan_steps) == set(inbox) and command.n_agent_rows > len(inbox) * (agent.hp - 1)
+    commands = []
+    for compiled in (True, False):
+        sim = swarmpc.Simulation(sc, integrator="rk4")
+        sim.step()
+        agent = sim.agents[0]
+        if not compiled:
+            agent._cascade = None
+        obs = sim.world.observe(sim.k, sim.time, sim.states,
+                                swarmpc.dynamics.rigid_body.inertial_velocities(sim.states),
+                                sc.avoidance.detection_range)[0][0]
+        inbox = dict(sim.transport.receive(0))
+        assert len(obs.neighbours) == 2 and len(inbox) == 2
+        del inbox[int(obs.neighbours.agents[0])]  # a neighbour in range whose plan did not arrive
+        commands.append(agent.update(obs, inbox))
+        assert compiled is (agent._cascade is not None and agent._cascade.taken)
+    fast, slow = commands
+    assert fast.n_agent_rows == slow.n_agent_rows == (agent.hp - 1) + agent.hp  # one plan's planes, one sensed
+    assert fast.plan_steps == slow.plan_steps and len(fast.plan_steps) == 1
+    for name in ("thrust", "virtual", "setpoint", "plan"):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
+    for mpc in ("altitude", "planar"):
+        for name in ("u", "moves", "positions", "velocities", "status", "fallback", "iterations", "slack"):
+            assert np.array_equal(getattr(getattr(fast, mpc), name), getattr(getattr(slow, mpc), name)), (mpc, name)

@@ -25,8 +25,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, types
 
-from ..coordination.avoidance import MAX_PLAN_AGE, PLANE_FIRST_STEP, covered_by, stacked_plans, tight_steps
-from ..coordination.compiled import plane_layout, separating_rows
+from ..coordination.avoidance import (MAX_PLAN_AGE, PLANE_FIRST_STEP, _sensed_layout, covered_by, stacked_plans,
+                                      tight_steps)
+from ..coordination.compiled import plane_layout, sensed_rows, separating_rows
 from ..coordination.messages import plan_buffer
 from ..dynamics.state import POS, S
 from ..scenario.schema import Formulation
@@ -90,14 +91,12 @@ def cascade_step(planes, plane_consts, alt_consts, alt_fixed, alt_slot, agent_co
     buffer was grown to or 0, and the seconds taken by the planes, the altitude MPC and the x-y
     MPC). When a sensed neighbour is not covered nothing is solved (covered False)."""
     t0 = _now(clock)
-    others, mine, me, step, sensed = planes
-    first, max_age, eps, a_max, dev_ts, cap = plane_consts
+    others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r = planes
+    first, max_age, eps, a_max, dev_ts, cap, s_times, s_eps, s_drift, radius = plane_consts
     beta_scale, thrust_lower, thrust_upper, ts, mass, compensate, hover, input_bound = agent_consts
     hp = plan.shape[0] - 1
     used, count, normal, offset = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max, dev_ts, cap)
-    hs_step, hs_kind, hs_lead, hs_source, covered = plane_layout(others, used, first + 1, hp, sensed)
-    if not covered:
-        return False, used, count, 0, True, 0, True, 0, 0, 0.0, 0, 0, 0.0, True, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0
+    hs_step, hs_kind, hs_lead, hs_source, unplanned = plane_layout(others, used, first + 1, hp, sensed)
     t1 = _now(clock)
     # the altitude MPC (AltitudeMPC.gain, step_args and update), its moves zero and its plan the
     # held thrust's when it fails, and its thrust (AltitudeMPC.outcome)
@@ -134,6 +133,14 @@ def cascade_step(planes, plane_consts, alt_consts, alt_fixed, alt_slot, agent_co
     gain = -ts * gain_thrust / mass
     bound = input_bound * thrust / hover if compensate else input_bound
     hs = (hs_step, normal, offset, hs_kind, hs_lead, hs_source)  # the rows, in HalfSpaces' field order
+    n_unplanned = 0
+    for i in range(unplanned.shape[0]):
+        n_unplanned += unplanned[i]
+    t_sensed = 0.0  # (counted with the planes)
+    if n_unplanned:  # sensed, not covered by a plane: their tangent planes after (AgentController.constraints)
+        hs = _with_sensed(hs, unplanned, sensed, sensed_p, sensed_v, radius + sensed_r, s_times, s_eps, s_drift,
+                          around)
+        t_sensed = _now(clock) - t2
     args = (state[_P0:_P0 + 2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around, z_plan) + hs
     x, pos, pvel = out[o_x:o_pvel], buffer[3:], out[o_pvel:o_thrust].reshape((hp, 2))
     flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, *pl_fixed)
@@ -156,8 +163,30 @@ def cascade_step(planes, plane_consts, alt_consts, alt_fixed, alt_slot, agent_co
     out[o_set + 2] = 0.0  # psi_d = 0 (paper, Sec. IV-A)
     buffer[2] = state[_P0:_P1]
     t3 = _now(clock)
-    return (True, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, flag_p, iters_p, c_pl, finite_p,
-            thrust, slack, near, grown, t1 - t0, t2 - t1, t3 - t2)
+    return (used, count, n_unplanned, flag0, finite0, flag, finite, solves, iters_a, c_alt, flag_p, iters_p, c_pl,
+            finite_p, thrust, slack, near, grown, t1 - t0 + t_sensed, t2 - t1, t3 - t2 - t_sensed)
+
+
+@njit(cache=True)
+def _with_sensed(hs, unplanned, ids, positions, velocities, radius, times, eps, drift, around):
+    """The rows ``hs`` (in HalfSpaces' field order) followed by the tangent planes of the sensed
+    vehicles marked ``unplanned`` (:func:`~swarmpc.coordination.avoidance.sensed_planes`: steps
+    1..Hp each, kind AGENT, lead 0, source the vehicle's id), as ``HalfSpaces.concat`` joins them."""
+    step, normal, offset, kind, lead, source = hs
+    idx = np.nonzero(unplanned)[0]
+    n, hp, m = idx.shape[0], around.shape[0], step.shape[0]
+    s_normal, s_offset = sensed_rows(positions[idx], velocities[idx], np.full(n, radius), times, eps, drift, around)
+    total = m + n * hp
+    out = (np.empty(total, np.int64), np.empty((total, 3)), np.empty(total), np.zeros(total, np.int64),
+           np.zeros(total), np.empty(total, np.int64))
+    o_step, o_normal, o_offset, o_kind, o_lead, o_source = out
+    o_step[:m], o_normal[:m], o_offset[:m], o_kind[:m], o_lead[:m], o_source[:m] = step, normal, offset, kind, lead, \
+        source
+    o_normal[m:], o_offset[m:] = s_normal, s_offset
+    for a in range(n):
+        for h in range(hp):
+            o_step[m + a * hp + h], o_source[m + a * hp + h] = h + 1, ids[idx[a]]
+    return out
 
 
 class Cascade:
@@ -170,7 +199,9 @@ class Cascade:
         self.rows_per_plan = agent.hp - PLANE_FIRST_STEP + 1
         dev, cfg, vehicle = agent.deviation, agent.scenario.planar_mpc, agent.vehicle
         eps = tight_steps(agent.tightening, PLANE_FIRST_STEP, agent.hp)
-        self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, eps, dev.a_max, dev.ts, dev.cap)  # constant per agent
+        sensed = _sensed_layout(agent.hp, agent.ts, agent.tightening, agent.deviation)  # sensed_planes'
+        self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, eps, dev.a_max, dev.ts, dev.cap, *sensed,
+                             vehicle.radius)  # constant per agent
         self.compensate = cfg.thrust_compensation
         self.agent_consts = (alt._beta_scale, float(alt._thrust_lower), float(alt._thrust_bound), agent.ts,
                              vehicle.mass, self.compensate, vehicle.hover_thrust, float(cfg.input_bound))
@@ -187,11 +218,12 @@ class Cascade:
         self.last_split = (0.0, 0.0, 0.0)  # seconds: planes, altitude MPC, x-y MPC (for the bench's probe)
         self.taken = False  # whether the last update took the compiled step
 
-    def _workspace(self, a_step, p_step, n_plans: int) -> tuple:
-        """The altitude MPC's warm-start slot and the solver's workspace for ``n_plans`` plans'
-        planes, as the MPCs' steps make them (altitude first, as the Python path asks); kept
-        while the solver makes no other workspace and the rows fit."""
-        total = self._fixed_rows + n_plans * self.rows_per_plan
+    def _workspace(self, a_step, p_step, n_plans: int, n_sensed: int) -> tuple:
+        """The altitude MPC's warm-start slot and the solver's workspace for the planes of
+        ``n_plans`` plans and of up to ``n_sensed`` sensed vehicles, as the MPCs' steps make them
+        (altitude first, as the Python path asks); kept while the solver makes no other
+        workspace and the rows fit."""
+        total = self._fixed_rows + n_plans * self.rows_per_plan + n_sensed * self.agent.hp
         kept = self._ws
         made = (a_step.call.generation, p_step.call.generation)
         if kept is not None and total <= kept[0] and kept[1] == made:
@@ -220,15 +252,14 @@ class Cascade:
         if mine is None:
             return None
         u_prev = ag.virtual_nominal if self.compensate else ag.virtual
-        alt_slot, ws = self._workspace(a_step, p_step, len(msgs))
+        sensed = obs.neighbours
+        alt_slot, ws = self._workspace(a_step, p_step, len(msgs), len(sensed))
         out, buffer = np.empty(self.size), plan_buffer(ag.hp + 1)
-        (covered, used, count, flag0, finite0, flag, finite, solves, iters_a, c_alt, flag_p, iters_p, c_pl, finite_p,
+        (used, count, n_sensed, flag0, finite0, flag, finite, solves, iters_a, c_alt, flag_p, iters_p, c_pl, finite_p,
          thrust, slack, near, grown, t_planes, t_alt, t_pl) = cascade_step(
-            (others, mine, me, obs.step, obs.neighbours.agents), self.plane_consts, alt._consts, a_step.fixed,
-            alt_slot, self.agent_consts, obs.state, vel, ag.thrust, ag.plan, ref_p, ref_v, u_prev,
-            p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
-        if not covered:  # nothing solved: the Python path makes the planes again, and the rest
-            return None
+            (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius),
+            self.plane_consts, alt._consts, a_step.fixed, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
+            ag.plan, ref_p, ref_v, u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
         self.taken = True
         if grown:
             p_step._fit(grown)
@@ -242,5 +273,5 @@ class Cascade:
         pl._prev_x = out[v[4]]
         pl_out = MPCOutcome(out[v[7]], out[v[5]], buffer[3:], out[v[6]].reshape(self.pvel_shape), status,
                             Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p, slack, near)
-        return ag._commit(thrust, out[v[8]], out[v[9]], buffer, alt_out, pl_out, count * self.rows_per_plan, 0,
-                          covered_by(msgs, made, used, count), ref_now)
+        return ag._commit(thrust, out[v[8]], out[v[9]], buffer, alt_out, pl_out,
+                          count * self.rows_per_plan + n_sensed * ag.hp, 0, covered_by(msgs, made, used, count), ref_now)

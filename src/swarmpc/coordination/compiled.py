@@ -136,7 +136,7 @@ def plane_layout(others, used, first, horizon, sensed):
     """The rest of the rows :func:`separating_rows` made from the plans ``others`` it ``used``
     (``avoidance.separating_planes`` and the one-call agent step both take them from here): step
     (first..horizon per plan used), kind (0, AGENT), lead (0) and source (the plan's sender); and
-    whether every sensed neighbour (ids ``sensed``) is among the senders used."""
+    which sensed neighbours (ids ``sensed``) are not among the senders used (a mask)."""
     _, _, _, _, senders = _layout(others)
     m = horizon - first + 1
     count = 0
@@ -150,13 +150,12 @@ def plane_layout(others, used, first, horizon, sensed):
             for h in range(m):
                 step[row], source[row] = first + h, senders[a]
                 row += 1
-    covered = True
-    for j in sensed:
-        seen = False
+    unplanned = np.ones(sensed.shape[0], np.bool_)
+    for i in range(sensed.shape[0]):
         for a in range(used.shape[0]):
-            seen = seen or (used[a] and senders[a] == j)
-        covered = covered and seen
-    return step, kind, lead, source, covered
+            if used[a] and senders[a] == sensed[i]:
+                unplanned[i] = False
+    return step, kind, lead, source, unplanned
 
 
 @njit(cache=True)
