@@ -50,7 +50,7 @@ def _run(sc, compiled: bool, monkeypatch):
     ("case1", 300, {}, 1.0),
     ("case1", 200, {"thrust_compensation": True}, 1.0),
     ("case2", 300, {}, 0.3),  # the obstacles come into range: the Python path then
-    ("lossy_comms", 300, {}, 0.3),
+    ("lossy_comms", 300, {}, 0.9),  # neighbours out of range sensed but unheard: compiled too
     ("agent_failure", 300, {}, 0.3),
 ])
 def test_compiled_agent_step_is_the_python_path_bit_for_bit(name, steps, planar, share, monkeypatch):

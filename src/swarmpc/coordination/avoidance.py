@@ -150,7 +150,12 @@ def stacked_plans(inbox: dict[int, PlanMessage], own_history: dict[int, PlanMess
     msgs = list(inbox.values())
     others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
     made = {msg.sender: msg.step for msg in msgs}  # (what is covered, if every plan is used)
-    own = [own_history[s] for s in set(made.values()) if s in own_history]  # usually the one of s = k-1
+    steps = set(made.values())
+    if len(steps) == 1:  # the usual case: every plan made at s = k-1
+        one = own_history.get(steps.pop())
+        own = [one] if one is not None else []
+    else:
+        own = [own_history[s] for s in steps if s in own_history]
     if not own:
         return msgs, others, None, -1, made
     mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed  # the kernel pairs by step

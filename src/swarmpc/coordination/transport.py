@@ -70,7 +70,9 @@ class LinkModelTransport:
         self._pending: list[PlanMessage] = []
         self._in_flight: deque[tuple[int, list[tuple[int, PlanMessage]]]] = deque()  # (due round, [(receiver, msg)])
         self._inbox: list[dict[int, PlanMessage]] = [{} for _ in range(n_agents)]
-        self._last_position: list[np.ndarray | None] = [None] * n_agents
+        self._last_position: list[np.ndarray | None] = [None] * n_agents  # (kept only with a finite range)
+        self._ranged = math.isfinite(self.range)
+        self._everyone = [[i for i in range(n_agents) if i != j] for j in range(n_agents)]  # ideal links
         self._newest = -math.inf  # the newest step of any delivered message (every inbox holds older or equal)
         self.sent = 0  # (message, receiver) pairs attempted
         self.dropped_range = 0
@@ -84,8 +86,9 @@ class LinkModelTransport:
 
     def end_step(self) -> None:
         pending, self._pending = self._pending, []
-        for msg in pending:  # positions at the end of this publish round
-            self._last_position[msg.sender] = np.asarray(msg.positions[0], dtype=float)
+        if self._ranged:
+            for msg in pending:  # positions at the end of this publish round
+                self._last_position[msg.sender] = np.asarray(msg.positions[0], dtype=float)
         self._in_flight.append((self.round + self.delay_steps, self._deliveries(pending)))
         inboxes = self._inbox
         while self._in_flight and self._in_flight[0][0] <= self.round:
@@ -151,7 +154,7 @@ class LinkModelTransport:
     def _receivers(self, msg: PlanMessage) -> list[int]:
         """Agents that will get ``msg``: all others, minus those out of range or lost."""
         j = msg.sender
-        others = [i for i in range(self.n_agents) if i != j]
+        others = self._everyone[j]  # (not modified: filtered into new lists)
         self.sent += len(others)
         if self.loss > 0.0:
             draws = np.random.default_rng((self.seed, self.round, j)).random(self.n_agents)
