@@ -35,7 +35,7 @@ from . import altitude_rows, daqp_c, planar_rows
 from .altitude import Fallback, MPCOutcome
 from .compiled_mpc import _optimal, altitude_step, planar_step
 from .planar_rows import planar_plan_into
-from .qp_problem import QPStatus, _status_of
+from .qp_problem import STATUS_BY_CODE, QPStatus, status_code
 from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
 
 _clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.voidptr))
@@ -92,9 +92,11 @@ def cascade_step(planes, plane_consts, alt_consts, alt_fixed, alt_slot, agent_co
     MPC). When a sensed neighbour is not covered nothing is solved (covered False)."""
     t0 = _now(clock)
     others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r = planes
-    first, max_age, eps, a_max, dev_ts, cap, s_times, s_eps, s_drift, radius = plane_consts
+    first, max_age, tables, a_max, dev_ts, cap, radius = plane_consts
     beta_scale, thrust_lower, thrust_upper, ts, mass, compensate, hover, input_bound = agent_consts
     hp = plan.shape[0] - 1
+    e = hp - first  # tables: eps(h) of the planes (h = first+1..Hp), then h ts, eps(h) and the drift of the sensed (h = 1..Hp)
+    eps, s_times, s_eps, s_drift = tables[:e], tables[e:e + hp], tables[e + hp:e + 2 * hp], tables[e + 2 * hp:]
     used, count, normal, offset = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max, dev_ts, cap)
     hs_step, hs_kind, hs_lead, hs_source, unplanned = plane_layout(others, used, first + 1, hp, sensed)
     t1 = _now(clock)
@@ -163,8 +165,9 @@ def cascade_step(planes, plane_consts, alt_consts, alt_fixed, alt_slot, agent_co
     out[o_set + 2] = 0.0  # psi_d = 0 (paper, Sec. IV-A)
     buffer[2] = state[_P0:_P1]
     t3 = _now(clock)
-    return (used, count, n_unplanned, flag0, finite0, flag, finite, solves, iters_a, c_alt, flag_p, iters_p, c_pl,
-            finite_p, thrust, slack, near, grown, t1 - t0 + t_sensed, t2 - t1, t3 - t2 - t_sensed)
+    return (used, count, n_unplanned, status_code(flag0, finite0), status_code(flag, finite), solves, iters_a, c_alt,
+            status_code(flag_p, finite_p), iters_p, c_pl, thrust, slack, near, grown, t1 - t0 + t_sensed, t2 - t1,
+            t3 - t2 - t_sensed)
 
 
 @njit(cache=True)
@@ -200,7 +203,8 @@ class Cascade:
         dev, cfg, vehicle = agent.deviation, agent.scenario.planar_mpc, agent.vehicle
         eps = tight_steps(agent.tightening, PLANE_FIRST_STEP, agent.hp)
         sensed = _sensed_layout(agent.hp, agent.ts, agent.tightening, agent.deviation)  # sensed_planes'
-        self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, eps, dev.a_max, dev.ts, dev.cap, *sensed,
+        tables = np.concatenate((eps, *sensed))  # one array: numba converts each array argument on every call
+        self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, tables, dev.a_max, dev.ts, dev.cap,
                              vehicle.radius)  # constant per agent
         self.compensate = cfg.thrust_compensation
         self.agent_consts = (alt._beta_scale, float(alt._thrust_lower), float(alt._thrust_bound), agent.ts,
@@ -255,8 +259,8 @@ class Cascade:
         sensed = obs.neighbours
         alt_slot, ws = self._workspace(a_step, p_step, len(msgs), len(sensed))
         out, buffer = np.empty(self.size), plan_buffer(ag.hp + 1)
-        (used, count, n_sensed, flag0, finite0, flag, finite, solves, iters_a, c_alt, flag_p, iters_p, c_pl, finite_p,
-         thrust, slack, near, grown, t_planes, t_alt, t_pl) = cascade_step(
+        (used, count, n_sensed, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near, grown,
+         t_planes, t_alt, t_pl) = cascade_step(
             (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius),
             self.plane_consts, alt._consts, a_step.fixed, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
             ag.plan, ref_p, ref_v, u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
@@ -266,10 +270,9 @@ class Cascade:
         self.last_split = (t_planes, t_alt, t_pl)
         alt.solver.last_c_time = c_alt + c_pl  # one solver: both MPCs' DAQP time this step
         v = self.views
-        last = _status_of(flag, finite)
-        alt_out = MPCOutcome(out[v[3]], out[v[0]], out[v[1]], out[v[2]], _status_of(flag0, finite0),
-                             alt.fallback(solves, last), t_alt, iters_a)
-        status = _status_of(flag_p, finite_p)
+        alt_out = MPCOutcome(out[v[3]], out[v[0]], out[v[1]], out[v[2]], STATUS_BY_CODE[first],
+                             alt.fallback(solves, STATUS_BY_CODE[last]), t_alt, iters_a)
+        status = STATUS_BY_CODE[s_pl]
         pl._prev_x = out[v[4]]
         pl_out = MPCOutcome(out[v[7]], out[v[5]], buffer[3:], out[v[6]].reshape(self.pvel_shape), status,
                             Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p, slack, near)

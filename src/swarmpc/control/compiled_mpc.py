@@ -19,7 +19,7 @@ from ..dynamics.prediction import axis_plan
 from . import altitude_rows, planar_rows
 from .altitude_rows import altitude_constants, altitude_qp, soften_terminal
 from .planar_rows import planar_constants, planar_plan_into, planar_qp
-from .qp_problem import QPStatus, _status_of
+from .qp_problem import QPStatus, _status_of, status_code
 
 
 def usable(solver) -> bool:
@@ -47,7 +47,7 @@ class CompiledStepOwner:
 
 @njit(cache=True)
 def _optimal(flag, finite):
-    return (flag == 1 or flag == 2) and finite  # as _status_of
+    return status_code(flag, finite) == 0
 
 
 @njit(cache=True)

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+from numba import njit
 
 
 class QPStatus(str, Enum):
@@ -58,10 +59,18 @@ class QPSolution:
     iterations: int
 
 
-def _status_of(flag: int, finite: bool) -> QPStatus:
-    """QPStatus of a DAQP exit flag (1, 2: optimal, soft optimal; -1: infeasible; else failed)."""
+@njit(cache=True)
+def status_code(flag, finite):
+    """A DAQP exit flag as an index into :data:`STATUS_BY_CODE` (1, 2: optimal, soft optimal,
+    if x is finite; -1: infeasible; else failed): compiled steps return it, Python reads it."""
     if flag == 1 or flag == 2:
-        return QPStatus.OPTIMAL if finite else QPStatus.FAILED
-    if flag == -1:
-        return QPStatus.INFEASIBLE
-    return QPStatus.FAILED
+        return 0 if finite else 2
+    return 1 if flag == -1 else 2
+
+
+STATUS_BY_CODE = (QPStatus.OPTIMAL, QPStatus.INFEASIBLE, QPStatus.FAILED)
+
+
+def _status_of(flag: int, finite: bool) -> QPStatus:
+    """QPStatus of a DAQP exit flag (:func:`status_code`)."""
+    return STATUS_BY_CODE[status_code(flag, finite)]

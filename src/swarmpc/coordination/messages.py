@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -41,8 +42,7 @@ class PlanMessage:
                   radius: float) -> "PlanMessage":
         """The message whose positions are ``buffer[2:]`` (made with :func:`plan_buffer`): its header
         is written into rows 0-1 and the buffer becomes ``packed`` (read-only), without a copy."""
-        buffer[0, 0], buffer[0, 1], buffer[0, 2] = buffer.shape[0] - 2, step, sender
-        buffer[1, 0], buffer[1, 1], buffer[1, 2] = radius, 0.0, 0.0
+        _write_header(buffer, step, sender, radius)
         buffer.setflags(write=False)
         msg = cls.__new__(cls)  # the fields as __init__ sets them (frozen: through the instance dict)
         msg.__dict__.update(sender=sender, step=step, time=time, positions=buffer[2:], velocity=velocity,
@@ -109,6 +109,13 @@ def _extrapolation(offset: int, horizon: int, last: int) -> tuple:
     return index, covered, extra, coef
 
 
+@njit(cache=True)
+def _write_header(buffer, step, sender, radius):
+    """``packed``'s header rows: (L, step, sender), (radius, 0, 0) (one compiled call, not six item writes)."""
+    buffer[0, 0], buffer[0, 1], buffer[0, 2] = buffer.shape[0] - 2, step, sender
+    buffer[1, 0], buffer[1, 1], buffer[1, 2] = radius, 0.0, 0.0
+
+
 def plan_buffer(rows: int) -> np.ndarray:
     """Room for a plan of ``rows`` positions (at ``[2:]``) and the header of :meth:`PlanMessage.in_buffer`."""
     return np.empty((rows + 2, 3))
@@ -117,8 +124,8 @@ def plan_buffer(rows: int) -> np.ndarray:
 def _packed(msg: PlanMessage) -> np.ndarray:
     """``msg.packed`` (see :class:`PlanMessage`): (L + 2, 3), read-only."""
     pos = msg.positions
-    out = np.zeros((pos.shape[0] + 2, 3))
-    out[0, 0], out[0, 1], out[0, 2], out[1, 0] = pos.shape[0], msg.step, msg.sender, msg.radius
+    out = np.empty((pos.shape[0] + 2, 3))
+    _write_header(out, msg.step, msg.sender, msg.radius)
     out[2:] = pos
     out.setflags(write=False)
     return out
