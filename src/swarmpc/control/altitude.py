@@ -80,7 +80,8 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
         self._eq_terminal = np.concatenate((self._eq_rows, [True, True]))
         self._soft_w = 2.0 * config.terminal_soft_weight
         consts = (self._gamma, *self._response, self.axis.sp, self.axis.sv, self._gram, config.q_position,
-                  config.q_velocity, config.r, self._cum, config.terminal_constraints)  # altitude_constants' order
+                  config.q_velocity, config.r, self._cum, config.terminal_constraints, self._lb, self._ub,
+                  self._eq_terminal, self._eq_rows, self._soft_w)  # altitude_constants' order
         self._consts = packed.pack_checked(consts, altitude_constants)  # altitude_qp's
         self.solver = solver  # last: also sets self._compiled (CompiledStepOwner)
 

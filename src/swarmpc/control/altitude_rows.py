@@ -14,18 +14,20 @@ from .tracking import axis_terms_into
 
 
 #: positions in :func:`altitude_constants`' tuple of what :func:`~.compiled_mpc.altitude_step` reads itself
-SP, SV, TERMINAL = 8, 9, 15
+SP, SV, TERMINAL, LB, UB, EQ_TERMINAL, EQ_ROWS, SOFT_W = 8, 9, 15, 16, 17, 18, 19, 20
 
 
 @njit(cache=True)
 def altitude_constants(f, i, lay):
     """:attr:`AltitudeMPC._consts <swarmpc.control.altitude.AltitudeMPC>` unpacked (:mod:`.packed`):
-    gamma, the free response's constants, sp, sv, the Gram matrix, q1, q2, r, the input rows, and
-    whether the terminal rows are asked for."""
+    gamma, the free response's constants, sp, sv, the Gram matrix, q1, q2, r, the input rows,
+    whether the terminal rows are asked for; then what the solves take: the move bounds (10e),
+    the equality flags with and without the terminal rows (as ints) and the soft terminal weight."""
     return (item(f, lay, 0), item(f, lay, 1), vec(f, lay, 2), vec(f, lay, 3), vec(f, lay, 4),
             vec(f, lay, 5), vec(f, lay, 6), vec(f, lay, 7), mat(f, lay, SP), mat(f, lay, SV),
             mat(f, lay, 10), item(f, lay, 11), item(f, lay, 12), item(f, lay, 13), mat(f, lay, 14),
-            item(i, lay, TERMINAL) != 0)
+            item(i, lay, TERMINAL) != 0, vec(f, lay, LB), vec(f, lay, UB), vec(i, lay, EQ_TERMINAL),
+            vec(i, lay, EQ_ROWS), item(f, lay, SOFT_W))
 
 
 @njit(cache=True)
@@ -50,7 +52,7 @@ def altitude_qp(z, z_rate, thrust_prev, beta, z_ref, z_rate_ref, low, up, consts
     into ``err_end`` (2,). ``consts``: the MPC's constants, :class:`~.packed.Packed` (its ``args``)
     in the order :func:`altitude_constants` unpacks them."""
     (gamma, fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p, sp, sv, gram, q1, q2, r, cum,
-     terminal) = altitude_constants(*consts)
+     terminal) = altitude_constants(*consts)[:LB]
     hp, hc = sp.shape
     hess[:, :] = 0.0
     lin[:] = 0.0
@@ -91,3 +93,32 @@ def soften_terminal(beta, sp, sv, err_end, soft_w, hess, lin):
         for j in range(hc):
             hess[i, j] = hess[i, j] + soft_w * (gp_i * (beta * sp[hp - 1, j]) + gv_i * (beta * sv[hp - 1, j]))
         lin[i] = lin[i] + soft_w * (gp_i * err_end[0] + gv_i * err_end[1])
+
+
+@njit(cache=True)
+def scratch_size(hc, hp):
+    """Floats of :func:`scratch_views`' buffer."""
+    return hc * hc + hc + (hc + 2) * hc + 2 * (hc + 2) + 2 * hp + 2
+
+
+@njit(cache=True)
+def scratch_views(buf, hc, hp):
+    """:func:`altitude_qp`'s outputs as views of one buffer (one argument instead of eight for a
+    compiled call): hess (Hc, Hc), lin (Hc,), a (Hc + 2, Hc), lower, upper (Hc + 2,), p_free,
+    v_free (Hp,), err_end (2,)."""
+    o = 0
+    hess = buf[o:o + hc * hc].reshape((hc, hc))
+    o += hc * hc
+    lin = buf[o:o + hc]
+    o += hc
+    a = buf[o:o + (hc + 2) * hc].reshape((hc + 2, hc))
+    o += (hc + 2) * hc
+    lower = buf[o:o + hc + 2]
+    o += hc + 2
+    upper = buf[o:o + hc + 2]
+    o += hc + 2
+    p_free = buf[o:o + hp]
+    o += hp
+    v_free = buf[o:o + hp]
+    o += hp
+    return hess, lin, a, lower, upper, p_free, v_free, buf[o:o + 2]

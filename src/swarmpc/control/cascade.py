@@ -33,7 +33,7 @@ from ..dynamics.state import POS, S
 from ..scenario.schema import Formulation
 from . import altitude_rows, daqp_c, planar_rows
 from .altitude import Fallback, MPCOutcome
-from .compiled_mpc import _optimal, altitude_step, planar_step
+from .compiled_mpc import _optimal, altitude_step, planar_step, row_buffers
 from .planar_rows import planar_plan_into
 from .qp_problem import STATUS_BY_CODE, QPStatus, status_code
 from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
@@ -68,13 +68,14 @@ def out_layout(hc_z, hp_z, n, hp):
 
 
 @njit(cache=True)
-def cascade_step(planes, plane_consts, alt_consts, alt_fixed, alt_slot, agent_consts, state, vel, thrust_prev, plan,
+def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_consts, state, vel, thrust_prev, plan,
                  ref_p, ref_v, u_prev, pl_fixed, slack_at, ws, out, buffer, clock):
     """The step of :meth:`~.agent.AgentController.update` for planes only (module docstring).
 
     ``planes``, ``plane_consts``: :func:`~swarmpc.coordination.compiled.separating_rows`' arguments
-    (those that change, with the sensed neighbours' ids, and those that do not); ``alt_consts``,
-    ``alt_fixed``: :func:`~.compiled_mpc.altitude_step`'s constants and buffers, its DAQP
+    (those that change, with the sensed neighbours, and those that do not, with the sensed
+    vehicles' tables of :func:`~swarmpc.coordination.avoidance.sensed_planes`); ``alt_consts``,
+    ``alt_scratch``: :func:`~.compiled_mpc.altitude_step`'s constants and buffer, its DAQP
     workspace being ``ws`` (the x-y MPC's: one solver) with the altitude's warm-start slot
     ``alt_slot``; ``agent_consts``: -Ts/m, the thrust bounds (10f), Ts, m, whether thrust
     compensation is on, the hover thrust and the input bound; ``state``, ``vel``: the measured
@@ -114,7 +115,7 @@ def cascade_step(planes, plane_consts, alt_consts, alt_fixed, alt_slot, agent_co
     alt_args = (state[_Z], vel[2], thrust_prev, beta, ref_p[:hp_z, 2], ref_v[:hp_z, 2], thrust_lower - thrust_prev,
                 thrust_upper - thrust_prev)
     alt_ws = ws[:daqp_c.WS_SLOT] + alt_slot
-    flag0, finite0, flag, finite, solves, iters_a, c_alt = altitude_step(alt_args, alt_consts, beta, *alt_fixed,
+    flag0, finite0, flag, finite, solves, iters_a, c_alt = altitude_step(alt_args, alt_consts, beta, alt_scratch,
                                                                          alt_ws, moves, a_pos, a_vel)
     thrust = altitude_rows.clipped_thrust(thrust_prev, moves[0], thrust_lower, thrust_upper)
     out[o_thrust] = thrust
@@ -148,14 +149,13 @@ def cascade_step(planes, plane_consts, alt_consts, alt_fixed, alt_slot, agent_co
     flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, *pl_fixed)
     grown = 0
     if needed:  # as PlanarStep.solve: room for the rows kept (the caller keeps the larger buffers)
-        consts, hess, lin, a, lower, upper, keys, eq, free_p, free_v = pl_fixed
         grown = max(2 * needed, 64)
-        flag_p, iters_p, c_pl, finite_p, needed = planar_step(
-            args, gain, z_plan, ws, x, pos, pvel, consts, hess, lin, np.empty((grown, a.shape[1])),
-            np.empty(grown), np.empty(grown), np.empty(grown, np.int64), np.zeros(grown, np.bool_), free_p, free_v)
+        flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, pl_fixed[0],
+                                                              pl_fixed[1], *row_buffers(grown, n))
     if not _optimal(flag_p, finite_p):  # as PlanarMPC.outcome: the inputs held, the plan of no moves
         x[:] = 0.0
-        planar_plan_into(x, gain, sp_xy, sv_xy, pl_fixed[-2], pl_fixed[-1], z_plan, pos, pvel)
+        free_p, free_v = planar_rows.scratch_views(pl_fixed[1], n, hp)[2:]
+        planar_plan_into(x, gain, sp_xy, sv_xy, free_p, free_v, z_plan, pos, pvel)
     u = out[o_u:o_applied]
     slack, near = planar_rows.planar_input(u_prev, x, hc, bound, slack_at, u)
     # the command (AgentController._command): the input applied, the set-point, the plan
@@ -262,7 +262,7 @@ class Cascade:
         (used, count, n_sensed, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near, grown,
          t_planes, t_alt, t_pl) = cascade_step(
             (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius),
-            self.plane_consts, alt._consts, a_step.fixed, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
+            self.plane_consts, alt._consts, a_step.scratch, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
             ag.plan, ref_p, ref_v, u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
         self.taken = True
         if grown:

@@ -51,16 +51,20 @@ def _optimal(flag, finite):
 
 
 @njit(cache=True)
-def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, hess, lin, a, lower, upper, keys, eq, free_p, free_v):
+def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, scratch, rows, keys, eq):
     """:func:`~.planar_rows.planar_qp` (``args``: its per-step arguments, ``consts``: the MPC's
-    constants), then :func:`~.daqp_c.warm_solve` on the rows it kept (``ws``: the solver's
+    constants, ``scratch`` and ``rows``: its outputs' buffers, :func:`~.planar_rows.scratch_views`
+    and :func:`~.planar_rows.row_views`, with ``keys`` and ``eq`` the rows'), then :func:`~.daqp_c.warm_solve` on the rows it kept (``ws``: the solver's
     :meth:`~.daqp_c.DaqpCall.workspace`), then, when optimal, the plan into ``pos`` (Hp, 3) and
     ``vel`` (Hp, 2). The solution goes to ``x_out`` (n,). Returns (exit flag, iterations, time in
     DAQP's C code, x finite, 0); when ``a`` has too few rows, nothing is solved and the last
     entry is the number of rows it needs."""
-    m, n_keys = planar_qp(*args, consts, hess, lin, a, lower, upper, keys, free_p, free_v)
     c = planar_constants(*consts)
     sp, sv, lb, ub = c[planar_rows.SP], c[planar_rows.SV], c[planar_rows.LB], c[planar_rows.UB]
+    n = lb.shape[0]
+    hess, lin, free_p, free_v = planar_rows.scratch_views(scratch, n, sp.shape[0])
+    a, lower, upper = planar_rows.row_views(rows, n)
+    m, n_keys = planar_qp(*args, consts, hess, lin, a, lower, upper, keys, free_p, free_v)
     if m < 0:  # a needs -m rows: the caller makes room and calls again
         return 0, 0, 0.0, False, -m
     flag, iters, fval, c_time, finite = daqp_c.warm_solve(hess, lin, a[:m], lb, ub, lower[:m], upper[:m], eq[:m],
@@ -73,6 +77,12 @@ def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, hess, lin, a, l
     return flag, iters, c_time, finite, 0
 
 
+@njit(cache=True)
+def row_buffers(rows, n):
+    """:func:`planar_step`'s ``rows``, ``keys`` and ``eq`` for ``rows`` rows of n columns."""
+    return np.empty(rows * (n + 2)), np.empty(rows, np.int64), np.zeros(rows, np.bool_)
+
+
 class PlanarStep:
     """:func:`planar_step` for one :class:`~.planar.PlanarMPC`, with its buffers (grown as the
     number of rows grows)."""
@@ -81,8 +91,8 @@ class PlanarStep:
         self.mpc = mpc
         self.call = mpc.solver.c_call
         n, hp = mpc.n, mpc.axis.hp
-        self.hess, self.lin = np.empty((n, n)), np.empty(n)
-        self.free_p, self.free_v = np.empty((hp, 2)), np.empty((hp, 2))
+        self.scratch = np.empty(n * n + n + 4 * hp)  # planar_step's fixed-size outputs
+        self.free_p, self.free_v = planar_rows.scratch_views(self.scratch, n, hp)[2:]
         self._fit(0)
 
     def _fit(self, rows: int) -> None:
@@ -90,10 +100,7 @@ class PlanarStep:
         self.rows = max(rows, 64)
         mpc = self.mpc
         n = mpc.n
-        self.a, self.lower, self.upper = np.empty((self.rows, n)), np.empty(self.rows), np.empty(self.rows)
-        self.keys, self.eq = np.empty(self.rows, dtype=np.int64), np.zeros(self.rows, dtype=bool)
-        self._fixed = (mpc._consts, self.hess, self.lin, self.a, self.lower, self.upper, self.keys, self.eq,
-                       self.free_p, self.free_v)  # planar_step's last
+        self._fixed = (mpc._consts, self.scratch, *row_buffers(self.rows, n))  # planar_step's last
 
     def workspace(self, total: int) -> tuple:
         """DAQP's workspace for up to ``total`` rows before the presolve."""
@@ -117,20 +124,24 @@ class PlanarStep:
 
 
 @njit(cache=True)
-def altitude_step(args, consts, beta, soft_w, lb, ub, eq_terminal, eq_rows, no_keys, hess, lin, a, lower, upper, p_free,
-                  v_free, err_end, ws, moves, pos, vel):
+def altitude_step(args, consts, beta, scratch, ws, moves, pos, vel):
     """:meth:`~.altitude.AltitudeMPC.update`'s solves in one call: :func:`~.altitude_rows.altitude_qp`
-    (``args``: its per-step arguments, ``consts``: the MPC's constants), the QP with the terminal
+    (``args``: its per-step arguments, ``consts``: the MPC's constants, ``scratch``: its outputs'
+    buffer, :func:`~.altitude_rows.scratch_views`), the QP with the terminal
     rows (10g-h) when ``terminal``, and when that is not optimal (or without them) the QP without
     those rows, the terminal errors then penalised by ``soft_w`` (2 x terminal_soft_weight) when
     they were asked for. The last solve's x goes to ``moves`` (Hc,), or zeros when it is not
     optimal (the previous thrust held, as :meth:`~.altitude.AltitudeMPC.outcome` does), and the
     plan of ``moves`` to ``pos``/``vel`` (Hp,). Returns (exit flag, x finite) of the first and of
     the last solve, the number of solves, and the iterations and time in DAQP's C code over them."""
-    altitude_qp(*args, consts, hess, lin, a, lower, upper, p_free, v_free, err_end)
     c = altitude_constants(*consts)
     sp, sv, terminal = c[altitude_rows.SP], c[altitude_rows.SV], c[altitude_rows.TERMINAL]
+    lb, ub, eq_terminal, eq_rows = c[altitude_rows.LB], c[altitude_rows.UB], c[altitude_rows.EQ_TERMINAL], \
+        c[altitude_rows.EQ_ROWS]
+    soft_w, no_keys = c[altitude_rows.SOFT_W], np.zeros(0, np.int64)
     hp, hc = sp.shape
+    hess, lin, a, lower, upper, p_free, v_free, err_end = altitude_rows.scratch_views(scratch, hc, hp)
+    altitude_qp(*args, consts, hess, lin, a, lower, upper, p_free, v_free, err_end)
     flag0, finite0, iters, c_time, solves = 0, True, 0, 0.0, 0
     if terminal:
         flag0, iters, fval, c_time, finite0 = daqp_c.warm_solve(hess, lin, a, lb, ub, lower, upper, eq_terminal,
@@ -163,12 +174,8 @@ class AltitudeStep:
         self.mpc = mpc
         self.call = mpc.solver.c_call
         hc, hp = mpc.hc, mpc.axis.hp
-        self.hess, self.lin = np.empty((hc, hc)), np.empty(hc)
-        self.a, self.lower, self.upper = np.empty((hc + 2, hc)), np.empty(hc + 2), np.empty(hc + 2)
-        self.p_free, self.v_free, self.err_end = np.empty(hp), np.empty(hp), np.empty(2)
-        self.no_keys = np.zeros(0, dtype=np.int64)
-        self.fixed = (mpc._soft_w, mpc._lb, mpc._ub, mpc._eq_terminal, mpc._eq_rows, self.no_keys, self.hess,
-                      self.lin, self.a, self.lower, self.upper, self.p_free, self.v_free, self.err_end)  # after beta
+        self.scratch = np.empty(altitude_rows.scratch_size(hc, hp))  # altitude_step's outputs
+        self.p_free, self.v_free = altitude_rows.scratch_views(self.scratch, hc, hp)[5:7]
 
     def solve(self, args: tuple, beta: float):
         """(moves (Hc,), status of the first solve, status of the last, solves, iterations, plan or
@@ -177,7 +184,7 @@ class AltitudeStep:
         hc, hp = mpc.hc, mpc.axis.hp
         moves, pos, vel = np.empty(hc), np.empty(hp), np.empty(hp)
         flag0, finite0, flag, finite, solves, iters, c_time = altitude_step(
-            args, mpc._consts, beta, *self.fixed, self.workspace(), moves, pos, vel)
+            args, mpc._consts, beta, self.scratch, self.workspace(), moves, pos, vel)
         mpc.solver.last_c_time = c_time
         return self.result(moves, flag0, finite0, flag, finite, solves, iters, pos, vel)
 

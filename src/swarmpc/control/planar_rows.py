@@ -270,3 +270,20 @@ def planar_input(u_prev, x, hc, bound, slacks, u_out):
     u_out[1] = min(max(uy + x[hc], -lim), lim)
     near = x[slacks[2]]
     return max(x[slacks[0]], x[slacks[1]], near, 0.0), max(near, 0.0)
+
+
+@njit(cache=True)
+def scratch_views(buf, n, hp):
+    """:func:`planar_qp`'s fixed-size outputs as views of one buffer (one argument instead of
+    four for a compiled call): hess (n, n), lin (n,), free_p, free_v (Hp, 2)."""
+    hess = buf[:n * n].reshape((n, n))
+    lin = buf[n * n:n * n + n]
+    o = n * n + n
+    return hess, lin, buf[o:o + 2 * hp].reshape((hp, 2)), buf[o + 2 * hp:o + 4 * hp].reshape((hp, 2))
+
+
+@njit(cache=True)
+def row_views(buf, n):
+    """:func:`planar_qp`'s rows as views of one buffer of R (n + 2) floats: a (R, n), lower, upper (R,)."""
+    rows = buf.shape[0] // (n + 2)
+    return buf[:rows * n].reshape((rows, n)), buf[rows * n:rows * (n + 1)], buf[rows * (n + 1):rows * (n + 2)]
