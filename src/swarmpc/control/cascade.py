@@ -84,13 +84,14 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     ``pl_fixed``: :func:`~.compiled_mpc.planar_step`'s constants and buffers; ``slack_at``:
     :func:`~.planar_rows.planar_input`'s.
 
-    Writes the step's vectors into ``out`` (:func:`out_layout`) and the agent's new plan into
-    ``buffer`` (Hp+3, 3) at rows 2.. (:func:`~swarmpc.coordination.messages.plan_buffer`).
-    Returns (covered, the planes' used mask and count, the altitude step's exit flags and
-    finiteness (first, last), solves, iterations and DAQP time, the x-y step's exit flag,
-    iterations, DAQP time and finiteness, f_t(k), the slack and near slack used, the rows the x-y
-    buffer was grown to or 0, and the seconds taken by the planes, the altitude MPC and the x-y
-    MPC). When a sensed neighbour is not covered nothing is solved (covered False)."""
+    Writes the step's vectors into ``out`` (:func:`out_layout`, then which received plans the
+    planes used, 1 or 0 each) and the agent's new plan into ``buffer`` (Hp+3, 3) at rows 2..
+    (:func:`~swarmpc.coordination.messages.plan_buffer`). Returns (the number of plans used, of
+    sensed vehicles not covered by them (their tangent planes added), the altitude step's status
+    codes (:func:`~.qp_problem.status_code`: first, last solve), solves, iterations and DAQP
+    time, the x-y step's status code, iterations and DAQP time, f_t(k), the slack and near slack
+    used, the rows the x-y buffer was grown to or 0, and the seconds taken by the planes, the
+    altitude MPC and the x-y MPC)."""
     t0 = _now(clock)
     others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r = planes
     first, max_age, tables, a_max, dev_ts, cap, radius = plane_consts
@@ -108,7 +109,7 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     pl_c = planar_rows.planar_constants(*pl_fixed[0])
     sp_xy, sv_xy = pl_c[planar_rows.SP], pl_c[planar_rows.SV]
     hc, n = sp_xy.shape[1], pl_c[planar_rows.LB].shape[0]
-    o_moves, o_apos, o_avel, o_x, o_pvel, o_thrust, o_u, o_applied, o_set, _ = out_layout(hc_z, hp_z, n, hp)
+    o_moves, o_apos, o_avel, o_x, o_pvel, o_thrust, o_u, o_applied, o_set, o_used = out_layout(hc_z, hp_z, n, hp)
     moves, a_pos, a_vel = out[o_moves:o_apos], out[o_apos:o_avel], out[o_avel:o_x]
     phi, theta, psi = state[_PHI], state[_THETA], state[_PSI]
     beta = altitude_rows.adaptive_gain(beta_scale, phi, theta)
@@ -165,7 +166,9 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     out[o_set + 2] = 0.0  # psi_d = 0 (paper, Sec. IV-A)
     buffer[2] = state[_P0:_P1]
     t3 = _now(clock)
-    return (used, count, n_unplanned, status_code(flag0, finite0), status_code(flag, finite), solves, iters_a, c_alt,
+    for a in range(used.shape[0]):
+        out[o_used + a] = 1.0 if used[a] else 0.0
+    return (count, n_unplanned, status_code(flag0, finite0), status_code(flag, finite), solves, iters_a, c_alt,
             status_code(flag_p, finite_p), iters_p, c_pl, thrust, slack, near, grown, t1 - t0 + t_sensed, t2 - t1,
             t3 - t2 - t_sensed)
 
@@ -258,8 +261,8 @@ class Cascade:
         u_prev = ag.virtual_nominal if self.compensate else ag.virtual
         sensed = obs.neighbours
         alt_slot, ws = self._workspace(a_step, p_step, len(msgs), len(sensed))
-        out, buffer = np.empty(self.size), plan_buffer(ag.hp + 1)
-        (used, count, n_sensed, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near, grown,
+        out, buffer = np.empty(self.size + len(msgs)), plan_buffer(ag.hp + 1)
+        (count, n_sensed, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near, grown,
          t_planes, t_alt, t_pl) = cascade_step(
             (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius),
             self.plane_consts, alt._consts, a_step.scratch, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
@@ -277,4 +280,5 @@ class Cascade:
         pl_out = MPCOutcome(out[v[7]], out[v[5]], buffer[3:], out[v[6]].reshape(self.pvel_shape), status,
                             Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p, slack, near)
         return ag._commit(thrust, out[v[8]], out[v[9]], buffer, alt_out, pl_out,
-                          count * self.rows_per_plan + n_sensed * ag.hp, 0, covered_by(msgs, made, used, count), ref_now)
+                          count * self.rows_per_plan + n_sensed * ag.hp, 0, covered_by(msgs, made, out[self.size:], count),
+                          ref_now)

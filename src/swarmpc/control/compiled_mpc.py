@@ -69,7 +69,7 @@ def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, scratch, rows, 
         return 0, 0, 0.0, False, -m
     flag, iters, fval, c_time, finite = daqp_c.warm_solve(hess, lin, a[:m], lb, ub, lower[:m], upper[:m], eq[:m],
                                                           keys[:m], n_keys, *ws)
-    x = ws[daqp_c.WS_X]  # the solver's x buffer
+    x = daqp_c.solution(ws)  # the solver's x buffer
     if _optimal(flag, finite):
         planar_plan_into(x, gain, sp, sv, free_p, free_v, z_plan, pos, vel)
     for i in range(x_out.shape[0]):
@@ -156,7 +156,7 @@ def altitude_step(args, consts, beta, scratch, ws, moves, pos, vel):
         iters, c_time, solves = iters + its, c_time + c2, solves + 1
         if solves == 1:
             flag0, finite0 = flag, finite
-    x = ws[daqp_c.WS_X]  # the solver's x buffer
+    x = daqp_c.solution(ws)  # the solver's x buffer
     held = not _optimal(flag, finite)
     for i in range(hc):
         moves[i] = 0.0 if held else x[i]

@@ -138,19 +138,42 @@ if njit is not None:
                 finite = False
         return flag, word >> 32, res_f[_R_FVAL], res_f[_R_SETUP] + res_f[_R_SOLVE], finite
 
+    @njit(cache=True, inline="always")
+    def buffers(floats, sense):
+        """The solver's buffers from :meth:`DaqpCall.workspace`'s ``floats`` (bu, bl, lam of the
+        bounds + rows capacity M = sense's size, then x): bu, bl, lam (M,), x."""
+        cap = sense.shape[0]
+        return floats[:cap], floats[cap:2 * cap], floats[2 * cap:3 * cap], floats[3 * cap:]
+
+    @njit(cache=True, inline="always")
+    def slot_arrays(slot_f, slot_i):
+        """A :class:`WarmSlot`'s arrays from its two buffers: lam (L,), keyed, prev (L,), info (4,)."""
+        size = slot_i.shape[0] - 4
+        return slot_f[:size], slot_f[size:], slot_i[:size], slot_i[size:]
+
     @njit(cache=True)
-    def warm_solve(H, f, A, lb, ub, lower, upper, eq, keys, n_keys, settings, prob, res, res_f, bu, bl, sense, x,
-                   lam, warm_on, slot_lam, slot_keyed, slot_prev, slot_info):
+    def solution(ws):
+        """The x buffer of a :meth:`DaqpCall.workspace` (the last solve's solution first)."""
+        return buffers(ws[3], ws[4])[3]
+
+    @njit(cache=True)
+    def warm_solve(H, f, A, lb, ub, lower, upper, eq, keys, n_keys, settings, prob, res, floats, sense, warm_on,
+                   slot_f, slot_i):
         """:func:`_daqp_kernel` started from the active set of the slot's last optimal solve.
 
-        The slot (one per problem size n, :class:`WarmSlot`) holds that solve's multipliers
-        ``slot_lam`` (m,), the same by row key ``slot_keyed`` (n_keys,; zero but at that solve's
-        keys, which ``slot_prev`` holds, so that only those are cleared: a key space can be large)
-        and ``slot_info`` = [has a solve, its m, its n_keys or -1 without keys, how many keys
+        The slot (one per problem size n, :class:`WarmSlot`, its arrays in ``slot_f`` and
+        ``slot_i``: :func:`slot_arrays`) holds that solve's multipliers ``slot_lam`` (m,), the
+        same by row key ``slot_keyed`` (n_keys,; zero but at that solve's keys, which
+        ``slot_prev`` holds, so that only those are cleared: a key space can be large) and
+        ``slot_info`` = [has a solve, its m, its n_keys or -1 without keys, how many keys
         ``slot_prev`` holds]. The simple bounds always mean the same; the
         rows are carried by key when both solves have keys over the same n_keys (``keys`` (m - n,),
         what each row stands for; an empty ``keys`` with n_keys = -1: none), else all of them when
-        m is the same (taken to be the same rows), else none. Returns what :func:`_daqp_kernel` does."""
+        m is the same (taken to be the same rows), else none. ``floats``, ``sense``: the solver's
+        buffers (:func:`buffers`). Returns what :func:`_daqp_kernel` does."""
+        bu, bl, lam, x = buffers(floats, sense)
+        slot_lam, slot_keyed, slot_prev, slot_info = slot_arrays(slot_f, slot_i)
+        res_f = res.view(np.float64)
         n, m = f.shape[0], f.shape[0] + A.shape[0]
         warm = False
         if warm_on and slot_info[0] == 1:
@@ -186,26 +209,35 @@ if njit is not None:
 
 
 class WarmSlot:
-    """What :func:`warm_solve` carries between the solves of one size n (grown, contents kept)."""
+    """What :func:`warm_solve` carries between the solves of one size n (grown, contents kept):
+    lam (L,) and keyed (K,) end to end in ``f``, prev (L,) and info (4,) in ``i`` (two arrays
+    for a compiled call instead of four), info = [has a solve, its m, its n_keys (-1: no keys),
+    keys in prev]."""
 
     def __init__(self) -> None:
-        self.lam, self.keyed, self.prev = np.zeros(16), np.zeros(16), np.zeros(16, dtype=np.int64)
-        self.info = np.zeros(4, dtype=np.int64)  # has a solve, its m, its n_keys (-1: no keys), keys in prev
+        self._set(np.zeros(16), np.zeros(16), np.zeros(16, dtype=np.int64), np.zeros(4, dtype=np.int64))
+
+    def _set(self, lam, keyed, prev, info) -> None:
+        self.f, self.i = np.concatenate((lam, keyed)), np.concatenate((prev, info))
+        self.lam, self.keyed, self.prev, self.info = slot_arrays(self.f, self.i)
 
     def fit(self, m: int, n_keys: int) -> "WarmSlot":
-        if m > self.lam.shape[0]:
-            grown = max(m, 2 * self.lam.shape[0])
-            self.lam = np.concatenate((self.lam, np.zeros(grown - self.lam.shape[0])))
-            self.prev = np.concatenate((self.prev, np.zeros(grown - self.prev.shape[0], dtype=np.int64)))
-        if n_keys > self.keyed.shape[0]:
-            self.keyed = np.zeros(max(n_keys, 2 * self.keyed.shape[0]))  # all zero: no keys to clear
-            self.info[2], self.info[3] = -1, 0  # nor to read
+        lam, keyed, prev, info = self.lam, self.keyed, self.prev, self.info
+        if m > lam.shape[0]:
+            grown = max(m, 2 * lam.shape[0])
+            lam = np.concatenate((lam, np.zeros(grown - lam.shape[0])))
+            prev = np.concatenate((prev, np.zeros(grown - prev.shape[0], dtype=np.int64)))
+        if n_keys > keyed.shape[0]:
+            keyed = np.zeros(max(n_keys, 2 * keyed.shape[0]))  # all zero: no keys to clear
+            info[2], info[3] = -1, 0  # nor to read
+        if lam is not self.lam or keyed is not self.keyed:
+            self._set(lam, keyed, prev, info)
         return self
 
 
-#: Index of the x buffer (the solution) in :meth:`DaqpCall.workspace`'s tuple, and of the first
-#: of its warm-start slot's arrays (the part before is the same for every problem size).
-WS_X, WS_SLOT = 7, 10
+#: Index of the first of the warm-start slot's arrays in :meth:`DaqpCall.workspace`'s tuple (the
+#: part before is the same for every problem size).
+WS_SLOT = 6
 
 
 class DaqpCall:
@@ -224,14 +256,13 @@ class DaqpCall:
         self._settings_a = np.frombuffer(self._settings, dtype=np.uint8)
         self._prob_a = np.frombuffer(self._prob, dtype=np.int64)
         self._res_a = np.frombuffer(self._res, dtype=np.int64)
-        self._res_f = np.frombuffer(self._res, dtype=np.float64)
         self._grow(16, 16)
 
     def _grow(self, n: int, m: int) -> None:
         self._workspaces: dict[int, tuple] = {}  # n -> (rows, keys it fits, workspace): made again after a growth
-        self._x = np.empty(n)
-        self._bu, self._bl, self._lam = np.empty(m), np.empty(m), np.empty(m)
+        self._floats = np.empty(3 * m + n)  # bu, bl, lam (m,), x (n,): buffers()
         self._sense = np.zeros(m, dtype=np.int32)
+        self._bu, self._bl, self._lam, self._x = buffers(self._floats, self._sense)
 
     def workspace(self, n: int, m: int, n_keys: int = -1) -> tuple:
         """The arguments of :func:`warm_solve` after ``keys, n_keys``, for problems of up to n
@@ -247,8 +278,7 @@ class DaqpCall:
             slot = self.slots[n] = WarmSlot()
         slot.fit(m, n_keys)
         self.generation += 1
-        ws = (self._settings_a, self._prob_a, self._res_a, self._res_f, self._bu, self._bl, self._sense, self._x,
-              self._lam, self.warm_start, slot.lam, slot.keyed, slot.prev, slot.info)
+        ws = (self._settings_a, self._prob_a, self._res_a, self._floats, self._sense, self.warm_start, slot.f, slot.i)
         self._workspaces[n] = (min(self._bu.shape[0], slot.lam.shape[0]), slot.keyed.shape[0], ws)
         return ws
 
@@ -266,7 +296,7 @@ class DaqpCall:
             H, f, A, qp.lb, qp.ub, qp.lower, qp.upper, qp.eq, _NO_KEYS if keys is None else keys, n_keys, *ws)
         elapsed = time.perf_counter() - t0
         owner.last_c_time = c_time
-        return QPSolution(ws[WS_X][:n].copy(), _status_of(flag, finite), fval, elapsed, iters)
+        return QPSolution(self._x[:n].copy(), _status_of(flag, finite), fval, elapsed, iters)
 
 
 _NO_KEYS = np.zeros(0, dtype=np.int64)
