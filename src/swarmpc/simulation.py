@@ -121,6 +121,7 @@ class Simulation:
             plan_steps=np.full((steps, n, n), -1, dtype=np.int32),
         )
         self._log = SolverLog.allocate(steps, n)
+        self._log_columns = tuple(getattr(self._log, name) for name in _LOG_FIELDS)  # what _record writes, per step
 
     @property
     def time(self) -> float:
@@ -168,11 +169,11 @@ class Simulation:
     def _record(self, k: int, cmds: list, masks: np.ndarray) -> None:
         """Step k's commands (agent order) into the recording, and the thrust and set-points the
         inner loop holds."""
-        rec, log = self._rec, self._log
+        rec = self._rec
         thrust, setpoint, reference, virtual, plans, plan_steps = (rec.thrust[k], rec.setpoint[k], rec.reference[k],
                                                                    rec.virtual[k], rec.plans[k], rec.plan_steps[k])
         a_status, a_fallback, a_time, p_status, p_fallback, p_time, slack, near, n_agent, n_obstacle = (
-            getattr(log, name)[k] for name in _LOG_FIELDS)
+            column[k] for column in self._log_columns)
         for i, cmd in enumerate(cmds):
             thrust[i], setpoint[i] = cmd.thrust, cmd.setpoint
             reference[i] = cmd.reference  # offsets; a failed agent's hold

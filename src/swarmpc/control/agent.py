@@ -40,7 +40,7 @@ from .qp import make_solver
 from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Observation:
     """What an agent measures at step k: its state (12,), and the obstacles and other vehicles its
     sensor reports within the detection range. ``velocity`` (3,) is its inertial velocity
@@ -52,6 +52,13 @@ class Observation:
     obstacles: tuple[SensedObstacle, ...] = ()
     neighbours: SensedAgents = NO_AGENTS
     velocity: np.ndarray | None = None
+
+    def __init__(self, step: int, time: float, state: np.ndarray, obstacles: tuple[SensedObstacle, ...] = (),
+                 neighbours: SensedAgents = NO_AGENTS, velocity: np.ndarray | None = None) -> None:
+        """The dataclass's fields, set through the instance dict (frozen; one update instead of a
+        call per field: every agent observes every step)."""
+        self.__dict__.update(step=step, time=time, state=state, obstacles=obstacles, neighbours=neighbours,
+                             velocity=velocity)
 
 
 @dataclass(frozen=True, init=False)
