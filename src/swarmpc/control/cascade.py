@@ -1,23 +1,22 @@
 """The agent's step (:meth:`~.agent.AgentController.update`) in one compiled call, for its usual
-case: the safe formulation with planes only (every sensed neighbour covered by a separating
-plane, no obstacle sensed), both MPCs on DAQP's C path.
+case: the safe formulation with no obstacle sensed, both MPCs on DAQP's C path.
 
 :func:`cascade_step` runs what :meth:`~.agent.AgentController.update` runs, in the same order
 on the same data, through the same compiled code: the separating planes
 (:func:`~swarmpc.coordination.compiled.separating_rows`), the altitude step's arguments and the
 step (:func:`~.compiled_mpc.altitude_step`), the thrust, the x-y inputs, the altitude plan
-fitted to the x-y horizon and the linearisation points, the x-y step
-(:func:`~.compiled_mpc.planar_step`), the x-y input and slacks
-(:func:`~.planar_rows.planar_input`), the input applied and the set-point
+fitted to the x-y horizon and the linearisation points, the tangent planes of the neighbours
+sensed but not covered by a separating plane (:func:`~swarmpc.coordination.compiled.sensed_rows`,
+as ``avoidance.sensed_planes``), the x-y step (:func:`~.compiled_mpc.planar_step`), the x-y
+input and slacks (:func:`~.planar_rows.planar_input`), the input applied and the set-point
 (:mod:`.setpoints`), and the new plan, written where its message is made. So the result is the
-same bit for bit (``tests/test_cascade.py``). What is left in Python is making the outcome and
-command objects, from views of one output buffer: a numba call pays ~0.35 µs for each array it
-returns, ~0.06 µs for each it is passed (``docs/speed_notes.md``).
+same bit for bit (``tests/test_cascade.py``). What is left in Python is stacking the received
+plans and making the outcome and command objects, from views of one output buffer: a numba
+call pays ~0.35 µs for each array it returns, ~0.1 µs for each it is passed
+(``benchmarks/call_cost.py``).
 
-Any other step (an obstacle or an unheard neighbour in range, another solver or formulation, a
-failed agent) takes the Python path: the kernel looks at the sensed neighbours before solving
-anything and returns at once when one is not covered (the Python path then makes the planes
-again).
+Any other step (an obstacle in range, no plan received or none of the own plans they pair
+with, another solver or formulation, a failed agent) takes the Python path.
 """
 
 from __future__ import annotations
