@@ -46,23 +46,25 @@ def _run(sc, compiled: bool, monkeypatch):
         return sim.run(), taken
 
 
-@pytest.mark.parametrize("name,steps,planar,share", [
-    ("case1", 300, {}, 1.0),
-    ("case1", 200, {"thrust_compensation": True}, 1.0),
-    ("case2", 300, {}, 0.3),  # the obstacles come into range: the Python path then
-    ("lossy_comms", 300, {}, 0.9),  # neighbours out of range sensed but unheard: compiled too
-    ("agent_failure", 300, {}, 0.3),
+@pytest.mark.parametrize("name,steps,planar,share,also", [
+    ("case1", 300, {}, 1.0, "grown"),  # the row buffer grows inside the compiled step
+    ("case1", 200, {"thrust_compensation": True}, 1.0, "grown"),
+    ("case2", 300, {}, 1.0, "obstacles"),  # the obstacles come into range: their planes and braking rows
+    ("lossy_comms", 300, {}, 0.9, "python"),  # neighbours sensed but unheard: compiled too; no plan yet: Python
+    ("agent_failure", 300, {}, 0.3, "python"),  # a failed agent: the Python path
 ])
-def test_compiled_agent_step_is_the_python_path_bit_for_bit(name, steps, planar, share, monkeypatch):
+def test_compiled_agent_step_is_the_python_path_bit_for_bit(name, steps, planar, share, also, monkeypatch):
     sc = _scenario(name, steps, **planar)
     fast, taken = _run(sc, True, monkeypatch)
     slow, untaken = _run(sc, False, monkeypatch)
     total = taken["compiled"] + taken["python"]
     assert taken["compiled"] >= share * total > 0 and untaken["compiled"] == 0  # it was taken (and not)
-    if share < 1.0:
+    if also == "python":
         assert taken["python"] > 0  # and left where it must be
-    else:
+    elif also == "grown":
         assert taken["grown"] > 0  # the row buffer grew inside the compiled step, and the run is still the same
+    else:
+        assert taken["python"] == 0 and fast.solver.obstacle_rows.max() > 0
     for field in FIELDS:
         np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field), err_msg=field)
     for field in ("altitude_status", "altitude_fallback", "planar_status", "planar_fallback", "planar_slack",

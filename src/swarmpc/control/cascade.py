@@ -24,9 +24,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, types
 
-from ..coordination.avoidance import (MAX_PLAN_AGE, PLANE_FIRST_STEP, _sensed_layout, covered_by, stacked_plans,
-                                      tight_steps)
-from ..coordination.compiled import plane_layout, sensed_rows, separating_rows
+from ..coordination.avoidance import (CENTRED, MAX_PLAN_AGE, PLANE_FIRST_STEP, _sensed_layout, covered_by,
+                                      stacked_plans, tight_steps)
+from ..coordination.compiled import plane_layout, separating_rows
+from ..coordination.safe_rows import safe_rows, stacked_obstacles
 from ..coordination.messages import plan_buffer
 from ..dynamics.state import POS, S
 from ..scenario.schema import Formulation
@@ -92,12 +93,15 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     used, the rows the x-y buffer was grown to or 0, and the seconds taken by the planes, the
     altitude MPC and the x-y MPC)."""
     t0 = _now(clock)
-    others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r = planes
-    first, max_age, tables, a_max, dev_ts, cap, radius = plane_consts
+    others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r, obstacles = planes
+    first, max_age, tables, a_max, dev_ts, cap, radius, eps_end, braking, decel, jerk, lag, centred = plane_consts
     beta_scale, thrust_lower, thrust_upper, ts, mass, compensate, hover, input_bound = agent_consts
     hp = plan.shape[0] - 1
-    e = hp - first  # tables: eps(h) of the planes (h = first+1..Hp), then h ts, eps(h) and the drift of the sensed (h = 1..Hp)
-    eps, s_times, s_eps, s_drift = tables[:e], tables[e:e + hp], tables[e + hp:e + 2 * hp], tables[e + 2 * hp:]
+    e = hp - first  # tables: eps(h) of the planes (h = first+1..Hp), then h ts, eps(h) and the drift of the
+    # sensed vehicles and eps(h) of the obstacles (h = 1..Hp)
+    eps, s_times, s_eps = tables[:e], tables[e:e + hp], tables[e + hp:e + 2 * hp]
+    s_drift, o_eps = tables[e + 2 * hp:e + 3 * hp], tables[e + 3 * hp:]
+    row_consts = (radius, ts, s_times, s_eps, s_drift, o_eps, eps_end, braking, decel, jerk, lag, centred)
     used, count, normal, offset = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max, dev_ts, cap)
     hs_step, hs_kind, hs_lead, hs_source, unplanned = plane_layout(others, used, first + 1, hp, sensed)
     t1 = _now(clock)
@@ -136,13 +140,13 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     gain = -ts * gain_thrust / mass
     bound = input_bound * thrust / hover if compensate else input_bound
     hs = (hs_step, normal, offset, hs_kind, hs_lead, hs_source)  # the rows, in HalfSpaces' field order
-    n_unplanned = 0
+    n_unplanned, n_sensed_rows, n_obstacle_rows = 0, 0, 0
     for i in range(unplanned.shape[0]):
         n_unplanned += unplanned[i]
     t_sensed = 0.0  # (counted with the planes)
-    if n_unplanned:  # sensed, not covered by a plane: their tangent planes after (AgentController.constraints)
-        hs = _with_sensed(hs, unplanned, sensed, sensed_p, sensed_v, radius + sensed_r, s_times, s_eps, s_drift,
-                          around)
+    if n_unplanned or obstacles.shape[0]:  # the obstacles' and the unheard vehicles' planes, the braking rows
+        hs, n_sensed_rows, n_obstacle_rows = safe_rows(hs, unplanned, sensed, sensed_p, sensed_v, sensed_r, obstacles,
+                                                       around, plan[-3:], row_consts)
         t_sensed = _now(clock) - t2
     args = (state[_P0:_P0 + 2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around, z_plan) + hs
     x, pos, pvel = out[o_x:o_pvel], buffer[3:], out[o_pvel:o_thrust].reshape((hp, 2))
@@ -167,31 +171,9 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     t3 = _now(clock)
     for a in range(used.shape[0]):
         out[o_used + a] = 1.0 if used[a] else 0.0
-    return (count, n_unplanned, status_code(flag0, finite0), status_code(flag, finite), solves, iters_a, c_alt,
+    return (count, n_sensed_rows, n_obstacle_rows, status_code(flag0, finite0), status_code(flag, finite), solves, iters_a, c_alt,
             status_code(flag_p, finite_p), iters_p, c_pl, thrust, slack, near, grown, t1 - t0 + t_sensed, t2 - t1,
             t3 - t2 - t_sensed)
-
-
-@njit(cache=True)
-def _with_sensed(hs, unplanned, ids, positions, velocities, radius, times, eps, drift, around):
-    """The rows ``hs`` (in HalfSpaces' field order) followed by the tangent planes of the sensed
-    vehicles marked ``unplanned`` (:func:`~swarmpc.coordination.avoidance.sensed_planes`: steps
-    1..Hp each, kind AGENT, lead 0, source the vehicle's id), as ``HalfSpaces.concat`` joins them."""
-    step, normal, offset, kind, lead, source = hs
-    idx = np.nonzero(unplanned)[0]
-    n, hp, m = idx.shape[0], around.shape[0], step.shape[0]
-    s_normal, s_offset = sensed_rows(positions[idx], velocities[idx], np.full(n, radius), times, eps, drift, around)
-    total = m + n * hp
-    out = (np.empty(total, np.int64), np.empty((total, 3)), np.empty(total), np.zeros(total, np.int64),
-           np.zeros(total), np.empty(total, np.int64))
-    o_step, o_normal, o_offset, o_kind, o_lead, o_source = out
-    o_step[:m], o_normal[:m], o_offset[:m], o_kind[:m], o_lead[:m], o_source[:m] = step, normal, offset, kind, lead, \
-        source
-    o_normal[m:], o_offset[m:] = s_normal, s_offset
-    for a in range(n):
-        for h in range(hp):
-            o_step[m + a * hp + h], o_source[m + a * hp + h] = h + 1, ids[idx[a]]
-    return out
 
 
 class Cascade:
@@ -205,9 +187,11 @@ class Cascade:
         dev, cfg, vehicle = agent.deviation, agent.scenario.planar_mpc, agent.vehicle
         eps = tight_steps(agent.tightening, PLANE_FIRST_STEP, agent.hp)
         sensed = _sensed_layout(agent.hp, agent.ts, agent.tightening, agent.deviation)  # sensed_planes'
-        tables = np.concatenate((eps, *sensed))  # one array: numba converts each array argument on every call
-        self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, tables, dev.a_max, dev.ts, dev.cap,
-                             vehicle.radius)  # constant per agent
+        tight, hp, braking = agent.tightening, agent.hp, agent.braking
+        tables = np.concatenate((eps, *sensed, tight_steps(tight, 1, hp)))  # one array: numba converts each array
+        self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, tables, dev.a_max, dev.ts, dev.cap, vehicle.radius,
+                             float(tight_steps(tight, hp, hp)[0]), agent.scenario.avoidance.braking_rows,
+                             braking.decel, braking.jerk, braking.lag, CENTRED)  # constant per agent (safe_rows')
         self.compensate = cfg.thrust_compensation
         self.agent_consts = (alt._beta_scale, float(alt._thrust_lower), float(alt._thrust_bound), agent.ts,
                              vehicle.mass, self.compensate, vehicle.hover_thrust, float(cfg.input_bound))
@@ -224,12 +208,13 @@ class Cascade:
         self.last_split = (0.0, 0.0, 0.0)  # seconds: planes, altitude MPC, x-y MPC (for the bench's probe)
         self.taken = False  # whether the last update took the compiled step
 
-    def _workspace(self, a_step, p_step, n_plans: int, n_sensed: int) -> tuple:
+    def _workspace(self, a_step, p_step, n_plans: int, n_sensed: int, n_obstacles: int) -> tuple:
         """The altitude MPC's warm-start slot and the solver's workspace for the planes of
-        ``n_plans`` plans and of up to ``n_sensed`` sensed vehicles, as the MPCs' steps make them
-        (altitude first, as the Python path asks); kept while the solver makes no other
-        workspace and the rows fit."""
-        total = self._fixed_rows + n_plans * self.rows_per_plan + n_sensed * self.agent.hp
+        ``n_plans`` plans, of up to ``n_sensed`` sensed vehicles and of ``n_obstacles`` obstacles
+        (with their braking rows), as the MPCs' steps make them (altitude first, as the Python
+        path asks); kept while the solver makes no other workspace and the rows fit."""
+        hp = self.agent.hp
+        total = self._fixed_rows + n_plans * self.rows_per_plan + n_sensed * hp + n_obstacles * (hp + 2)
         kept = self._ws
         made = (a_step.call.generation, p_step.call.generation)
         if kept is not None and total <= kept[0] and kept[1] == made:
@@ -251,19 +236,18 @@ class Cascade:
         alt, pl = ag.altitude, ag.planar
         a_step, p_step = alt._compiled, pl._compiled
         self.taken = False
-        if (a_step is None or p_step is None or ag.failed or obs.obstacles or not inbox or not ag.history
-                or ag.plan is None):
+        if a_step is None or p_step is None or ag.failed or not inbox or not ag.history or ag.plan is None:
             return None
         msgs, others, mine, me, made = stacked_plans(inbox, ag.history)
         if mine is None:
             return None
         u_prev = ag.virtual_nominal if self.compensate else ag.virtual
-        sensed = obs.neighbours
-        alt_slot, ws = self._workspace(a_step, p_step, len(msgs), len(sensed))
+        sensed, obstacles = obs.neighbours, stacked_obstacles(obs.obstacles)
+        alt_slot, ws = self._workspace(a_step, p_step, len(msgs), len(sensed), len(obstacles))
         out, buffer = np.empty(self.size + len(msgs)), plan_buffer(ag.hp + 1)
-        (count, n_sensed, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near, grown,
+        (count, n_sensed, n_obstacle, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near, grown,
          t_planes, t_alt, t_pl) = cascade_step(
-            (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius),
+            (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius, obstacles),
             self.plane_consts, alt._consts, a_step.scratch, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
             ag.plan, ref_p, ref_v, u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
         self.taken = True
@@ -279,5 +263,5 @@ class Cascade:
         pl_out = MPCOutcome(out[v[7]], out[v[5]], buffer[3:], out[v[6]].reshape(self.pvel_shape), status,
                             Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p, slack, near)
         return ag._commit(thrust, out[v[8]], out[v[9]], buffer, alt_out, pl_out,
-                          count * self.rows_per_plan + n_sensed * ag.hp, 0, covered_by(msgs, made, out[self.size:], count),
+                          count * self.rows_per_plan + n_sensed, n_obstacle, covered_by(msgs, made, out[self.size:], count),
                           ref_now)

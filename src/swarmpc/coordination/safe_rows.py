@@ -1,0 +1,101 @@
+"""One step's avoidance rows of the safe formulation in compiled code, joined in the order
+:meth:`~swarmpc.control.agent.AgentController.constraints` joins them: the separating planes,
+the obstacles' tangent planes (:func:`~.avoidance.obstacle_planes`), the tangent planes of the
+vehicles sensed but not covered by a plane (:func:`~.avoidance.sensed_planes`), and the braking
+rows (:func:`~.avoidance.braking_planes`), through the kernels those functions call, so the rows
+are the same bit for bit. The one-call agent step (:mod:`swarmpc.control.cascade`) uses it.
+
+Rows travel as :class:`~.constraints.HalfSpaces`' fields in order: (step, normal, offset, kind,
+lead, source). Sensed obstacles travel as one (M, 8) array, :func:`stacked_obstacles`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .compiled import braking_rows, obstacle_rows, sensed_rows
+from .constraints import Kind
+
+_OBSTACLE, _BRAKING = int(Kind.OBSTACLE), int(Kind.BRAKING)
+#: columns of :func:`stacked_obstacles`' array: centre (3), velocity (3), radius, index
+CENTER, VELOCITY, RADIUS, INDEX = slice(0, 3), slice(3, 6), 6, 7
+NO_OBSTACLES = np.zeros((0, 8))
+
+
+def stacked_obstacles(sensed) -> np.ndarray:
+    """The sensed obstacles (``SensedObstacle``s) as one (M, 8) array: centre, velocity, radius
+    and the index it is tracked by (-1: untracked), one row each (one argument for a compiled call)."""
+    if not sensed:
+        return NO_OBSTACLES
+    out = np.empty((len(sensed), 8))
+    for m, o in enumerate(sensed):
+        out[m, CENTER], out[m, VELOCITY], out[m, RADIUS], out[m, INDEX] = o.center, o.velocity, o.radius, o.index
+    return out
+
+
+@njit(cache=True)
+def _append(rows, step, normal, offset, kind, lead, source):
+    """``rows`` followed by the given rows (as ``HalfSpaces.concat`` joins row sets)."""
+    m, k = rows[0].shape[0], step.shape[0]
+    total = m + k
+    out = (np.empty(total, np.int64), np.empty((total, 3)), np.empty(total), np.empty(total, np.int64),
+           np.empty(total), np.empty(total, np.int64))
+    o_step, o_normal, o_offset, o_kind, o_lead, o_source = out
+    o_step[:m], o_normal[:m], o_offset[:m], o_kind[:m], o_lead[:m], o_source[:m] = rows
+    o_step[m:], o_normal[m:], o_offset[m:], o_kind[m:], o_lead[m:], o_source[m:] = (step, normal, offset, kind, lead,
+                                                                                     source)
+    return out
+
+
+@njit(cache=True)
+def _per_step(count, horizon, ids, kind):
+    """Steps 1..horizon for each of ``count`` things, their kind, no lead, the thing's id as source."""
+    n = count * horizon
+    step, kinds, source = np.empty(n, np.int64), np.full(n, kind, np.int64), np.empty(n, np.int64)
+    for a in range(count):
+        for h in range(horizon):
+            step[a * horizon + h], source[a * horizon + h] = h + 1, ids[a]
+    return step, kinds, np.zeros(n), source
+
+
+@njit(cache=True)
+def safe_rows(planes, unplanned, sensed_ids, sensed_p, sensed_v, sensed_radius, obstacles, around, tail, consts):
+    """The step's rows after the separating planes ``planes``: the obstacles' (``obstacles``:
+    :func:`stacked_obstacles`), the sensed vehicles' marked ``unplanned`` (ids, positions,
+    velocities, their radius), and the braking rows (from ``tail``, the own previous plan's last
+    three points), seen from ``around`` (Hp, 3). ``consts``: the own radius, Ts, h Ts, eps(h) and
+    the drift bound at h = 1..Hp for the sensed vehicles, eps(h) at h = 1..Hp for the obstacles,
+    eps(Hp), whether braking rows are asked for, and the braking model (deceleration, jerk, lag,
+    the centring tolerance). Returns the rows, and how many are the sensed vehicles' and the
+    obstacles' (not the braking rows)."""
+    radius, ts, s_times, s_eps, s_drift, o_eps, eps_end, braking, decel, jerk, lag, centred = consts
+    horizon = around.shape[0]
+    rows = planes
+    n_obs = obstacles.shape[0]
+    centers, velocities, radii = obstacles[:, 0:3], obstacles[:, 3:6], obstacles[:, RADIUS]
+    index = np.empty(n_obs, np.int64)
+    for m in range(n_obs):
+        index[m] = int(obstacles[m, INDEX])
+    if n_obs:
+        normal, offset = obstacle_rows(centers, velocities, radii, radius, ts, o_eps, around)
+        step, kind, lead, source = _per_step(n_obs, horizon, index, _OBSTACLE)
+        rows = _append(rows, step, normal, offset, kind, lead, source)
+    idx = np.nonzero(unplanned)[0]
+    n_sensed = idx.shape[0]
+    if n_sensed:
+        normal, offset = sensed_rows(sensed_p[idx], sensed_v[idx], np.full(n_sensed, radius + sensed_radius),
+                                     s_times, s_eps, s_drift, around)
+        step, kind, lead, source = _per_step(n_sensed, horizon, sensed_ids[idx], 0)
+        rows = _append(rows, step, normal, offset, kind, lead, source)
+    if n_obs and braking:
+        tau, normal, offset = braking_rows(tail, centers, velocities, radii, radius, ts, horizon, eps_end, decel, jerk,
+                                           lag, centred)
+        if tau == tau:  # (NaN: nearly standing, no rows)
+            lead, source = np.zeros(2 * n_obs), np.full(2 * n_obs, -1, np.int64)
+            lead[:n_obs] = tau
+            if index.min() >= 0:  # obstacle, row
+                source[:n_obs], source[n_obs:] = 2 * index, 2 * index + 1
+            rows = _append(rows, np.full(2 * n_obs, horizon, np.int64), normal, offset,
+                           np.full(2 * n_obs, _BRAKING, np.int64), lead, source)
+    return rows, n_sensed * horizon, n_obs * horizon
