@@ -40,14 +40,17 @@ class BenchConfig:
 def warm_up() -> float:
     """Compile (or load from numba's cache) the kernels and import everything; seconds taken.
     Case 1 takes the compiled agent step (control/cascade.py); Case 2's start, with the
-    obstacle moved into range, the Python path through the same kernels."""
+    obstacle moved into range, the same with obstacle and braking rows; and with the paper's
+    formulation, the Python path through the MPCs' compiled steps."""
     t0 = perf()
     sc = truncated(load_scenario("case1"), 3)
     for integ in ("rk45", "rk4"):
         timed_run(sc, integrator=integ)
     data = truncated(load_scenario("case2"), 3).model_dump(mode="json")
     data["obstacles"] = [{"center": [0.5, 0.5, -0.5], "radius": 0.2}]
-    timed_run(parse_scenario(data), integrator="rk4")
+    for formulation in ("safe", "paper"):
+        data["avoidance"]["formulation"] = formulation
+        timed_run(parse_scenario(data), integrator="rk4")
     return perf() - t0
 
 
