@@ -16,9 +16,11 @@ from swarmpc.scenario import load_scenario, parse_scenario
 FIELDS = ("states", "thrust", "virtual", "setpoint", "plans", "reference", "sensed", "plan_steps")
 
 
-def _scenario(name: str, steps: int, **planar):
+def _scenario(name: str, steps: int, **changes):
+    """A built-in case, truncated, with some of its [planar_mpc] or [avoidance] keys changed."""
     data = load_scenario(name).model_dump(mode="json")
-    data["planar_mpc"].update(planar)
+    for key, value in changes.items():
+        data["avoidance" if key in data["avoidance"] else "planar_mpc"][key] = value
     return truncated(parse_scenario(data), steps)
 
 
@@ -50,6 +52,8 @@ def _run(sc, compiled: bool, monkeypatch):
     ("case1", 300, {}, 1.0, "grown"),  # the row buffer grows inside the compiled step
     ("case1", 200, {"thrust_compensation": True}, 1.0, "grown"),
     ("case2", 300, {}, 1.0, "obstacles"),  # the obstacles come into range: their planes and braking rows
+    ("case2", 300, {"braking_rows": False}, 1.0, "obstacles"),
+    ("moving_obstacle", 300, {}, 1.0, "obstacles"),
     ("lossy_comms", 300, {}, 0.9, "python"),  # neighbours sensed but unheard: compiled too; no plan yet: Python
     ("agent_failure", 300, {}, 0.3, "python"),  # a failed agent: the Python path
 ])
