@@ -134,6 +134,7 @@ class AgentController:
         self.setpoint = np.zeros(3)
         self.plan: np.ndarray | None = None  # own previous plan (Hp+1, 3)
         self._plan_buffer: np.ndarray | None = None  # self.plan with room for its message's header
+        self._unsent = False  # whether _plan_buffer holds a plan not yet sent (message makes it read-only)
         self.last_message: PlanMessage | None = None  # what this agent broadcast last
         self.history: dict[int, PlanMessage] = {}  # own recent broadcasts, by step
         self.failed = False
@@ -254,14 +255,17 @@ class AgentController:
         if self.scenario.planar_mpc.thrust_compensation:
             self.virtual_nominal = pl.u
         self.thrust, self.virtual, self.setpoint, self._plan_buffer = thrust, applied, setpoint, buffer
+        self._unsent = True
         self.plan = plan = buffer[2:]
         return AgentCommand(thrust, applied, setpoint, plan, alt, pl, n_agent, n_obstacle, plan_steps, ref_now)
 
     def message(self, obs: Observation) -> PlanMessage:
         """The plan to broadcast after :meth:`update`."""
-        vel, buffer = self._inertial_velocity(obs), self._plan_buffer
-        if buffer is not None and buffer.flags.writeable:  # the plan update made, not yet sent
-            return self._remember(PlanMessage.in_buffer(self.id, obs.step, obs.time, buffer, vel, self.vehicle.radius))
+        vel = obs.velocity if obs.velocity is not None else self._inertial_velocity(obs)
+        if self._unsent:  # the plan update made, not yet sent
+            self._unsent = False
+            return self._remember(PlanMessage.in_buffer(self.id, obs.step, obs.time, self._plan_buffer, vel,
+                                                        self.vehicle.radius))
         return self._remember(PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius))
 
     def _inertial_velocity(self, obs: Observation) -> np.ndarray:
