@@ -178,7 +178,8 @@ class AgentController:
         sensed = sensed_planes(unplanned, around, self.ts, r, self.tightening, self.deviation)
         parts = [planes, obstacles, sensed]
         if av.braking_rows and self.plan is not None:
-            parts.append(braking_planes(obs.obstacles, self.plan[-3:], self.hp, self.ts, r, self.tightening, self.braking))
+            parts.append(braking_planes(obs.obstacles, self.plan[-3:], self.hp, self.ts, r, self.tightening,
+                                        self.braking))
         return AvoidanceRows(KeepOuts.empty(), HalfSpaces.concat(parts), covered, len(planes) + len(sensed),
                              len(obstacles))
 
@@ -237,7 +238,8 @@ class AgentController:
         the inputs it holds until the next step."""
         u_x, u_y = pl.u.tolist()
         if self.scenario.planar_mpc.thrust_compensation:  # back from hover-thrust units (_planar_inputs)
-            u_x, u_y = from_hover_units(u_x, u_y, self.vehicle.hover_thrust, thrust, self.scenario.planar_mpc.input_bound)
+            u_x, u_y = from_hover_units(u_x, u_y, self.vehicle.hover_thrust, thrust,
+                                        self.scenario.planar_mpc.input_bound)
             applied = np.array([u_x, u_y])
         else:
             applied = pl.u

@@ -70,11 +70,14 @@ def out_layout(hc_z, hp_z, n, hp):
 @njit(cache=True)
 def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_consts, state, vel, thrust_prev, plan,
                  ref_p, ref_v, u_prev, pl_fixed, slack_at, ws, out, buffer, clock):
-    """The step of :meth:`~.agent.AgentController.update` for planes only (module docstring).
+    """The step of :meth:`~.agent.AgentController.update` in the safe formulation (module docstring).
 
-    ``planes``, ``plane_consts``: :func:`~swarmpc.coordination.compiled.separating_rows`' arguments
-    (those that change, with the sensed neighbours, and those that do not, with the sensed
-    vehicles' tables of :func:`~swarmpc.coordination.avoidance.sensed_planes`); ``alt_consts``,
+    ``planes``: what the rows are made from this step: :func:`~swarmpc.coordination.compiled.
+    separating_rows`' plans (the received ones stacked, the own ones, the own id, the step), the
+    sensed vehicles (ids, positions, velocities, radius) and the sensed obstacles
+    (:func:`~swarmpc.coordination.safe_rows.stacked_obstacles`); ``plane_consts``: what does not
+    change (the planes' and :func:`~swarmpc.coordination.safe_rows.safe_rows`' constants, the
+    tables in one array); ``alt_consts``,
     ``alt_scratch``: :func:`~.compiled_mpc.altitude_step`'s constants and buffer, its DAQP
     workspace being ``ws`` (the x-y MPC's: one solver) with the altitude's warm-start slot
     ``alt_slot``; ``agent_consts``: -Ts/m, the thrust bounds (10f), Ts, m, whether thrust
@@ -148,7 +151,8 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
         hs, n_sensed_rows, n_obstacle_rows = safe_rows(hs, unplanned, sensed, sensed_p, sensed_v, sensed_r, obstacles,
                                                        around, plan[-3:], row_consts)
         t_sensed = _now(clock) - t2
-    args = (state[_P0:_P0 + 2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around, z_plan) + hs
+    args = (state[_P0:_P0 + 2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around,
+            z_plan) + hs
     x, pos, pvel = out[o_x:o_pvel], buffer[3:], out[o_pvel:o_thrust].reshape((hp, 2))
     flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, *pl_fixed)
     grown = 0
@@ -171,9 +175,9 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     t3 = _now(clock)
     for a in range(used.shape[0]):
         out[o_used + a] = 1.0 if used[a] else 0.0
-    return (count, n_sensed_rows, n_obstacle_rows, status_code(flag0, finite0), status_code(flag, finite), solves, iters_a, c_alt,
-            status_code(flag_p, finite_p), iters_p, c_pl, thrust, slack, near, grown, t1 - t0 + t_sensed, t2 - t1,
-            t3 - t2 - t_sensed)
+    return (count, n_sensed_rows, n_obstacle_rows, status_code(flag0, finite0), status_code(flag, finite), solves,
+            iters_a, c_alt, status_code(flag_p, finite_p), iters_p, c_pl, thrust, slack, near, grown,
+            t1 - t0 + t_sensed, t2 - t1, t3 - t2 - t_sensed)
 
 
 class Cascade:
@@ -183,20 +187,20 @@ class Cascade:
         self.agent = agent
         self.clock = np.zeros(2, dtype=np.int64)
         alt, pl = agent.altitude, agent.planar
-        self.rows_per_plan = agent.hp - PLANE_FIRST_STEP + 1
-        dev, cfg, vehicle = agent.deviation, agent.scenario.planar_mpc, agent.vehicle
-        eps = tight_steps(agent.tightening, PLANE_FIRST_STEP, agent.hp)
-        sensed = _sensed_layout(agent.hp, agent.ts, agent.tightening, agent.deviation)  # sensed_planes'
-        tight, hp, braking = agent.tightening, agent.hp, agent.braking
-        tables = np.concatenate((eps, *sensed, tight_steps(tight, 1, hp)))  # one array: numba converts each array
+        dev, cfg, vehicle, tight, hp, braking = (agent.deviation, agent.scenario.planar_mpc, agent.vehicle,
+                                                 agent.tightening, agent.hp, agent.braking)
+        self.rows_per_plan = hp - PLANE_FIRST_STEP + 1
+        sensed = _sensed_layout(hp, agent.ts, tight, dev)  # sensed_planes'
+        # one array (numba converts each array argument on every call): eps(h) of the planes, the sensed
+        # vehicles' tables, eps(h) of the obstacles
+        tables = np.concatenate((tight_steps(tight, PLANE_FIRST_STEP, hp), *sensed, tight_steps(tight, 1, hp)))
         self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, tables, dev.a_max, dev.ts, dev.cap, vehicle.radius,
                              float(tight_steps(tight, hp, hp)[0]), agent.scenario.avoidance.braking_rows,
                              braking.decel, braking.jerk, braking.lag, CENTRED)  # constant per agent (safe_rows')
         self.compensate = cfg.thrust_compensation
         self.agent_consts = (alt._beta_scale, float(alt._thrust_lower), float(alt._thrust_bound), agent.ts,
                              vehicle.mass, self.compensate, vehicle.hover_thrust, float(cfg.input_bound))
-        hc_z, hp_z, n, hp = alt.hc, agent.hp_z, pl.n, agent.hp
-        o = out_layout(hc_z, hp_z, n, hp)
+        o = out_layout(alt.hc, agent.hp_z, pl.n, hp)
         self.size = o[-1]
         # out's views: altitude moves, positions, velocities, thrust; x, x-y moves, velocities, u, applied, set-point
         self.views = (slice(o[0], o[1]), slice(o[1], o[2]), slice(o[2], o[3]), slice(o[5], o[6]), slice(o[3], o[4]),
@@ -245,8 +249,8 @@ class Cascade:
         sensed, obstacles = obs.neighbours, stacked_obstacles(obs.obstacles)
         alt_slot, ws = self._workspace(a_step, p_step, len(msgs), len(sensed), len(obstacles))
         out, buffer = np.empty(self.size + len(msgs)), plan_buffer(ag.hp + 1)
-        (count, n_sensed, n_obstacle, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near, grown,
-         t_planes, t_alt, t_pl) = cascade_step(
+        (count, n_sensed, n_obstacle, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near,
+         grown, t_planes, t_alt, t_pl) = cascade_step(
             (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius, obstacles),
             self.plane_consts, alt._consts, a_step.scratch, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
             ag.plan, ref_p, ref_v, u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
@@ -262,6 +266,6 @@ class Cascade:
         pl._prev_x = out[v[4]]
         pl_out = MPCOutcome(out[v[7]], out[v[5]], buffer[3:], out[v[6]].reshape(self.pvel_shape), status,
                             Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p, slack, near)
-        return ag._commit(thrust, out[v[8]], out[v[9]], buffer, alt_out, pl_out,
-                          count * self.rows_per_plan + n_sensed, n_obstacle, covered_by(msgs, made, out[self.size:], count),
-                          ref_now)
+        plan_steps = covered_by(msgs, made, out[self.size:], count)
+        return ag._commit(thrust, out[v[8]], out[v[9]], buffer, alt_out, pl_out, count * self.rows_per_plan + n_sensed,
+                          n_obstacle, plan_steps, ref_now)

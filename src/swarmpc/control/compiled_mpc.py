@@ -54,11 +54,12 @@ def _optimal(flag, finite):
 def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, scratch, rows, keys, eq):
     """:func:`~.planar_rows.planar_qp` (``args``: its per-step arguments, ``consts``: the MPC's
     constants, ``scratch`` and ``rows``: its outputs' buffers, :func:`~.planar_rows.scratch_views`
-    and :func:`~.planar_rows.row_views`, with ``keys`` and ``eq`` the rows'), then :func:`~.daqp_c.warm_solve` on the rows it kept (``ws``: the solver's
+    and :func:`~.planar_rows.row_views`, with ``keys`` and ``eq`` the rows'), then
+    :func:`~.daqp_c.warm_solve` on the rows it kept (``ws``: the solver's
     :meth:`~.daqp_c.DaqpCall.workspace`), then, when optimal, the plan into ``pos`` (Hp, 3) and
     ``vel`` (Hp, 2). The solution goes to ``x_out`` (n,). Returns (exit flag, iterations, time in
-    DAQP's C code, x finite, 0); when ``a`` has too few rows, nothing is solved and the last
-    entry is the number of rows it needs."""
+    DAQP's C code, x finite, 0); when ``rows`` has room for too few rows, nothing is solved and
+    the last entry is the number of rows it needs."""
     c = planar_constants(*consts)
     sp, sv, lb, ub = c[planar_rows.SP], c[planar_rows.SV], c[planar_rows.LB], c[planar_rows.UB]
     n = lb.shape[0]
