@@ -87,6 +87,12 @@ except Exception as exc:  # no numba, another daqp: the Python binding is used
     _DAQP_C_OK, _DAQP_C_REASON = False, f"{type(exc).__name__}: {exc}"
     njit = None
 
+#: Indices in :meth:`DaqpCall.workspace`'s tuple: the solver's float buffers and sense flags
+#: (:func:`buffers`), and the first of the warm-start slot's arrays (the part before it is the
+#: same for every problem size).
+WS_FLOATS, WS_SENSE, WS_SLOT = 3, 4, 6
+
+
 if njit is not None:
 
     @njit(cache=True)
@@ -154,7 +160,7 @@ if njit is not None:
     @njit(cache=True)
     def solution(ws):
         """The x buffer of a :meth:`DaqpCall.workspace` (the last solve's solution first)."""
-        return buffers(ws[3], ws[4])[3]
+        return buffers(ws[WS_FLOATS], ws[WS_SENSE])[3]
 
     @njit(cache=True)
     def warm_solve(H, f, A, lb, ub, lower, upper, eq, keys, n_keys, settings, prob, res, floats, sense, warm_on,
@@ -233,11 +239,6 @@ class WarmSlot:
         if lam is not self.lam or keyed is not self.keyed:
             self._set(lam, keyed, prev, info)
         return self
-
-
-#: Index of the first of the warm-start slot's arrays in :meth:`DaqpCall.workspace`'s tuple (the
-#: part before is the same for every problem size).
-WS_SLOT = 6
 
 
 class DaqpCall:
