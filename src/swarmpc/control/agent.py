@@ -195,7 +195,7 @@ class AgentController:
         # the references at k..k+max(Hp_z, Hp) once; row 0 is recorded, each MPC takes the next Hp
         ref_p, ref_v = self.reference.on_grid(obs.time, self.ts, self._ref_len)
         ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
-        if self._cascade is not None:  # the usual case (planes only) in one compiled call
+        if self._cascade is not None:  # the safe formulation's step in one compiled call (cascade.py)
             command = self._cascade.update(obs, inbox, vel, ref_now, ref_p, ref_v)
             if command is not None:
                 return command
