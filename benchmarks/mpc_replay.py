@@ -1,5 +1,5 @@
 """Time each MPC's update on its own: agent 0's altitude and x-y updates over the first STEPS
-steps of Case 1 (RK4) are recorded, then replayed on fresh MPCs, with the compiled step (one call:
+steps of Case 1 (RK4; agent 0 without the one-call agent step, control/cascade.py) are recorded, then replayed on fresh MPCs, with the compiled step (one call:
 build, DAQP, plan; the default) and with the generic path (build a QuadraticProgram, the solver's
 ``solve``, the plan). Medians per call, five replays each, alternated.
 
@@ -34,6 +34,7 @@ def record(steps: int) -> dict[str, list]:
     calls: dict[str, list] = {"altitude": [], "planar": []}
     sim = Simulation(load_scenario("case1"), integrator="rk4")
     agent = sim.agents[0]
+    agent._cascade = None  # its step through the MPCs' own updates (the one-call agent step bypasses them)
     for name, mpc in (("altitude", agent.altitude), ("planar", agent.planar)):
         real = mpc.update
 

@@ -3,7 +3,8 @@ row key, the iterations per QP and DAQP's own C time per step; and the tracemall
 
     .venv/bin/python benchmarks/warm_keys.py [N] [STEPS]      (default 100 agents, 100 steps)
 
-The bench's grid scenario (3 m links, RK4). Rows are keyed by (kind, source, step) when every
+The bench's grid scenario (3 m links, RK4), the agents' steps through the MPCs' own updates (the
+one-call agent step, control/cascade.py, runs the same x-y step inside one call). Rows are keyed by (kind, source, step) when every
 half-space says what it is about (``HalfSpaces.source``), else by index; with index keys a
 change in the neighbours in range changes the key of every later row.
 """
@@ -17,6 +18,7 @@ import tracemalloc
 import numpy as np
 
 import swarmpc.control.compiled_mpc as compiled_mpc
+from swarmpc.control import daqp_c
 from swarmpc.bench import grid_scenario
 from swarmpc.coordination.transport import LinkModelTransport
 from swarmpc.simulation import Simulation
@@ -27,11 +29,13 @@ def main() -> None:
     steps = int(sys.argv[2]) if len(sys.argv) > 2 else 100
     sc = grid_scenario(n, steps, comm_range=3.0)
     sim = Simulation(sc, integrator="rk4", transport=LinkModelTransport(n, sc.communication))
+    for agent in sim.agents:  # each x-y step through planar_step from Python (the one-call step runs it inside)
+        agent._cascade = None
     real = compiled_mpc.planar_step
     calls = []
 
     def counted(args, gain, z_plan, ws, *rest):
-        info = ws[-1]  # the warm slot's [has a solve, m, n_keys, keys held]
+        info = daqp_c.slot_arrays(*ws[daqp_c.WS_SLOT:])[3]  # the warm slot's [has a solve, m, n_keys, keys held]
         before = info.copy()
         out = real(args, gain, z_plan, ws, *rest)
         calls.append((sim.k, before[0] == 1 and before[2] == info[2], out[1], out[2]))

@@ -76,6 +76,36 @@ def test_compiled_agent_step_is_the_python_path_bit_for_bit(name, steps, planar,
         np.testing.assert_array_equal(getattr(fast.solver, field), getattr(slow.solver, field), err_msg=field)
 
 
+def test_a_grid_swarm_with_pruned_links_is_the_python_path_bit_for_bit(monkeypatch):
+    """30 agents 1 m apart with 3 m links (the bench's grid): ~23 neighbours each, some sensed but
+    unheard, and a DAQP workspace the compiled step sizes for every sensed neighbour's planes
+    (larger than the Python path's): the same run, bit for bit."""
+    from swarmpc.bench import grid_scenario
+
+    sc = grid_scenario(30, 40, comm_range=3.0)
+    fast, taken = _run(sc, True, monkeypatch)
+    slow, _ = _run(sc, False, monkeypatch)
+    assert taken["python"] == 0 and fast.solver.agent_rows.max() > 0
+    for field in FIELDS:
+        np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field), err_msg=field)
+
+
+def test_a_warm_slot_keeps_its_multipliers_when_it_grows():
+    """Growing a warm-start slot (a caller asked for a larger workspace) keeps what the next solve
+    starts from: the multipliers by row and by key, and which keys the last solve had."""
+    from swarmpc.control.daqp_c import WarmSlot
+
+    slot = WarmSlot()
+    slot.lam[:5], slot.keyed[:7], slot.prev[:3], slot.info[:] = np.arange(5) + 1.0, np.arange(7) + 2.0, [1, 2, 3], \
+        [1, 8, 7, 3]
+    before = (slot.lam[:16].copy(), slot.keyed[:16].copy(), slot.prev[:16].copy(), slot.info.copy())
+    slot.fit(100, 500)
+    assert slot.lam.shape[0] >= 100 and slot.keyed.shape[0] >= 500
+    for got, want in zip((slot.lam, slot.keyed, slot.prev, slot.info), before):
+        np.testing.assert_array_equal(got[:want.shape[0]], want)
+    assert not slot.lam[16:].any() and not slot.keyed[16:].any()
+
+
 def test_an_unheard_neighbour_in_range_gets_the_python_paths_sensed_planes():
     """A neighbour in sensing range whose plan did not arrive: the compiled step adds its tangent
     planes (``avoidance.sensed_planes``) after the separating planes, as the Python path does; the

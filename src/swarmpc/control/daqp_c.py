@@ -233,9 +233,9 @@ class WarmSlot:
             grown = max(m, 2 * lam.shape[0])
             lam = np.concatenate((lam, np.zeros(grown - lam.shape[0])))
             prev = np.concatenate((prev, np.zeros(grown - prev.shape[0], dtype=np.int64)))
-        if n_keys > keyed.shape[0]:
-            keyed = np.zeros(max(n_keys, 2 * keyed.shape[0]))  # all zero: no keys to clear
-            info[2], info[3] = -1, 0  # nor to read
+        if n_keys > keyed.shape[0]:  # grown with the multipliers by key kept, so the warm start goes on: how
+            # large a workspace a caller asks for must not change a run
+            keyed = np.concatenate((keyed, np.zeros(max(n_keys, 2 * keyed.shape[0]) - keyed.shape[0])))
         if lam is not self.lam or keyed is not self.keyed:
             self._set(lam, keyed, prev, info)
         return self
