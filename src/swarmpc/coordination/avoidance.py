@@ -13,9 +13,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from .compiled import braking_rows, obstacle_rows, plane_layout, sensed_rows, separating_rows
+from .compiled import (braking_layout, braking_rows, obstacle_rows, per_step_layout, plane_layout, sensed_rows,
+                       separating_rows)
 from .constraints import HalfSpaces, KeepOuts, Kind
 from .messages import PlanMessage
+from .safe_rows import obstacle_columns, stacked_obstacles
 from .sensing import NO_AGENTS, SensedAgent, SensedAgents, SensedObstacle  # noqa: F401 (re-exported)
 
 
@@ -182,15 +184,6 @@ def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:
     return out
 
 
-@lru_cache(maxsize=4096)
-def _sources(ids: tuple[int, ...], per: int) -> np.ndarray:
-    """Each id ``per`` times in a row (read-only): the ``source`` of rows laid out per neighbour
-    or obstacle (``HalfSpaces.source``)."""
-    out = np.repeat(np.array(ids, dtype=np.int64), per)
-    out.setflags(write=False)
-    return out
-
-
 @dataclass(frozen=True)
 class DeviationBound:
     """How far a vehicle can drift from a constant-velocity (or planned) path: 0.5 a_max t^2, m.
@@ -236,9 +229,8 @@ def sensed_planes(
     times, eps, drift = _sensed_layout(horizon, ts, tight, deviation)
     radii = np.full(n, radius + sensed.radius)
     normal, offset = sensed_rows(sensed.positions, sensed.velocities, radii, times, eps, drift, around)
-    steps, kind = _rows_layout(horizon, n, Kind.AGENT)
-    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]), _sources(tuple(sensed.agents.tolist()),
-                                                                                     horizon))
+    step, kind, lead, source = per_step_layout(horizon, sensed.agents, int(Kind.AGENT))
+    return HalfSpaces(step, normal, offset, kind, lead, source)
 
 
 @lru_cache(maxsize=64)
@@ -268,25 +260,10 @@ def obstacle_planes(
     if not sensed:
         return HalfSpaces.empty()
     horizon = around.shape[0]
-    normal, offset = obstacle_rows(*_stacked_obstacles(sensed), radius, ts, tight_steps(tight, 1, horizon), around)
-    steps, kind = _rows_layout(horizon, len(sensed), Kind.OBSTACLE)
-    return HalfSpaces(steps, normal, offset, kind, _zeros(steps.shape[0]), _sources(tuple(o.index for o in sensed),
-                                                                                     horizon))
-
-
-def _stacked_obstacles(sensed: tuple[SensedObstacle, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centres (M, 3), velocities (M, 3) and radii (M,) of the sensed obstacles."""
-    return (np.array([o.center for o in sensed], dtype=float).reshape(-1, 3),
-            np.array([o.velocity for o in sensed], dtype=float).reshape(-1, 3),
-            np.array([o.radius for o in sensed], dtype=float))
-
-
-@lru_cache(maxsize=256)
-def _zeros(n: int) -> np.ndarray:
-    """n zeros (read-only): the look-ahead of plain position rows."""
-    out = np.zeros(n)
-    out.setflags(write=False)
-    return out
+    centers, velocities, radii, index = obstacle_columns(stacked_obstacles(sensed))
+    normal, offset = obstacle_rows(centers, velocities, radii, radius, ts, tight_steps(tight, 1, horizon), around)
+    step, kind, lead, source = per_step_layout(horizon, index, int(Kind.OBSTACLE))
+    return HalfSpaces(step, normal, offset, kind, lead, source)
 
 
 @dataclass(frozen=True)
@@ -339,13 +316,10 @@ def braking_planes(
     if not sensed:
         return HalfSpaces.empty()
     eps_end = float(tight_steps(tight, horizon, horizon)[0])
-    tau, normal, offset = braking_rows(np.ascontiguousarray(tail, dtype=float), *_stacked_obstacles(sensed), radius,
+    centers, velocities, radii, index = obstacle_columns(stacked_obstacles(sensed))
+    tau, normal, offset = braking_rows(np.ascontiguousarray(tail, dtype=float), centers, velocities, radii, radius,
                                        ts, horizon, eps_end, braking.decel, braking.jerk, braking.lag, CENTRED)
     if tau != tau:  # NaN: (nearly) standing, no rows
         return HalfSpaces.empty()
-    m = len(sensed)
-    lead = np.zeros(2 * m)
-    lead[:m] = tau
-    index = np.array([o.index for o in sensed], dtype=np.int64)
-    source = np.concatenate((2 * index, 2 * index + 1)) if index.min() >= 0 else np.full(2 * m, -1)  # obstacle, row
-    return HalfSpaces(np.full(2 * m, horizon), normal, offset, np.full(2 * m, Kind.BRAKING, dtype=int), lead, source)
+    step, kind, lead, source = braking_layout(index, tau, horizon, int(Kind.BRAKING))
+    return HalfSpaces(step, normal, offset, kind, lead, source)

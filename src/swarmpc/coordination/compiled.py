@@ -159,6 +159,32 @@ def plane_layout(others, used, first, horizon, sensed):
 
 
 @njit(cache=True)
+def per_step_layout(horizon, ids, kind):
+    """The layout of rows made per thing (sensed vehicle, obstacle) and prediction step: steps
+    1..horizon for each of ``ids``, all of ``kind``, no look-ahead, the thing's id as source
+    (:class:`~.constraints.HalfSpaces`' step, kind, lead, source)."""
+    n = ids.shape[0] * horizon
+    step, kinds, source = np.empty(n, np.int64), np.full(n, kind, np.int64), np.empty(n, np.int64)
+    for a in range(ids.shape[0]):
+        for h in range(horizon):
+            step[a * horizon + h], source[a * horizon + h] = h + 1, ids[a]
+    return step, kinds, np.zeros(n), source
+
+
+@njit(cache=True)
+def braking_layout(index, tau, horizon, kind):
+    """The layout of :func:`braking_rows`' rows for the obstacles tracked as ``index`` (two rows
+    each, all at step ``horizon``, of ``kind``): look-ahead ``tau`` on the first of each pair, 0 on
+    the second; source 2 index + which row, or -1 for all when an obstacle is untracked."""
+    m = index.shape[0]
+    lead, source = np.zeros(2 * m), np.full(2 * m, -1, np.int64)
+    lead[:m] = tau
+    if m and index.min() >= 0:
+        source[:m], source[m:] = 2 * index, 2 * index + 1
+    return np.full(2 * m, horizon, np.int64), np.full(2 * m, kind, np.int64), lead, source
+
+
+@njit(cache=True)
 def tangent_rows(points, center, distance):
     """Tangent half-spaces of keep-out spheres ``center`` (m, 3), radius ``distance`` (m,), seen from
     ``points`` (m, 3): normal (m, 3) unit, offset (m,)."""

@@ -14,10 +14,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .compiled import braking_rows, obstacle_rows, sensed_rows
+from .compiled import braking_layout, braking_rows, obstacle_rows, per_step_layout, sensed_rows
 from .constraints import Kind
 
-_OBSTACLE, _BRAKING = int(Kind.OBSTACLE), int(Kind.BRAKING)
+_AGENT, _OBSTACLE, _BRAKING = int(Kind.AGENT), int(Kind.OBSTACLE), int(Kind.BRAKING)
 #: columns of :func:`stacked_obstacles`' array: centre (3), velocity (3), radius, index
 CENTER, VELOCITY, RADIUS, INDEX = slice(0, 3), slice(3, 6), 6, 7
 NO_OBSTACLES = np.zeros((0, 8))
@@ -49,14 +49,14 @@ def _append(rows, step, normal, offset, kind, lead, source):
 
 
 @njit(cache=True)
-def _per_step(count, horizon, ids, kind):
-    """Steps 1..horizon for each of ``count`` things, their kind, no lead, the thing's id as source."""
-    n = count * horizon
-    step, kinds, source = np.empty(n, np.int64), np.full(n, kind, np.int64), np.empty(n, np.int64)
-    for a in range(count):
-        for h in range(horizon):
-            step[a * horizon + h], source[a * horizon + h] = h + 1, ids[a]
-    return step, kinds, np.zeros(n), source
+def obstacle_columns(obstacles):
+    """:func:`stacked_obstacles`' array as centres (M, 3), velocities (M, 3), radii (M,) and the
+    indices they are tracked by (M,), each an array of its own."""
+    index = np.empty(obstacles.shape[0], np.int64)
+    for m in range(obstacles.shape[0]):
+        index[m] = int(obstacles[m, INDEX])
+    return (np.ascontiguousarray(obstacles[:, 0:3]), np.ascontiguousarray(obstacles[:, 3:6]),
+            np.ascontiguousarray(obstacles[:, RADIUS]), index)
 
 
 @njit(cache=True)
@@ -73,29 +73,22 @@ def safe_rows(planes, unplanned, sensed_ids, sensed_p, sensed_v, sensed_radius, 
     horizon = around.shape[0]
     rows = planes
     n_obs = obstacles.shape[0]
-    centers, velocities, radii = obstacles[:, 0:3], obstacles[:, 3:6], obstacles[:, RADIUS]
-    index = np.empty(n_obs, np.int64)
-    for m in range(n_obs):
-        index[m] = int(obstacles[m, INDEX])
+    centers, velocities, radii, index = obstacle_columns(obstacles)
     if n_obs:
         normal, offset = obstacle_rows(centers, velocities, radii, radius, ts, o_eps, around)
-        step, kind, lead, source = _per_step(n_obs, horizon, index, _OBSTACLE)
+        step, kind, lead, source = per_step_layout(horizon, index, _OBSTACLE)
         rows = _append(rows, step, normal, offset, kind, lead, source)
     idx = np.nonzero(unplanned)[0]
     n_sensed = idx.shape[0]
     if n_sensed:
         normal, offset = sensed_rows(sensed_p[idx], sensed_v[idx], np.full(n_sensed, radius + sensed_radius),
                                      s_times, s_eps, s_drift, around)
-        step, kind, lead, source = _per_step(n_sensed, horizon, sensed_ids[idx], 0)
+        step, kind, lead, source = per_step_layout(horizon, sensed_ids[idx], _AGENT)
         rows = _append(rows, step, normal, offset, kind, lead, source)
     if n_obs and braking:
         tau, normal, offset = braking_rows(tail, centers, velocities, radii, radius, ts, horizon, eps_end, decel, jerk,
                                            lag, centred)
         if tau == tau:  # (NaN: nearly standing, no rows)
-            lead, source = np.zeros(2 * n_obs), np.full(2 * n_obs, -1, np.int64)
-            lead[:n_obs] = tau
-            if index.min() >= 0:  # obstacle, row
-                source[:n_obs], source[n_obs:] = 2 * index, 2 * index + 1
-            rows = _append(rows, np.full(2 * n_obs, horizon, np.int64), normal, offset,
-                           np.full(2 * n_obs, _BRAKING, np.int64), lead, source)
+            step, kind, lead, source = braking_layout(index, tau, horizon, _BRAKING)
+            rows = _append(rows, step, normal, offset, kind, lead, source)
     return rows, n_sensed * horizon, n_obs * horizon
