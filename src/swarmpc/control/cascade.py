@@ -207,7 +207,7 @@ class Cascade:
                       slice(o[3], o[3] + 2 * pl.hc), slice(o[4], o[5]), slice(o[6], o[7]),
                       slice(o[7], o[8]) if self.compensate else slice(o[6], o[7]), slice(o[8], o[9]))
         self.pvel_shape = (hp, 2)
-        self._fixed_rows = 2 * pl.hc + pl._n_speed_rows()  # x-y rows besides the planes (before the presolve)
+        self._fixed_rows = pl.rows_before_presolve(0)  # x-y rows besides the planes (before the presolve)
         self._ws = None  # (rows, the solvers' generations, altitude slot, workspace): _workspace's
         self.last_split = (0.0, 0.0, 0.0)  # seconds: planes, altitude MPC, x-y MPC (for the bench's probe)
         self.taken = False  # whether the last update took the compiled step

@@ -92,7 +92,7 @@ class PlanarStep:
         self.mpc = mpc
         self.call = mpc.solver.c_call
         n, hp = mpc.n, mpc.axis.hp
-        self.scratch = np.empty(n * n + n + 4 * hp)  # planar_step's fixed-size outputs
+        self.scratch = np.empty(planar_rows.scratch_size(n, hp))  # planar_step's fixed-size outputs
         self.free_p, self.free_v = planar_rows.scratch_views(self.scratch, n, hp)[2:]
         self._fit(0)
 

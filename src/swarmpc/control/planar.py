@@ -138,6 +138,11 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
     def _n_speed_rows(self) -> int:
         return self._speed[1].size
 
+    def rows_before_presolve(self, n_halfspaces: int) -> int:
+        """The QP's rows with ``n_halfspaces`` half-spaces, before the presolve leaves any out:
+        input rows (2 Hc), the half-spaces, the speed rows."""
+        return 2 * self.hc + n_halfspaces + self._n_speed_rows()
+
     def _assemble(self, hs: HalfSpaces, gain: float, bound: float, pos_xy, vel_xy, u_prev, u_meas, ref_p, ref_v,
                   z_plan, previous) -> tuple[QuadraticProgram, np.ndarray, np.ndarray]:
         """The QP (16)-(18) with the rows of ``hs``, and the free responses (Hp, 2) it was built on.
@@ -145,8 +150,8 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         Rows: input (cumulative moves), half-spaces, speed; one compiled call
         (:func:`~.planar_rows.planar_qp`) fills them, the cost and the free responses, and drops
         the rows the bounds on x already imply (they cannot be active: the optimum is the same)."""
-        hc, n = self.hc, self.n
-        total = 2 * hc + len(hs) + self._n_speed_rows()
+        n = self.n
+        total = self.rows_before_presolve(len(hs))
         hess, lin, a = np.empty((n, n)), np.empty(n), np.empty((total, n))  # a: the kernel zeroes the rows it uses
         lower, upper, keys = np.empty(total), np.empty(total), np.empty(total, dtype=np.int64)
         hp = self.axis.hp
@@ -202,7 +207,7 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
             input_bound: |u| bound for this step (default: the configured one). When u_prev lies
                 outside it (the bound shrank), the rows let u return at the fastest rate allowed.
         """
-        cfg, hc = self.cfg, self.hc
+        cfg = self.cfg
         gain = -self.ts * thrust / self.vehicle.mass  # B_k of (14)-(15)
         u_meas = u_prev if u_measured is None else u_measured
         bound = cfg.input_bound if input_bound is None else input_bound
@@ -213,7 +218,7 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
             """One QP pass: x, status, iterations, plan (None unless optimal), free responses."""
             if self._compiled is not None:  # build, solve and plan in one compiled call
                 args = self._step_args(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan, hs)
-                return self._compiled.solve(args, 2 * hc + len(hs) + self._n_speed_rows(), gain, z_plan)
+                return self._compiled.solve(args, self.rows_before_presolve(len(hs)), gain, z_plan)
             qp, free_p, free_v = self._assemble(hs, gain, bound, pos_xy, vel_xy, u_prev, u_meas, ref_p, ref_v, z_plan,
                                                 previous)
             sol = self.solver.solve(qp)

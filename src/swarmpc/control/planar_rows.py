@@ -273,6 +273,12 @@ def planar_input(u_prev, x, hc, bound, slacks, u_out):
 
 
 @njit(cache=True)
+def scratch_size(n, hp):
+    """Floats of :func:`scratch_views`' buffer."""
+    return n * n + n + 4 * hp
+
+
+@njit(cache=True)
 def scratch_views(buf, n, hp):
     """:func:`planar_qp`'s fixed-size outputs as views of one buffer (one argument instead of
     four for a compiled call): hess (n, n), lin (n,), free_p, free_v (Hp, 2)."""
