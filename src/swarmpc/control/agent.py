@@ -217,20 +217,19 @@ class AgentController:
                                 u_meas, input_bound=input_bound)
         return self._command(state, thrust, alt, pl, n_agent, n_obstacle, plan_steps, ref_now)
 
-    def _planar_inputs(self, state: np.ndarray, thrust: float | None) -> tuple:
+    def _planar_inputs(self, state: np.ndarray, thrust: float) -> tuple:
         """The x-y MPC's u(k-1), realised u (11a-b), the thrust of its gain and its input bound.
 
         With thrust compensation it decides in hover-thrust units (u_n = u f_t / (m g)), so the
         x-y model's gain -Ts f_t/m is the constant -Ts g and plans stay valid when the thrust
         changes; :meth:`_command` applies u = u_n m g / f_t(k), within |u| <= input_bound. The
-        bound in those units, input_bound f_t(k) / (m g), needs this step's thrust (None: not known
-        yet, the caller computes it as :func:`~.cascade.cascade_step` does)."""
+        bound in those units is input_bound f_t(k) / (m g) (:func:`~.cascade.cascade_step` makes
+        the same inputs inside its call)."""
         realised = np.array(virtual_from_attitude(state[_PHI], state[_THETA], state[_PSI]))
         if not self.scenario.planar_mpc.thrust_compensation:
             return self.virtual, realised, thrust, None
         hover = self.vehicle.hover_thrust
-        bound = None if thrust is None else self.scenario.planar_mpc.input_bound * thrust / hover
-        return self.virtual_nominal, realised * (self.thrust / hover), hover, bound
+        return self.virtual_nominal, realised * (self.thrust / hover), hover, self.scenario.planar_mpc.input_bound * thrust / hover
 
     def _command(self, state: np.ndarray, thrust: float, alt: MPCOutcome, pl: MPCOutcome, n_agent: int,
                  n_obstacle: int, plan_steps: dict[int, int], ref_now: np.ndarray) -> AgentCommand:

@@ -110,7 +110,7 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
             solved = self._compiled.solve(args, beta)
         else:
             solved = self._solve(args, beta)
-        return self.outcome(*solved, beta, thrust_prev, time.perf_counter() - t0)
+        return self.outcome(*solved, thrust_prev, time.perf_counter() - t0)
 
     def gain(self, phi: float, theta: float) -> float:
         """B_k of (7) at the measured roll and pitch."""
@@ -121,19 +121,13 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
         return (float(z), float(z_rate), float(thrust_prev), beta, z_ref, z_rate_ref,
                 self._thrust_lower - thrust_prev, self._thrust_bound - thrust_prev)
 
-    def outcome(self, moves, status, last, solves, iterations, plan, p_free, v_free, beta, thrust_prev,
-                solve_time) -> MPCOutcome:
-        """The step's result from what the solves gave (:meth:`_solve`'s tuple): the fallback, the
-        plan (the previous thrust held when the last solve failed) and the thrust f_t(k) within (10f)."""
-        cfg, axis = self.cfg, self.axis
-        fallback = self.fallback(solves, last)
-        if last is not QPStatus.OPTIMAL:
-            moves, plan = np.zeros(cfg.control_horizon), None
-        if plan is None:
-            plan = axis_plan(moves, beta, axis.sp, axis.sv, p_free, v_free)
+    def outcome(self, moves, status, last, solves, iterations, plan, thrust_prev, solve_time) -> MPCOutcome:
+        """The step's result from what the solves gave (:meth:`_solve`'s tuple): the fallback and
+        the thrust f_t(k) within (10f)."""
         positions, velocities = plan
         thrust = clipped_thrust(float(thrust_prev), float(moves[0]), self._thrust_lower, self._thrust_bound)
-        return MPCOutcome(np.array([thrust]), moves, positions, velocities, status, fallback, solve_time, iterations)
+        return MPCOutcome(np.array([thrust]), moves, positions, velocities, status, self.fallback(solves, last),
+                          solve_time, iterations)
 
     def fallback(self, solves: int, last: QPStatus) -> Fallback:
         """What the step fell back to, from the number of solves and the last one's status."""
@@ -143,8 +137,8 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
 
     def _solve(self, args: tuple, beta: float):
         """The generic path of :class:`~.compiled_mpc.AltitudeStep`'s ``solve`` (any solver), with
-        the same result: (moves, status of the first solve, of the last, solves, iterations, plan
-        or None, p_free, v_free)."""
+        the same result: (moves, status of the first solve, of the last, solves, iterations, plan),
+        the moves zero and the plan the previous thrust held's when the last solve is not optimal."""
         cfg, axis, hc = self.cfg, self.axis, self.hc
         terminal = cfg.terminal_constraints
         m = hc + 2 if terminal else hc
@@ -164,7 +158,6 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
             solutions.append(self.solver.solve(
                 QuadraticProgram(hess, lin, self._lb, self._ub, a[:hc], lower[:hc], upper[:hc], self._eq_rows)))
         last = solutions[-1]
-        moves = np.ascontiguousarray(last.x, dtype=float)
-        plan = axis_plan(moves, beta, axis.sp, axis.sv, p_free, v_free) if last.status is QPStatus.OPTIMAL else None
-        return (moves, solutions[0].status, last.status, len(solutions), sum(s.iterations for s in solutions), plan,
-                p_free, v_free)
+        moves = np.ascontiguousarray(last.x, dtype=float) if last.status is QPStatus.OPTIMAL else np.zeros(hc)
+        plan = axis_plan(moves, beta, axis.sp, axis.sv, p_free, v_free)
+        return moves, solutions[0].status, last.status, len(solutions), sum(s.iterations for s in solutions), plan

@@ -176,25 +176,19 @@ class AltitudeStep:
         self.call = mpc.solver.c_call
         hc, hp = mpc.hc, mpc.axis.hp
         self.scratch = np.empty(altitude_rows.scratch_size(hc, hp))  # altitude_step's outputs
-        self.p_free, self.v_free = altitude_rows.scratch_views(self.scratch, hc, hp)[5:7]
 
     def solve(self, args: tuple, beta: float):
-        """(moves (Hc,), status of the first solve, status of the last, solves, iterations, plan or
-        None when the last is not optimal, p_free, v_free)."""
+        """(moves (Hc,), status of the first solve, status of the last, solves, iterations, plan);
+        the moves zero and the plan the held thrust's when the last solve is not optimal
+        (:func:`altitude_step` makes them)."""
         mpc = self.mpc
         hc, hp = mpc.hc, mpc.axis.hp
         moves, pos, vel = np.empty(hc), np.empty(hp), np.empty(hp)
         flag0, finite0, flag, finite, solves, iters, c_time = altitude_step(
             args, mpc._consts, beta, self.scratch, self.workspace(), moves, pos, vel)
         mpc.solver.last_c_time = c_time
-        return self.result(moves, flag0, finite0, flag, finite, solves, iters, pos, vel)
+        return moves, _status_of(flag0, finite0), _status_of(flag, finite), solves, iters, (pos, vel)
 
     def workspace(self) -> tuple:
         hc = self.mpc.hc
         return self.call.workspace(hc, 2 * hc + 2)
-
-    def result(self, moves, flag0, finite0, flag, finite, solves, iters, pos, vel) -> tuple:
-        """:meth:`solve`'s tuple from :func:`altitude_step`'s outputs."""
-        last = _status_of(flag, finite)
-        plan = (pos, vel) if last is QPStatus.OPTIMAL else None
-        return moves, _status_of(flag0, finite0), last, solves, iters, plan, self.p_free, self.v_free
