@@ -102,3 +102,43 @@ def test_a_timed_call_inside_another_does_not_add_its_wrappers_cost():
     outer()
     wall = time.perf_counter() - t0
     assert wall > 0.015 and 0 < seen["outer"] < 0.002 and overhead.spent > 0.015
+
+
+def test_fifty_x_budget_in_the_report(report):
+    """The 50x budget (issue 4's out-of-reach target, its profile): the parts add up to the step."""
+    b = report["fifty_x_budget"]
+    parts = b["parts"]
+    assert all(math.isfinite(v) and v >= 0 for v in parts.values())
+    for key in ("compiled_inside_agent_steps", "of_which_daqp", "compiled_inner_loop", "calling_the_compiled_step",
+                "python_agent_update", "python_messaging", "python_sensing", "python_recording"):
+        assert parts[key] > 0, key
+    assert parts["of_which_daqp"] < parts["compiled_inside_agent_steps"]
+    total = sum(v for k, v in parts.items() if k != "of_which_daqp")
+    assert b["measured_step"] == pytest.approx(total)
+    assert b["floor_compiled_only"] == pytest.approx(parts["compiled_inside_agent_steps"] + parts["compiled_inner_loop"])
+    c1 = report["case1"]
+    assert b["budget"] == pytest.approx(c1["slsqp"]["wall_s"] / 50 / (c1["steps_full"] + 1) * 1e6)
+
+
+def test_fifty_x_budget_arithmetic():
+    """Known answer: per agent-step means times the agents, the call less its inside, the update less the call."""
+    from swarmpc.bench.budget import fifty_x_budget, format_budget
+
+    def s(mean):
+        return {"median": mean, "p99": mean, "mean": mean}
+
+    split = {"controller_total": s(50.0), "messaging": s(5.0),
+             "of_which": {"avoidance_rows": s(2.0), "compiled_step_altitude": s(5.0), "compiled_step_planar": s(18.0),
+                          "solve_in_daqp": s(10.0), "compiled_call": s(30.0), "inner_loop": s(1.0),
+                          "simulator": s(15.0), "sensing": s(4.0), "recording": s(6.0)}}
+    case1 = {"steps_full": 999, "slsqp": {"wall_s": 10.0}, "rk4": {"step_ms": {"mean": 0.2}}}
+    b = fifty_x_budget(case1, split, 2)
+    p = b["parts"]
+    assert b["budget"] == pytest.approx(200.0)  # 10 s / 50 / 1000 calls
+    assert p["compiled_inside_agent_steps"] == pytest.approx(50.0) and p["of_which_daqp"] == pytest.approx(20.0)
+    assert p["calling_the_compiled_step"] == pytest.approx(10.0)  # (30 - 25) x 2
+    assert p["python_agent_update"] == pytest.approx(30.0)  # (50 - 5 - 30) x 2
+    assert p["python_messaging"] == pytest.approx(10.0) and p["python_simulator_rest"] == pytest.approx(10.0)
+    assert b["measured_step"] == pytest.approx(50 + 2 + 10 + 30 + 10 + 8 + 12 + 10)
+    assert b["left_for_calls_and_python"] == pytest.approx(200.0 - 52.0)
+    assert any("floor" in line for line in format_budget(b))

@@ -21,10 +21,14 @@ runs do not compete for the cores):
    ``[communication] range``), RK4 plant: median and p99
    swarm step, controller split, peak traced memory, real-time factor.
 
+With parts 1 and 2, **the 50x budget** (:mod:`.budget`): what Case 1 at 50 times the ``slsqp``
+mode's speed would allow per step, against the parts of a step now (compiled, calling the
+compiled code, Python), from the same run.
+
 Nothing here asserts a time; the tests only check that the report is complete and positive.
 
 Modules: :mod:`.scenarios` (grid swarm, truncation), :mod:`.probe` (timing wrappers, controller
-split), :mod:`.case1` (parts 1-2), :mod:`.kernels` (parts 3-4), :mod:`.report` (machine, text),
+split), :mod:`.case1` (parts 1-2), :mod:`.budget` (the 50x budget), :mod:`.kernels` (parts 3-4), :mod:`.report` (machine, text),
 :mod:`.harness` (configuration, :func:`run_bench`).
 """
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from ..scenario import load_scenario, parse_scenario
+from .budget import fifty_x_budget
 from .case1 import bench_case1, bench_controller, timed_run
 from .kernels import bench_plant, bench_scaling
 from .probe import perf
@@ -64,6 +65,7 @@ def run_bench(config: BenchConfig | None = None, log: Callable[[str], None] | No
     log(f"warm-up (imports, numba kernels): {report['warm_up_s']:.2f} s")
     report["case1"] = bench_case1(cfg.repeats, cfg.case1_steps, cfg.slsqp_steps, cfg.slsqp_default_steps, log)
     report["controller"] = bench_controller(cfg.controller_steps, log)
+    report["fifty_x_budget"] = fifty_x_budget(report["case1"], report["controller"]["rk4"], report["case1"]["agents"])
     report["plant"] = bench_plant(cfg.plant_ns, cfg.plant_repeats)
     report["scaling"] = bench_scaling(cfg.scaling_ns, cfg.scaling_steps, cfg.comm_range, cfg.trace_steps, log)
     report["machine"]["load_average_at_end"] = list(os.getloadavg())

@@ -13,14 +13,15 @@ from typing import Callable, Iterator
 import numpy as np
 
 from .. import simulation as simulation_module
+from ..control import cascade as cascade_module
 from ..simulation import Simulation
 
 perf = time.perf_counter
 
 #: Categories of controller time per agent-step (seconds, summed over the calls of that agent-step).
 CONTROLLER_PARTS = ("qp_assembly", "solve", "pid", "messaging")
-DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "compiled_step_altitude", "compiled_step_planar", "plant",
-                "inner_loop", "simulator")
+DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "compiled_step_altitude", "compiled_step_planar", "compiled_call",
+                "plant", "inner_loop", "simulator", "sensing", "recording")
 
 
 class _Overhead:
@@ -44,7 +45,7 @@ class Probe:
 
     def __post_init__(self) -> None:
         names = ("update", "solve", "solve_in_daqp", "avoidance_rows", "compiled_step_altitude", "compiled_step_planar",
-                 "messaging", "pid", "plant", "inner_loop")
+                 "compiled_call", "messaging", "pid", "plant", "inner_loop", "sensing", "recording")
         self.t = {name: np.zeros((self.steps, self.n)) for name in names}
         self.step_time = np.zeros(self.steps)
 
@@ -117,6 +118,9 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
                     probe.add("solve_in_daqp", solver.last_c_time)
 
             cascade.update = _timed(cascade.update, whole)
+    world = sim.world  # the simulator's own parts (in "simulator": the rest of the step)
+    world.observe = _timed(world.observe, lambda dt, _a: probe.spread("sensing", dt))
+    sim._record = _timed(sim._record, lambda dt, _a: probe.spread("recording", dt))
     tr = sim.transport
     tr.publish = _timed(tr.publish, lambda dt, a: probe.add("messaging", dt, a[0].sender))
     tr.receive = _timed(tr.receive, lambda dt, a: probe.add("messaging", dt, a[0]))
@@ -125,6 +129,8 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
         (simulation_module, "pid_step"): lambda dt, _a: probe.spread("pid", dt),
         (simulation_module, "plant_step"): lambda dt, _a: probe.spread("plant", dt),
         (simulation_module, "pid_rk4_substeps"): lambda dt, _a: probe.spread("inner_loop", dt),
+        # the one-call agent step as Python calls it: numba's argument conversion and dispatch + its inside
+        (cascade_module, "cascade_step"): lambda dt, _a: probe.add("compiled_call", dt),
     }
     saved = {key: getattr(*key) for key in patches}
     try:
@@ -177,9 +183,12 @@ def controller_split(probe: Probe, skip: int = 1) -> dict:
         "solve_in_daqp": t["solve_in_daqp"],
         "compiled_step_altitude": t["compiled_step_altitude"],  # inside the one-call agent step (cascade.py)
         "compiled_step_planar": t["compiled_step_planar"],
+        "compiled_call": t["compiled_call"],  # the whole call, from Python: conversion + dispatch + inside
         "plant": t["plant"],
         "inner_loop": t["inner_loop"],
         "simulator": simulator,
+        "sensing": t["sensing"],  # of which (simulator): World.observe
+        "recording": t["recording"],  # of which (simulator): Simulation._record
     }
     out = {"unit": "us per agent-step", "controller_total": _stats(total)}
     out.update({name: _stats(v) for name, v in parts.items()})

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 
+from .budget import format_budget
 from .probe import CONTROLLER_PARTS
 
 
@@ -86,6 +87,8 @@ def format_report(rep: dict) -> str:
             lines.append(f"  {part:<24} {s[part]['median']:8.1f} / {s[part]['p99']:8.1f}")
         for part, v in s["of_which"].items():
             lines.append(f"    {part:<22} {v['median']:8.1f} / {v['p99']:8.1f}")
+    if "fifty_x_budget" in rep:
+        lines += format_budget(rep["fifty_x_budget"])
     lines.append(f"\nPlant inner loop, {rep['plant']['unit']}:")
     for key, r in rep["plant"].items():
         if key.startswith("N="):
