@@ -141,4 +141,10 @@ def test_fifty_x_budget_arithmetic():
     assert p["python_messaging"] == pytest.approx(10.0) and p["python_simulator_rest"] == pytest.approx(10.0)
     assert b["measured_step"] == pytest.approx(50 + 2 + 10 + 30 + 10 + 8 + 12 + 10)
     assert b["left_for_calls_and_python"] == pytest.approx(200.0 - 52.0)
+    # shares: the step (200 us now) may stay at 100 %; compiled 52/132 of it, so nothing must go
+    assert b["needed_fraction"] == pytest.approx(1.0) and b["compiled_share"] == pytest.approx(52 / 132)
+    assert b["calls_and_python_cut_needed"] == pytest.approx(0.0)
+    case1["slsqp"]["wall_s"] = 5.0  # budget 100 us: half the step, (0.5 - 52/132) / (80/132) of the rest stays
+    b = fifty_x_budget(case1, split, 2)
+    assert b["calls_and_python_cut_needed"] == pytest.approx(1 - (0.5 - 52 / 132) / (80 / 132))
     assert any("floor" in line for line in format_budget(b))
