@@ -39,7 +39,7 @@ def test_case1_end_to_end(report):
     assert "extrapolated" in c1["slsqp"]["note"]
     assert c1["slsqp"]["openblas_threads"] == "1"
     for key in ("rk45_over_rk4", "rk45_1_over_2_workers", "rk4_1_over_2_workers", "slsqp_over_rk45", "slsqp_over_rk4", "slsqp_over_daqp_same_steps",
-                "slsqp_default_blas_over_rk4"):
+                "slsqp_default_blas_over_rk4", "slsqp_over_rk4_paired_steps"):
         assert _positive(c1["ratios"][key]), key
     assert c1["rk4_vs_rk45_max_relative_difference"] < 0.02
 
@@ -118,6 +118,8 @@ def test_fifty_x_budget_in_the_report(report):
     assert b["floor_compiled_only"] == pytest.approx(parts["compiled_inside_agent_steps"] + parts["compiled_inner_loop"])
     c1 = report["case1"]
     assert b["budget"] == pytest.approx(c1["slsqp"]["wall_s"] / 50 / (c1["steps_full"] + 1) * 1e6)
+    assert b["needed_fraction"] == pytest.approx(c1["slsqp"]["over_daqp_rk4_paired"] / 50)
+    assert _stats_ok(c1["slsqp"]["paired_daqp_rk4_step_ms"])
 
 
 def test_fifty_x_budget_arithmetic():
@@ -147,4 +149,7 @@ def test_fifty_x_budget_arithmetic():
     case1["slsqp"]["wall_s"] = 5.0  # budget 100 us: half the step, (0.5 - 52/132) / (80/132) of the rest stays
     b = fifty_x_budget(case1, split, 2)
     assert b["calls_and_python_cut_needed"] == pytest.approx(1 - (0.5 - 52 / 132) / (80 / 132))
+    case1["slsqp"]["over_daqp_rk4_paired"] = 25.0  # the paired ratio, when there is one: 25 / 50
+    b = fifty_x_budget(case1, split, 2)
+    assert b["needed_fraction"] == pytest.approx(0.5) and b["slsqp_over_rk4_paired"] == 25.0
     assert any("floor" in line for line in format_budget(b))

@@ -8,7 +8,10 @@ runs do not compete for the cores):
    interleaved, medians reported; the ``slsqp`` mode (nonconvex OCP, the paper's SQP family) on the
    same scenario with the RK45 plant, whole run, with OpenBLAS limited to one thread
    (:func:`blas_threads`), and over its first steps with OpenBLAS's default threads (extrapolated,
-   labelled so). Ratios are against baselines measured in the same run.
+   labelled so). Ratios are against baselines measured in the same run; the one-thread run is
+   stepped in windows of 50 steps, each followed by the same steps of a DAQP + RK4 run, so the
+   ratio of the two over the same steps (``slsqp_over_rk4_paired_steps``) does not depend on
+   which phase of a shared machine each met.
 2. **Controller time per agent-step** (median, p99), split into QP assembly (everything in the
    agent's MPC update that is not the solver, of which: avoidance rows), solve (the solver call,
    of which: inside DAQP's C code, by its own timers), PID and messaging. Measured by wrapping the controllers'

@@ -18,10 +18,10 @@ The "floor" is the compiled part alone: a step in which no Python ran at all.
 
 This VM's speed moves between and within runs (up to 2x), so the instrumented split and the
 ``slsqp`` run may see different phases. The phase-robust reading is in shares: the step must
-fall to ``budget / now`` of the uninstrumented RK4 step of the same invocation (``needed_fraction``);
-if the compiled parts stay as they are (their share of the instrumented step), calls and Python
-must fall from their share to ``needed_fraction`` minus the compiled share
-(``calls_and_python_cut_needed``: the fraction of them that would have to go).
+fall to (slsqp / DAQP-RK4, paired: the same steps window by window, :func:`.case1.paired_slsqp_run`)
+/ 50 of what it is (``needed_fraction``); if the compiled parts stay as they are (their share of
+the instrumented step), calls and Python must fall from their share to ``needed_fraction`` minus
+the compiled share (``calls_and_python_cut_needed``: the fraction of them that would have to go).
 """
 
 from __future__ import annotations
@@ -62,7 +62,8 @@ def fifty_x_budget(case1: dict, split: dict, agents: int) -> dict:
     measured = floor + parts["calling_the_compiled_step"] + python
     now = float(case1["rk4"]["step_ms"]["mean"]) * 1e3
     compiled_share = floor / measured if measured > 0 else 0.0
-    needed = budget / now if now > 0 else float("inf")
+    paired = case1["slsqp"].get("over_daqp_rk4_paired")
+    needed = paired / TARGET_RATIO if paired else (budget / now if now > 0 else float("inf"))
     rest_share = 1.0 - compiled_share
     cut = 1.0 - (needed - compiled_share) / rest_share if rest_share > 0 else 0.0
     return {
@@ -71,6 +72,7 @@ def fifty_x_budget(case1: dict, split: dict, agents: int) -> dict:
         "budget": budget,
         "measured_step": measured,
         "rk4_step_mean_uninstrumented": now,
+        "slsqp_over_rk4_paired": paired,
         "needed_fraction": needed,
         "compiled_share": compiled_share,
         "calls_and_python_cut_needed": max(cut, 0.0),
@@ -103,7 +105,9 @@ def format_budget(b: dict) -> list[str]:
     lines.append(f"  floor: the compiled parts alone              {b['floor_compiled_only']:8.1f}"
                  f"   leaves {b['left_for_calls_and_python']:.1f} for calls and Python (now "
                  f"{b['calls_and_python_now']:.1f})")
-    lines.append(f"  in shares: the step must fall to {b['needed_fraction']:.0%} of the uninstrumented one; the "
+    paired = b.get("slsqp_over_rk4_paired")
+    basis = f"slsqp/rk4 paired {paired:.1f} / {b['target_ratio']:g}" if paired else "budget / uninstrumented step"
+    lines.append(f"  in shares: the step must fall to {b['needed_fraction']:.0%} of what it is ({basis}); the "
                  f"compiled parts are {b['compiled_share']:.0%} of it, so calls and Python would have to lose "
                  f"{b['calls_and_python_cut_needed']:.0%} of their time")
     return lines

@@ -46,6 +46,34 @@ def timed_run(scenario: Scenario, *, integrator: str | None = None, solver: str 
     return RunTiming(perf() - t0, step_times, t1 - t0, metrics)
 
 
+def paired_slsqp_run(scenario: Scenario, steps: int, window: int = 50) -> tuple[RunTiming, np.ndarray]:
+    """The ``slsqp`` mode (RK45 plant) on ``scenario``'s first ``steps`` step() calls, each
+    ``window`` of them followed by the same steps of a DAQP run with the RK4 plant: the slsqp
+    run's timing (its construction, steps and result, the DAQP run's time left out) and the DAQP
+    run's step times. Steps k..k+window of both runs are measured within about a second of each
+    other, so their ratio does not depend on which phase of a shared machine each run met."""
+    t0 = perf()
+    sim = Simulation(scenario, integrator="rk45", solver="slsqp")
+    construct = perf() - t0
+    daqp = Simulation(scenario, integrator="rk4")
+    slsqp_steps, daqp_steps = np.zeros(steps), np.zeros(steps)
+    for start in range(0, steps, window):
+        for run, times in ((sim, slsqp_steps), (daqp, daqp_steps)):
+            for k in range(start, min(start + window, steps)):
+                s0 = perf()
+                run.step()
+                times[k] = perf() - s0
+    sim.fleet.close()
+    daqp.fleet.close()
+    metrics = {}
+    r0 = perf()
+    if steps == scenario.steps + 1:
+        res = sim.result(float(np.sum(slsqp_steps)))
+        metrics = {key: res.metrics[key] for key in ("mse", "mean_distance", "min_separation", "collisions")}
+    wall = construct + float(np.sum(slsqp_steps)) + perf() - r0
+    return RunTiming(wall, slsqp_steps, construct, metrics), daqp_steps
+
+
 def _median(values) -> float:
     return float(statistics.median(values))
 
@@ -83,20 +111,24 @@ def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_
     # slsqp: the paper's SQP family, RK45 plant. Headline: OpenBLAS at 1 thread (what the slsqp
     # mode does by itself, qp.SLSQP_BLAS_THREADS), the whole run unless slsqp_steps is given; then
     # a window with OpenBLAS's default threads (the limit switched off).
-    def slsqp(window: int, threads: int | None) -> dict:
+    def slsqp(window: int, threads: int | None, paired: bool = False) -> dict:
         window = min(window, run_steps)
         saved = qp_module.SLSQP_BLAS_THREADS
         qp_module.SLSQP_BLAS_THREADS = threads
+        daqp_steps = None
         try:
             with blas_threads(threads):
-                rt = timed_run(sc, integrator="rk45", solver="slsqp", steps=window, with_result=window == run_steps)
+                if paired:
+                    rt, daqp_steps = paired_slsqp_run(sc, window)
+                else:
+                    rt = timed_run(sc, integrator="rk45", solver="slsqp", steps=window, with_result=window == run_steps)
         finally:
             qp_module.SLSQP_BLAS_THREADS = saved
         label = "default" if threads is None else str(threads)
         log(f"case1 slsqp (OpenBLAS threads: {label}), {window} steps: {rt.wall_s:.2f} s")
         wall = rt.wall_s * scale if window == run_steps else rt.construct_s + float(np.mean(rt.step_times)) * full
         daqp = _median([r.construct_s + float(np.sum(r.step_times[:window])) for r in runs["rk45"]])
-        return {
+        entry = {
             "integrator": "rk45", "openblas_threads": label, "steps_run": window - 1, "steps_full": full - 1,
             "extrapolated": window < full, "wall_s": wall, "wall_run_s": rt.wall_s,
             "step_ms": _stats(rt.step_times, 1e3), "real_time_factor": sim_time / wall,
@@ -105,8 +137,12 @@ def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_
                      if window < full else "whole run"),
             "metrics": rt.metrics,
         }
+        if daqp_steps is not None:  # the same steps of DAQP + RK4, window by window (paired_slsqp_run)
+            entry["paired_daqp_rk4_step_ms"] = _stats(daqp_steps, 1e3)
+            entry["over_daqp_rk4_paired"] = float(np.sum(rt.step_times) / np.sum(daqp_steps))
+        return entry
 
-    out["slsqp"] = slsqp(run_steps if slsqp_steps is None else slsqp_steps, 1)
+    out["slsqp"] = slsqp(run_steps if slsqp_steps is None else slsqp_steps, 1, paired=True)
     out["slsqp_default_blas_threads"] = slsqp(slsqp_default_steps, None)
     slsqp_full = out["slsqp"]["wall_s"]
     out["ratios"] = {
@@ -116,6 +152,7 @@ def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_
         "slsqp_over_rk45": slsqp_full / out["rk45"]["wall_s"],
         "slsqp_over_rk4": slsqp_full / out["rk4"]["wall_s"],
         "slsqp_over_daqp_same_steps": out["slsqp"]["over_daqp_rk45_same_steps"],
+        "slsqp_over_rk4_paired_steps": out["slsqp"]["over_daqp_rk4_paired"],
         "slsqp_default_blas_over_rk4": out["slsqp_default_blas_threads"]["wall_s"] / out["rk4"]["wall_s"],
     }
     m45, m4 = out["rk45"]["metrics"], out["rk4"]["metrics"]

@@ -72,7 +72,8 @@ def format_report(rep: dict) -> str:
     rt = c1["ratios"]
     lines.append(f"  ratios: rk45/rk4 {rt['rk45_over_rk4']:.2f}, 1 worker/2 workers {rt['rk45_1_over_2_workers']:.2f} "
                  f"(rk45) {rt['rk4_1_over_2_workers']:.2f} (rk4), slsqp/rk45 {rt['slsqp_over_rk45']:.1f}, "
-                 f"slsqp/rk4 {rt['slsqp_over_rk4']:.1f}, slsqp/daqp over the same steps {rt['slsqp_over_daqp_same_steps']:.1f}, "
+                 f"slsqp/rk4 {rt['slsqp_over_rk4']:.1f} (paired, the same steps window by window: "
+                 f"{rt['slsqp_over_rk4_paired_steps']:.1f}), slsqp/daqp over the same steps {rt['slsqp_over_daqp_same_steps']:.1f}, "
                  f"slsqp (default BLAS threads)/rk4 {rt['slsqp_default_blas_over_rk4']:.1f}")
     if "rk4_vs_rk45_max_relative_difference" in c1:
         lines.append(f"  rk4 vs rk45 Table V figures: max relative difference "
