@@ -129,7 +129,7 @@ def test_fifty_x_budget_arithmetic():
     def s(mean):
         return {"median": mean, "p99": mean, "mean": mean}
 
-    split = {"controller_total": s(50.0), "messaging": s(5.0),
+    split = {"controller_total": s(50.0), "qp_assembly": s(35.0), "solve": s(10.0), "messaging": s(5.0),
              "of_which": {"avoidance_rows": s(2.0), "compiled_step_altitude": s(5.0), "compiled_step_planar": s(18.0),
                           "solve_in_daqp": s(10.0), "compiled_call": s(30.0), "inner_loop": s(1.0),
                           "simulator": s(15.0), "sensing": s(4.0), "recording": s(6.0)}}

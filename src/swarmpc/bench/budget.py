@@ -42,10 +42,10 @@ def fifty_x_budget(case1: dict, split: dict, agents: int) -> dict:
     budget = case1["slsqp"]["wall_s"] / TARGET_RATIO / calls * 1e6
     n = float(agents)
     m = {part: _mean(split, part) * n for part in (
-        "controller_total", "messaging", "avoidance_rows", "compiled_step_altitude", "compiled_step_planar",
+        "qp_assembly", "solve", "messaging", "avoidance_rows", "compiled_step_altitude", "compiled_step_planar",
         "solve_in_daqp", "compiled_call", "inner_loop", "simulator", "sensing", "recording")}
     inside = m["avoidance_rows"] + m["compiled_step_altitude"] + m["compiled_step_planar"]
-    update = m["controller_total"] - m["messaging"]
+    update = m["qp_assembly"] + m["solve"]  # the agents' update (controller_split: assembly = update - solve)
     parts = {
         "compiled_inside_agent_steps": inside,
         "of_which_daqp": m["solve_in_daqp"],

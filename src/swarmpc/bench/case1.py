@@ -23,6 +23,11 @@ class RunTiming:
     metrics: dict
 
 
+def table_v(res) -> dict:
+    """The result's Table V figures (and safety counts) that the bench reports per run."""
+    return {key: res.metrics[key] for key in ("mse", "mean_distance", "min_separation", "collisions")}
+
+
 def timed_run(scenario: Scenario, *, integrator: str | None = None, solver: str | None = None,
               steps: int | None = None, transport_factory=None, with_result: bool = True,
               workers: int = 1) -> RunTiming:
@@ -42,7 +47,7 @@ def timed_run(scenario: Scenario, *, integrator: str | None = None, solver: str 
     metrics = {}
     if with_result:
         res = sim.result(perf() - t1)
-        metrics = {key: res.metrics[key] for key in ("mse", "mean_distance", "min_separation", "collisions")}
+        metrics = table_v(res)
     return RunTiming(perf() - t0, step_times, t1 - t0, metrics)
 
 
@@ -69,7 +74,7 @@ def paired_slsqp_run(scenario: Scenario, steps: int, window: int = 50) -> tuple[
     r0 = perf()
     if steps == scenario.steps + 1:
         res = sim.result(float(np.sum(slsqp_steps)))
-        metrics = {key: res.metrics[key] for key in ("mse", "mean_distance", "min_separation", "collisions")}
+        metrics = table_v(res)
     wall = construct + float(np.sum(slsqp_steps)) + perf() - r0
     return RunTiming(wall, slsqp_steps, construct, metrics), daqp_steps
 
