@@ -250,7 +250,7 @@ class Simulation:
         log = SolverLog(*(getattr(self._log, f)[:steps] for f in self._log.__dataclass_fields__))
         res = SimulationResult(
             scenario=self.scenario, t=t, **rec,
-            obstacle_centers=np.stack([self.world.centers(tk) for tk in t]).reshape(steps, -1, 3),
+            obstacle_centers=self.world.centers(t).reshape(steps, -1, 3),
             obstacle_radii=self.world.radii, solver=log, wall_time_s=wall_time_s,
         )
         res.metrics.update(compute_metrics(res))

@@ -81,9 +81,9 @@ class World:
         n = len(scenario.agents)
         self.wind = WindField(scenario.wind, n, scenario.dt) if scenario.wind is not None else None
 
-    def centers(self, t: float) -> np.ndarray:
-        """(M, 3) obstacle centres at time t, m."""
-        return self.centers0 + t * self.velocities
+    def centers(self, t) -> np.ndarray:
+        """(M, 3) obstacle centres at time t, m; for times t (K,), (K, M, 3)."""
+        return self.centers0 + np.multiply.outer(t, self.velocities)
 
     def sense_obstacles(
         self, position: np.ndarray, t: float, detection_range: float
