@@ -48,10 +48,12 @@ def test_controller_split(report):
     split = report["controller"]["rk45"]
     for part in ("controller_total", "qp_assembly", "solve", "pid", "messaging"):
         assert _stats_ok(split[part]), part
-    for part in ("avoidance_rows", "solve_in_daqp", "plant"):
+    for part in ("avoidance_rows", "solve_in_daqp", "daqp_setup_planar", "plant"):
         assert _stats_ok(split["of_which"][part]), part
     fused = report["controller"]["rk4"]
     assert _stats_ok(fused["of_which"]["inner_loop"]) and "pid" not in fused
+    for s in (split, fused):  # the x-y QP's set-up is a part of DAQP's time (its own timers, both)
+        assert 0 < s["of_which"]["daqp_setup_planar"]["mean"] < s["of_which"]["solve_in_daqp"]["mean"]
 
 
 def test_plant_and_scaling(report):
@@ -112,8 +114,8 @@ def test_fifty_x_budget_in_the_report(report):
     for key in ("compiled_inside_agent_steps", "of_which_daqp", "compiled_inner_loop", "calling_the_compiled_step",
                 "python_agent_update", "python_messaging", "python_sensing", "python_recording"):
         assert parts[key] > 0, key
-    assert parts["of_which_daqp"] < parts["compiled_inside_agent_steps"]
-    total = sum(v for k, v in parts.items() if k != "of_which_daqp")
+    assert 0 < parts["of_which_daqp_setup_planar"] < parts["of_which_daqp"] < parts["compiled_inside_agent_steps"]
+    total = sum(v for k, v in parts.items() if not k.startswith("of_which_"))
     assert b["measured_step"] == pytest.approx(total)
     assert b["floor_compiled_only"] == pytest.approx(parts["compiled_inside_agent_steps"] + parts["compiled_inner_loop"])
     c1 = report["case1"]
@@ -131,13 +133,14 @@ def test_fifty_x_budget_arithmetic():
 
     split = {"controller_total": s(50.0), "qp_assembly": s(35.0), "solve": s(10.0), "messaging": s(5.0),
              "of_which": {"avoidance_rows": s(2.0), "compiled_step_altitude": s(5.0), "compiled_step_planar": s(18.0),
-                          "solve_in_daqp": s(10.0), "compiled_call": s(30.0), "inner_loop": s(1.0),
+                          "solve_in_daqp": s(10.0), "daqp_setup_planar": s(7.0), "compiled_call": s(30.0), "inner_loop": s(1.0),
                           "simulator": s(15.0), "sensing": s(4.0), "recording": s(6.0)}}
     case1 = {"steps_full": 999, "slsqp": {"wall_s": 10.0}, "rk4": {"step_ms": {"mean": 0.2}}}
     b = fifty_x_budget(case1, split, 2)
     p = b["parts"]
     assert b["budget"] == pytest.approx(200.0)  # 10 s / 50 / 1000 calls
     assert p["compiled_inside_agent_steps"] == pytest.approx(50.0) and p["of_which_daqp"] == pytest.approx(20.0)
+    assert p["of_which_daqp_setup_planar"] == pytest.approx(14.0)  # a part of DAQP's, not added to the step
     assert p["calling_the_compiled_step"] == pytest.approx(10.0)  # (30 - 25) x 2
     assert p["python_agent_update"] == pytest.approx(30.0)  # (50 - 5 - 30) x 2
     assert p["python_messaging"] == pytest.approx(10.0) and p["python_simulator_rest"] == pytest.approx(10.0)

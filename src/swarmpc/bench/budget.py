@@ -7,7 +7,9 @@ means (they add up; medians do not) of the RK4 controller split (:func:`.probe.c
 per Case 1 step, all agents together:
 
 - **compiled** (no Python): inside the agent's one-call step, by its own clocks (the planes, the
-  altitude MPC, the x-y MPC, of which DAQP's C code), and the inner loop (PID + RK4);
+  altitude MPC, the x-y MPC, of which DAQP's C code, and of that the x-y QP's set-up: DAQP's
+  one-call API makes the QP into its least-distance problem and allocates its buffers on every
+  call), and the inner loop (PID + RK4);
 - **calling the compiled step**: the call as Python makes it, less its inside: numba's
   conversion of each argument and its type dispatch;
 - **Python**: the agent's update around that call (the received plans stacked, the outcome and
@@ -43,12 +45,13 @@ def fifty_x_budget(case1: dict, split: dict, agents: int) -> dict:
     n = float(agents)
     m = {part: _mean(split, part) * n for part in (
         "qp_assembly", "solve", "messaging", "avoidance_rows", "compiled_step_altitude", "compiled_step_planar",
-        "solve_in_daqp", "compiled_call", "inner_loop", "simulator", "sensing", "recording")}
+        "solve_in_daqp", "daqp_setup_planar", "compiled_call", "inner_loop", "simulator", "sensing", "recording")}
     inside = m["avoidance_rows"] + m["compiled_step_altitude"] + m["compiled_step_planar"]
     update = m["qp_assembly"] + m["solve"]  # the agents' update (controller_split: assembly = update - solve)
     parts = {
         "compiled_inside_agent_steps": inside,
         "of_which_daqp": m["solve_in_daqp"],
+        "of_which_daqp_setup_planar": m["daqp_setup_planar"],
         "compiled_inner_loop": m["inner_loop"],
         "calling_the_compiled_step": max(m["compiled_call"] - inside, 0.0),
         "python_agent_update": max(update - m["compiled_call"], 0.0),
@@ -90,6 +93,7 @@ def format_budget(b: dict) -> list[str]:
     p = b["parts"]
     rows = (("compiled, inside the agents' one-call steps", p["compiled_inside_agent_steps"]),
             ("  of which DAQP's C code (2 QPs per agent)", p["of_which_daqp"]),
+            ("    of which the x-y QP's set-up (QP to LDP)", p["of_which_daqp_setup_planar"]),
             ("compiled, inner loop (PID + RK4)", p["compiled_inner_loop"]),
             ("calling the compiled step (numba conversion)", p["calling_the_compiled_step"]),
             ("Python: agents' update around the call", p["python_agent_update"]),

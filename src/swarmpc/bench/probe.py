@@ -20,7 +20,7 @@ perf = time.perf_counter
 
 #: Categories of controller time per agent-step (seconds, summed over the calls of that agent-step).
 CONTROLLER_PARTS = ("qp_assembly", "solve", "pid", "messaging")
-DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "compiled_step_altitude", "compiled_step_planar", "compiled_call",
+DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "daqp_setup_planar", "compiled_step_altitude", "compiled_step_planar", "compiled_call",
                 "plant", "inner_loop", "simulator", "sensing", "recording")
 
 
@@ -44,7 +44,7 @@ class Probe:
     overhead: _Overhead = field(default_factory=_Overhead)  # the wrappers' own cost (not in any part)
 
     def __post_init__(self) -> None:
-        names = ("update", "solve", "solve_in_daqp", "avoidance_rows", "compiled_step_altitude", "compiled_step_planar",
+        names = ("update", "solve", "solve_in_daqp", "daqp_setup_planar", "avoidance_rows", "compiled_step_altitude", "compiled_step_planar",
                  "compiled_call", "messaging", "pid", "plant", "inner_loop", "sensing", "recording")
         self.t = {name: np.zeros((self.steps, self.n)) for name in names}
         self.step_time = np.zeros(self.steps)
@@ -100,10 +100,12 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
         for mpc in (agent.altitude, agent.planar):  # build + solve + plan in one compiled call (compiled_mpc)
             step = getattr(mpc, "_compiled", None)
             if step is not None:
-                def fused(_dt, _a, solver=mpc.solver):
+                def fused(_dt, _a, solver=mpc.solver, planar=mpc is agent.planar):
                     c_time = solver.last_c_time  # the solve itself: DAQP's own C timers
                     probe.add("solve", c_time)
                     probe.add("solve_in_daqp", c_time)
+                    if planar:  # the x-y QP's set-up (the last pass's, with re-linearisation passes)
+                        probe.add("daqp_setup_planar", solver.c_call.last_setup_time)
 
                 step.solve = _timed(step.solve, fused)
         cascade = getattr(agent, "_cascade", None)
@@ -116,6 +118,7 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
                     probe.add("compiled_step_planar", planar)
                     probe.add("solve", solver.last_c_time)
                     probe.add("solve_in_daqp", solver.last_c_time)
+                    probe.add("daqp_setup_planar", solver.c_call.last_setup_time)  # its last solve: the x-y QP
 
             cascade.update = _timed(cascade.update, whole)
     world = sim.world  # the simulator's own parts (in "simulator": the rest of the step)
@@ -181,6 +184,7 @@ def controller_split(probe: Probe, skip: int = 1) -> dict:
     details = {
         "avoidance_rows": t["avoidance_rows"],
         "solve_in_daqp": t["solve_in_daqp"],
+        "daqp_setup_planar": t["daqp_setup_planar"],  # of which: DAQP's set-up of the x-y QP (its own timer)
         "compiled_step_altitude": t["compiled_step_altitude"],  # inside the one-call agent step (cascade.py)
         "compiled_step_planar": t["compiled_step_planar"],
         "compiled_call": t["compiled_call"],  # the whole call, from Python: conversion + dispatch + inside

@@ -265,6 +265,13 @@ class DaqpCall:
         self._sense = np.zeros(m, dtype=np.int32)
         self._bu, self._bl, self._lam, self._x = buffers(self._floats, self._sense)
 
+    @property
+    def last_setup_time(self) -> float:
+        """DAQP's own set-up seconds in this solver's last solve (the QP made into the LDP it
+        solves, and its buffers allocated: ``daqp_quadprog`` does it on every call), from the
+        result struct the kernel fills; its solve time is ``last_c_time`` less this."""
+        return float(self._res.setup_time)
+
     def workspace(self, n: int, m: int, n_keys: int = -1) -> tuple:
         """The arguments of :func:`warm_solve` after ``keys, n_keys``, for problems of up to n
         variables and m bounds + rows (and n_keys row keys): the structs, the buffers and the
