@@ -5,7 +5,7 @@ runs do not compete for the cores):
 
 1. **Case 1 end to end** (3 agents, 1885 steps): wall time of construct + step to the end +
    metrics, with the RK45 plant (the faithful default) and the compiled RK4 plant, repeated and
-   interleaved, medians reported; the ``slsqp`` mode (nonconvex OCP, the paper's SQP family) on the
+   interleaved, medians reported; the ``slsqp`` mode (SciPy SLSQP, the paper's SQP family) on the
    same scenario with the RK45 plant, whole run, with OpenBLAS limited to one thread
    (:func:`blas_threads`), and over its first steps with OpenBLAS's default threads (extrapolated,
    labelled so). Ratios are against baselines measured in the same run; the one-thread run is

@@ -18,7 +18,8 @@ cannot be met by the optimiser when agents start close or a plane moves.
 
 Two solver paths share the cost: DAQP (keep-out spheres linearised around the previous plan,
 re-linearised ``relinearizations`` times around the new one), and SLSQP on the nonconvex OCP
-with true distances (the paper's SQP).
+with true distances (the paper's SQP). In the safe formulation there are no keep-outs: SLSQP then
+solves the same QP as DAQP.
 """
 
 from __future__ import annotations

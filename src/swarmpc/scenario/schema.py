@@ -29,7 +29,7 @@ class SolverKind(str, Enum):
     """How the MPC problems are solved."""
 
     DAQP = "daqp"  #: keep-out rows linearised, convex QPs solved by DAQP (default)
-    SLSQP = "slsqp"  #: the nonconvex OCP with true distances, SciPy SLSQP (the paper's SQP)
+    SLSQP = "slsqp"  #: SciPy SLSQP (the paper's SQP family): with keep-outs, the nonconvex OCP with true distances
 
 
 class Formulation(str, Enum):
