@@ -20,8 +20,8 @@ perf = time.perf_counter
 
 #: Categories of controller time per agent-step (seconds, summed over the calls of that agent-step).
 CONTROLLER_PARTS = ("qp_assembly", "solve", "pid", "messaging")
-DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "daqp_setup_planar", "compiled_step_altitude", "compiled_step_planar", "compiled_call",
-                "plant", "inner_loop", "simulator", "sensing", "recording")
+DETAIL_PARTS = ("avoidance_rows", "solve_in_daqp", "daqp_setup_planar", "compiled_step_altitude",
+                "compiled_step_planar", "compiled_call", "plant", "inner_loop", "simulator", "sensing", "recording")
 
 
 class _Overhead:
@@ -44,8 +44,9 @@ class Probe:
     overhead: _Overhead = field(default_factory=_Overhead)  # the wrappers' own cost (not in any part)
 
     def __post_init__(self) -> None:
-        names = ("update", "solve", "solve_in_daqp", "daqp_setup_planar", "avoidance_rows", "compiled_step_altitude", "compiled_step_planar",
-                 "compiled_call", "messaging", "pid", "plant", "inner_loop", "sensing", "recording")
+        names = ("update", "solve", "solve_in_daqp", "daqp_setup_planar", "avoidance_rows", "compiled_step_altitude",
+                 "compiled_step_planar", "compiled_call", "messaging", "pid", "plant", "inner_loop", "sensing",
+                 "recording")
         self.t = {name: np.zeros((self.steps, self.n)) for name in names}
         self.step_time = np.zeros(self.steps)
 
@@ -104,7 +105,7 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
                     c_time = solver.last_c_time  # the solve itself: DAQP's own C timers
                     probe.add("solve", c_time)
                     probe.add("solve_in_daqp", c_time)
-                    if planar:  # the x-y QP's set-up (the last pass's, with re-linearisation passes)
+                    if planar:  # the x-y QP's set-up (each pass's, with re-linearisation passes)
                         probe.add("daqp_setup_planar", solver.c_call.last_setup_time)
 
                 step.solve = _timed(step.solve, fused)
