@@ -130,8 +130,8 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     # the x-y MPC (AgentController._planar_inputs, _fit_horizon, _linearization_points, PlanarMPC.update)
     rx, ry = virtual_from_attitude(phi, theta, psi)
     u_meas = np.empty(2)
-    scale = thrust_prev / hover if compensate else 1.0
-    u_meas[0], u_meas[1] = (rx * scale, ry * scale) if compensate else (rx, ry)
+    scale = thrust_prev / hover if compensate else 1.0  # (x 1.0 is exact: the Python path's bits)
+    u_meas[0], u_meas[1] = rx * scale, ry * scale
     z_plan = np.empty(hp)
     for i in range(hp):
         z_plan[i] = a_pos[i] if i < hp_z else a_pos[hp_z - 1]
