@@ -227,9 +227,16 @@ class AgentController:
         the same inputs inside its call)."""
         realised = np.array(virtual_from_attitude(state[_PHI], state[_THETA], state[_PSI]))
         if not self.scenario.planar_mpc.thrust_compensation:
-            return self.virtual, realised, thrust, None
+            return self.planar_u_prev, realised, thrust, None
         hover = self.vehicle.hover_thrust
-        return self.virtual_nominal, realised * (self.thrust / hover), hover, self.scenario.planar_mpc.input_bound * thrust / hover
+        return (self.planar_u_prev, realised * (self.thrust / hover), hover,
+                self.scenario.planar_mpc.input_bound * thrust / hover)
+
+    @property
+    def planar_u_prev(self) -> np.ndarray:
+        """The x-y MPC's own u(k-1): in hover-thrust units with thrust compensation, else the
+        input applied (both paths of :meth:`update` start from it)."""
+        return self.virtual_nominal if self.scenario.planar_mpc.thrust_compensation else self.virtual
 
     def _command(self, state: np.ndarray, thrust: float, alt: MPCOutcome, pl: MPCOutcome, n_agent: int,
                  n_obstacle: int, plan_steps: dict[int, int], ref_now: np.ndarray) -> AgentCommand:

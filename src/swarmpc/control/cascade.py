@@ -197,15 +197,15 @@ class Cascade:
         self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, tables, dev.a_max, dev.ts, dev.cap, vehicle.radius,
                              float(tight_steps(tight, hp, hp)[0]), agent.scenario.avoidance.braking_rows,
                              braking.decel, braking.jerk, braking.lag, CENTRED)  # constant per agent (safe_rows')
-        self.compensate = cfg.thrust_compensation
+        compensate = cfg.thrust_compensation
         self.agent_consts = (alt._beta_scale, float(alt._thrust_lower), float(alt._thrust_bound), agent.ts,
-                             vehicle.mass, self.compensate, vehicle.hover_thrust, float(cfg.input_bound))
+                             vehicle.mass, compensate, vehicle.hover_thrust, float(cfg.input_bound))
         o = out_layout(alt.hc, agent.hp_z, pl.n, hp)
         self.size = o[-1]
         # out's views: altitude moves, positions, velocities, thrust; x, x-y moves, velocities, u, applied, set-point
         self.views = (slice(o[0], o[1]), slice(o[1], o[2]), slice(o[2], o[3]), slice(o[5], o[6]), slice(o[3], o[4]),
                       slice(o[3], o[3] + 2 * pl.hc), slice(o[4], o[5]), slice(o[6], o[7]),
-                      slice(o[7], o[8]) if self.compensate else slice(o[6], o[7]), slice(o[8], o[9]))
+                      slice(o[7], o[8]) if compensate else slice(o[6], o[7]), slice(o[8], o[9]))
         self.pvel_shape = (hp, 2)
         self._fixed_rows = pl.rows_before_presolve(0)  # x-y rows besides the planes (before the presolve)
         self._ws = None  # (rows, the solvers' generations, altitude slot, workspace): _workspace's
@@ -245,7 +245,6 @@ class Cascade:
         msgs, others, mine, me, made = stacked_plans(inbox, ag.history)
         if mine is None:
             return None
-        u_prev = ag.virtual_nominal if self.compensate else ag.virtual
         sensed, obstacles = obs.neighbours, stacked_obstacles(obs.obstacles)
         alt_slot, ws = self._workspace(a_step, p_step, len(msgs), len(sensed), len(obstacles))
         out, buffer = np.empty(self.size + len(msgs)), plan_buffer(ag.hp + 1)
@@ -253,7 +252,7 @@ class Cascade:
          grown, t_planes, t_alt, t_pl) = cascade_step(
             (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius, obstacles),
             self.plane_consts, alt._consts, a_step.scratch, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
-            ag.plan, ref_p, ref_v, u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
+            ag.plan, ref_p, ref_v, ag.planar_u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
         self.taken = True
         if grown:
             p_step._fit(grown)
