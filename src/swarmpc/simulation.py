@@ -18,6 +18,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .control.altitude import Fallback
 from .control.attitude import AttitudePID
 from .control.qp import QPStatus
 from .coordination.transport import LinkModelTransport, Transport
@@ -34,7 +35,7 @@ from .hosts import AgentInput, Fleet, Snapshot
 from .world import World
 
 _STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
-_FALLBACK = {"none": 0, "soft": 1, "hold": 2}
+_FALLBACK = {Fallback.NONE: 0, Fallback.SOFT: 1, Fallback.HOLD: 2}  # by member: Enum.value is a slow property
 _NO_WIND = np.zeros((0, 3))
 _LOG_FIELDS = ("altitude_status", "altitude_fallback", "altitude_time", "planar_status", "planar_fallback",
                "planar_time", "planar_slack", "planar_near_slack", "agent_rows", "obstacle_rows")
@@ -183,8 +184,8 @@ class Simulation:
                 for j, s in cmd.plan_steps.items():
                     row[j] = s
             alt, pl = cmd.altitude, cmd.planar
-            a_status[i], a_fallback[i], a_time[i] = _STATUS[alt.status], _FALLBACK[alt.fallback.value], alt.solve_time
-            p_status[i], p_fallback[i], p_time[i] = _STATUS[pl.status], _FALLBACK[pl.fallback.value], pl.solve_time
+            a_status[i], a_fallback[i], a_time[i] = _STATUS[alt.status], _FALLBACK[alt.fallback], alt.solve_time
+            p_status[i], p_fallback[i], p_time[i] = _STATUS[pl.status], _FALLBACK[pl.fallback], pl.solve_time
             slack[i], near[i] = pl.slack, pl.near_slack
             n_agent[i], n_obstacle[i] = cmd.n_agent_rows, cmd.n_obstacle_rows
         self._thrust[:] = thrust
