@@ -4,7 +4,8 @@
 - :mod:`.runner`: flying trials (serially or in worker processes) and each trial's figures,
   including the success definition (no separation or obstacle violation at any step, and mean
   distance to the reference over the last third below ``1 m + 1.4 r_ag sqrt(N)``).
-- :mod:`.summary`: trials.csv, summary.csv, the printed table and summary.png.
+- :mod:`.summary`: trials.csv, summary.csv and the printed table; summary.png is drawn by
+  :mod:`swarmpc.viz.campaign`.
 
 Output folder: ``trials.csv``, ``summary.csv``, ``summary.png``, ``campaign.json`` (the command's
 parameters, code version, machine, elapsed time) and ``failures/<formulation>-nNN-tTTT.toml``, the
@@ -24,10 +25,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..scenario import scenario_to_toml
+from ..viz.campaign import plot_summary
 from .generator import DEFAULT_DURATION, FORMULATIONS, Conditions, TrialSpec, make_scenario, scenario_data
 from .runner import TIMING_COLUMNS, TRIAL_COLUMNS, campaign_specs, run_trial, run_trials, tail_bound
 from .summary import (
-    SUMMARY_COLUMNS, format_cell, format_markdown, format_table, plot_summary, read_csv, read_trials, summarize,
+    SUMMARY_COLUMNS, format_cell, format_markdown, format_table, read_csv, read_trials, summarize,
     write_csv,
 )
 
