@@ -74,6 +74,18 @@ def test_plant_and_scaling(report):
     assert _positive(report["bench_wall_s"]) and _positive(report["peak_rss_mb"])
 
 
+def test_process_startup(report):
+    s = report["startup"]
+    assert "first 40 steps" in s["scenario"] and s["repeats"] == 1
+    phases = ("import_s", "construct_s", "first_step_s", "other_steps_s", "result_s")
+    for key in ("interpreter_s", "process_s", "cli_run_s", "startup_s") + phases:
+        assert _positive(s[key]), key
+    # the phases are timed inside the child process, process_s around it from outside
+    assert sum(s[key] for key in phases) < s["process_s"]
+    assert s["startup_s"] == pytest.approx(s["process_s"] - s["other_steps_s"] - s["result_s"])
+    assert s["import_s"] > s["interpreter_s"]  # NumPy, SciPy, numba, pydantic: more than a bare interpreter
+
+
 def test_grid_scenario():
     sc = grid_scenario(10, 5, comm_range=3.0)
     starts = np.array([a.start for a in sc.agents])

@@ -12,7 +12,6 @@ Run folder layout:
 
 from __future__ import annotations
 
-import csv
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -108,7 +107,7 @@ class SimulationResult:
         self._write_csv(out / "trajectory.csv")
         (out / "metrics.json").write_text(json.dumps(self.metrics, indent=2) + "\n", encoding="utf-8")
         solver = {f"solver_{k}": v for k, v in self.solver.__dict__.items()}
-        np.savez_compressed(
+        np.savez(  # not compressed: 1.5x the size (float plans barely compress) in 1/20 of the time
             out / "extras.npz", plans=self.plans.astype(np.float32), obstacle_centers=self.obstacle_centers,
             obstacle_radii=self.obstacle_radii, sensed=self.sensed, wall_time_s=self.wall_time_s,
             **({} if self.plan_steps is None else {"plan_steps": self.plan_steps}), **solver,
@@ -128,11 +127,12 @@ class SimulationResult:
             self.setpoint.reshape(-1, 3),
         ]
         table = np.hstack(cols)
+        # step, t, agent, then 9 significant digits; rows as csv.writer ends them (\r\n). One format
+        # per row: ~2.5x faster than a csv.writer row of formatted cells, and the same bytes
+        line = "%d,%.4f,%d," + ",".join(["%.9g"] * (table.shape[1] - 3)) + "\r\n"
         with path.open("w", newline="", encoding="utf-8") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(TRAJECTORY_COLUMNS)
-            for row in table:
-                writer.writerow([int(row[0]), f"{row[1]:.4f}", int(row[2])] + [f"{v:.9g}" for v in row[3:]])
+            fh.write(",".join(TRAJECTORY_COLUMNS) + "\r\n")
+            fh.write("".join([line % row for row in map(tuple, table.tolist())]))
 
     # -- reading ---------------------------------------------------------------------------
     @staticmethod

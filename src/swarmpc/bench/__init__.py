@@ -1,7 +1,7 @@
 """``swarmpc bench``: how fast the simulator and the controllers are on the machine it runs on.
 
-Four parts, all measured in one process, one after the other (never in parallel, so that the
-runs do not compete for the cores):
+Five parts, one after the other (never in parallel, so that the runs do not compete for the
+cores); all but the last in this process:
 
 1. **Case 1 end to end** (3 agents, 1885 steps): wall time of construct + step to the end +
    metrics, with the RK45 plant (the faithful default) and the compiled RK4 plant, repeated and
@@ -23,6 +23,9 @@ runs do not compete for the cores):
    neighbours pruned by a communication range (the project's ``LinkModelTransport`` with
    ``[communication] range``), RK4 plant: median and p99
    swarm step, controller split, peak traced memory, real-time factor.
+5. **Process start-up** (:mod:`.startup`): fresh interpreters, as a shell loop of ``swarmpc run``
+   starts them: the interpreter, importing swarmpc, configuring Case 1 (numba loads the kernels
+   from its cache), the first step, the rest; and ``swarmpc run`` itself.
 
 With parts 1 and 2, **the 50x budget** (:mod:`.budget`): what Case 1 at 50 times the ``slsqp``
 mode's speed would allow per step, against the parts of a step now (compiled, calling the
@@ -31,7 +34,7 @@ compiled code, Python), from the same run.
 Nothing here asserts a time; the tests only check that the report is complete and positive.
 
 Modules: :mod:`.scenarios` (grid swarm, truncation), :mod:`.probe` (timing wrappers, controller
-split), :mod:`.case1` (parts 1-2), :mod:`.budget` (the 50x budget), :mod:`.kernels` (parts 3-4), :mod:`.report` (machine, text),
+split), :mod:`.case1` (parts 1-2), :mod:`.budget` (the 50x budget), :mod:`.kernels` (parts 3-4), :mod:`.startup` (part 5), :mod:`.report` (machine, text),
 :mod:`.harness` (configuration, :func:`run_bench`).
 """
 

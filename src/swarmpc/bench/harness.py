@@ -15,6 +15,7 @@ from .kernels import bench_plant, bench_scaling
 from .probe import perf
 from .report import cpu_probe, machine_info
 from .scenarios import truncated
+from .startup import bench_startup
 
 
 @dataclass(frozen=True)
@@ -31,11 +32,14 @@ class BenchConfig:
     scaling_steps: int = 100
     trace_steps: int = 10
     comm_range: float = 3.0
+    startup_repeats: int = 3
+    startup_steps: int | None = None  #: None: the whole Case 1
 
     @classmethod
     def quick_config(cls) -> "BenchConfig":
         return cls(quick=True, repeats=1, case1_steps=40, slsqp_steps=4, slsqp_default_steps=4, controller_steps=30, plant_ns=(3,),
-                   plant_repeats=20, scaling_ns=(3, 10), scaling_steps=12, trace_steps=3)
+                   plant_repeats=20, scaling_ns=(3, 10), scaling_steps=12, trace_steps=3,
+                   startup_repeats=1, startup_steps=40)
 
 
 def warm_up() -> float:
@@ -68,6 +72,8 @@ def run_bench(config: BenchConfig | None = None, log: Callable[[str], None] | No
     report["fifty_x_budget"] = fifty_x_budget(report["case1"], report["controller"]["rk4"], report["case1"]["agents"])
     report["plant"] = bench_plant(cfg.plant_ns, cfg.plant_repeats)
     report["scaling"] = bench_scaling(cfg.scaling_ns, cfg.scaling_steps, cfg.comm_range, cfg.trace_steps, log)
+    log("process start-up (fresh interpreters) ...")
+    report["startup"] = bench_startup(cfg.startup_repeats, cfg.startup_steps)
     report["machine"]["load_average_at_end"] = list(os.getloadavg())
     report["machine"]["cpu_probe_s_at_end"] = cpu_probe()
     report["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -11,6 +11,7 @@ import numpy as np
 
 from .budget import format_budget
 from .probe import CONTROLLER_PARTS
+from .startup import format_startup
 
 
 def machine_info() -> dict:
@@ -108,5 +109,7 @@ def format_report(rep: dict) -> str:
                          f"   x{r['real_time_factor']:7.2f}  {r['per_agent_step_us']:7.0f} µs "
                          f"{r['neighbours_in_range_mean']:8.1f}   {r['peak_traced_memory_mb']:8.1f} MB"
                          f"   {w['step_ms']['median']:9.2f} ms {w['step_ms']['p99']:8.2f} ms  {w['speedup']:5.2f}")
+    if "startup" in rep:
+        lines += format_startup(rep["startup"])
     lines.append(f"\nbench took {rep['bench_wall_s']:.1f} s; peak RSS {rep['peak_rss_mb']:.0f} MB")
     return "\n".join(lines)
