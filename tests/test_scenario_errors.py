@@ -339,3 +339,26 @@ def test_formulation_override_moves_default_tightening():
     custom = loads_scenario(builtin_text("case1") + "\n[avoidance]\nmargin = 0.05\nmargin_growth = 0.001\n")
     kept = _override(custom, None, None, "paper")
     assert (kept.avoidance.margin, kept.avoidance.margin_growth) == (0.05, 0.001)
+
+
+def test_the_command_line_tells_bad_input_without_loading_the_simulator(tmp_path):
+    """``swarmpc list``, ``--help`` and a bad scenario import neither SciPy nor numba (the package's
+    names are imported at first use); the names are the real objects once used."""
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(HEAD + "bogus = 1\n" + REFERENCE + AGENT, encoding="utf-8")
+    code = (
+        "import sys, swarmpc\n"
+        "from swarmpc.cli import main\n"
+        "assert main(['list']) == 0\n"
+        f"assert main(['run', {str(bad)!r}, '--out', {str(tmp_path / 'out')!r}]) == 2\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'numba', 'matplotlib'))\n"
+        "assert not heavy, heavy[:5]\n"
+        "from swarmpc.simulation import Simulation\n"
+        "assert swarmpc.Simulation is Simulation and 'Simulation' in dir(swarmpc)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "bogus" in done.stderr and not (tmp_path / "out").exists()

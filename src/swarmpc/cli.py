@@ -64,15 +64,15 @@ def _write_atomically(out: Path, write) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .report import format_report
-    from .simulation import Simulation
-
     scenario = _override(
         load_scenario(args.scenario), args.solver, args.integrator, args.formulation, args.preset
     )
     out = Path(args.out) if args.out else _default_out(scenario.name)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder; expected a folder path")
+    from .report import format_report  # (after the checks: bad input is told without loading the simulator)
+    from .simulation import Simulation
+
     sim = Simulation(scenario, workers=args.workers)
     try:
         result = sim.run(progress=not args.quiet)
