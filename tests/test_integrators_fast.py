@@ -177,3 +177,26 @@ def test_fused_inner_loop_with_wind_and_drag():
     pid_rk4_substeps(calm, thrust, setpoints, np.zeros((n, 3)), *gains, dt, *lim, sub, *plant_arrays(veh),
                      np.zeros((0, 3)), False)
     assert np.max(np.abs(calm - fast)) > 1e-4  # the wind did act
+
+
+def test_an_rk4_run_with_daqp_imports_none_of_scipys_subpackages():
+    """SciPy's integrators and optimizers are imported by the rk45 plant, the slsqp mode and
+    waypoint references only (numba itself imports the top package): a fresh process running
+    Case 1 with the rk4 plant and DAQP loads none of them, and the rk45 plant does."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, swarmpc\n"
+        "from swarmpc.bench import truncated\n"
+        "sc = truncated(swarmpc.load_scenario('case1'), 3)\n"
+        "swarmpc.Simulation(sc, integrator=sys.argv[1]).run()\n"
+        "print(sorted({m.split('.')[1] for m in sys.modules if m.startswith('scipy.')} & {'integrate', 'optimize', 'interpolate'}))\n"
+    )
+    loaded = {}
+    for integ in ("rk4", "rk45"):
+        done = subprocess.run([sys.executable, "-c", code, integ], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        loaded[integ] = done.stdout.strip().splitlines()[-1]
+    assert loaded["rk4"] == "[]"
+    assert "integrate" in loaded["rk45"]

@@ -3,7 +3,7 @@
 
 With the ``rk4`` plant the whole loop (PID + RK4 sub-steps for all agents) is one compiled call,
 :func:`pid_rk4_substeps`; the ``rk45`` plant keeps SciPy's RK45 (one solver per run,
-:class:`~swarmpc.dynamics.integrators.RK45Plant`) and calls the compiled PID between its
+:class:`~swarmpc.dynamics.rk45_plant.RK45Plant`) and calls the compiled PID between its
 intervals. Both use :func:`swarmpc.control.attitude.pid_torques` (the one implementation of
 eq. 19) on (N, 3) arrays. The PID states stay the agents' own: the simulator
 gathers them into an (N, 3) array for the arithmetic and hands them back.

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
-from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
 from .scenario.schema import (
     HoverReference,
@@ -22,6 +22,9 @@ from .scenario.schema import (
     SpiralReference,
     WaypointsReference,
 )
+
+if TYPE_CHECKING:
+    from scipy.interpolate import CubicHermiteSpline
 
 ReferenceSpec = LineReference | SpiralReference | HoverReference | LemniscateReference | WaypointsReference
 
@@ -33,6 +36,8 @@ def waypoint_spline(times: np.ndarray, points: np.ndarray) -> CubicHermiteSpline
     two points); the slopes at the first and last point are zero, so holding the end points
     outside [times[0], times[-1]] keeps the velocity continuous.
     """
+    from scipy.interpolate import CubicHermiteSpline, PchipInterpolator  # (only waypoint references need SciPy)
+
     times = np.asarray(times, dtype=float)
     points = np.asarray(points, dtype=float)
     slopes = PchipInterpolator(times, points, axis=0).derivative()(times)

@@ -199,7 +199,7 @@ class Simulation:
         The arithmetic is batched over agents, on the vehicles' side: the simulator holds each
         agent's PID integral, its latest thrust and set-point (the controllers may run in other
         processes, see :mod:`.hosts`); the local controllers' PIDs hold views of their rows. With rk45 one
-        :class:`~.dynamics.integrators.RK45Plant` serves the whole run: each sub-step starts with
+        :class:`~.dynamics.rk45_plant.RK45Plant` serves the whole run: each sub-step starts with
         the step size the previous one proposed (as one continuous ode45 run would)."""
         sub = self.scenario.attitude.rate_multiple
         dt_in = self.scenario.dt / sub
@@ -214,7 +214,7 @@ class Simulation:
         else:  # SciPy RK45 per sub-step; one solver for the run, the step size carried (RK45Plant)
             plant = self.__dict__.get("_rk45_plant")
             if plant is None:
-                from .dynamics.integrators import RK45Plant
+                from .dynamics.rk45_plant import RK45Plant
 
                 plant = self._rk45_plant = RK45Plant(self.vehicle)
             for _ in range(sub):

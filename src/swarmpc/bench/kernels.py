@@ -17,7 +17,8 @@ def bench_plant(ns: tuple[int, ...], repeats: int) -> dict:
     """One control interval's inner loop (rate_multiple PID updates + plant steps) for N agents."""
     from ..control.attitude import AttitudePID
     from ..dynamics.compiled import plant_arrays
-    from ..dynamics.integrators import PlantInputs, RK45Plant, step_rk4_numpy, step_rk45
+    from ..dynamics.integrators import PlantInputs, step_rk4_numpy
+    from ..dynamics.rk45_plant import RK45Plant, step_rk45
     from ..dynamics.rigid_body import euler_rates
     from ..dynamics.state import ANG
     from ..dynamics.vehicle import TABLE_I

@@ -4,11 +4,11 @@ a shell loop pays it every time.
 Each repeat starts fresh interpreters (``sys.executable``, the same environment and numba cache):
 
 - ``interpreter_s``: ``python -c pass``, the interpreter alone (wall time from this process);
-- a script that times, with ``time.perf_counter``, importing swarmpc (NumPy, SciPy, numba,
-  pydantic and the package's modules), configuring Case 1 with the RK4 plant (``Simulation``:
-  numba loads the kernels it calls from its cache at their first call), the first step (the agent
-  step's kernels), the other steps and ``result()``; and ``process_s``, that script's whole wall
-  time from this process;
+- a script that times, with ``time.perf_counter``, importing swarmpc's command line and
+  simulator (NumPy, numba, pydantic, the package's modules; SciPy's integrators only come with
+  the RK45 plant), configuring Case 1 with the RK4 plant (``Simulation``: numba loads the kernels
+  it calls from its cache at their first call), the first step (the agent step's kernels), the
+  other steps and ``result()``; and ``process_s``, that script's whole wall time from this process;
 - ``cli_run_s``: ``swarmpc run case1 --integrator rk4 --no-plots --quiet`` into a temporary
   folder (outputs written: trajectory.csv, metrics.json, extras.npz, scenario.toml);
 - ``startup_s``: ``process_s`` less the steps after the first and ``result()``: what the process
@@ -39,7 +39,8 @@ PHASES = ("import_s", "construct_s", "first_step_s", "other_steps_s", "result_s"
 _SCRIPT = """
 import json, sys, time
 t0 = time.perf_counter()
-import swarmpc, swarmpc.cli
+import swarmpc.cli, swarmpc.simulation
+import swarmpc
 from swarmpc.scenario import load_scenario
 t1 = time.perf_counter()
 sim = swarmpc.Simulation(load_scenario(sys.argv[1]), integrator="rk4")

@@ -16,7 +16,6 @@ import time
 
 import daqp
 import numpy as np
-from scipy.optimize import minimize
 
 from . import daqp_c
 from .blas import blas_threads
@@ -142,6 +141,8 @@ def slsqp_minimize(qp: QuadraticProgram, x0: np.ndarray, constraints: list[dict]
             "fun": lambda y, fun=fun: fun(d * y),
             "jac": lambda y, jac=jac: np.atleast_2d(jac(d * y)) * d,
         })
+    from scipy.optimize import minimize  # (the slsqp mode only: DAQP runs never import SciPy's optimizers)
+
     with blas_threads(SLSQP_BLAS_THREADS):
         res = minimize(
             lambda y: 0.5 * y @ H @ y + f @ y, x0 / d, jac=lambda y: H @ y + f, method="SLSQP",
