@@ -7,6 +7,8 @@ each other, a missing run folder) exits with code 2 and one line naming what was
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import shutil
 import sys
 import tempfile
@@ -306,6 +308,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # At exit, the interpreter's last collection would walk every object numba, SciPy and a run
+    # made (~0.2 s); frozen, they are left to the OS (refcounted objects and finalisers as before)
+    atexit.unregister(gc.freeze)  # (once per process, however often main runs)
+    atexit.register(gc.freeze)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
