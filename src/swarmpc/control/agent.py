@@ -269,7 +269,7 @@ class AgentController:
 
     def message(self, obs: Observation) -> PlanMessage:
         """The plan to broadcast after :meth:`update`."""
-        vel = obs.velocity if obs.velocity is not None else self._inertial_velocity(obs)
+        vel = self._inertial_velocity(obs)
         if self._unsent:  # the plan update made, not yet sent
             self._unsent = False
             return self._remember(PlanMessage.in_buffer(self.id, obs.step, obs.time, self._plan_buffer, vel,

@@ -71,7 +71,7 @@ class LinkModelTransport:
         self._in_flight: deque[tuple[int, list[tuple[int, PlanMessage]]]] = deque()  # (due round, [(receiver, msg)])
         self._inbox: list[dict[int, PlanMessage]] = [{} for _ in range(n_agents)]
         self._last_position: list[np.ndarray | None] = [None] * n_agents  # (kept only with a finite range)
-        self._ranged = math.isfinite(self.range)
+        self._ranged = math.isfinite(self.range)  # links limited by range (else every message reaches all)
         self._everyone = [[i for i in range(n_agents) if i != j] for j in range(n_agents)]  # ideal links
         self._newest = -math.inf  # the newest step of any delivered message (every inbox holds older or equal)
         self.sent = 0  # (message, receiver) pairs attempted
@@ -131,7 +131,7 @@ class LinkModelTransport:
             lost = keep & (draws < self.loss)
             self.dropped_loss += int(lost.sum())
             keep &= ~lost
-        if math.isfinite(self.range):
+        if self._ranged:
             here = np.array([msg.positions[0] for msg in pending], dtype=float)  # (M, 3)
             known = np.array([p is not None for p in self._last_position])
             there = np.array([np.zeros(3) if p is None else p for p in self._last_position])  # (N, 3)
@@ -161,7 +161,7 @@ class LinkModelTransport:
             kept = [i for i in others if draws[i] >= self.loss]
             self.dropped_loss += len(others) - len(kept)
             others = kept
-        if math.isfinite(self.range):
+        if self._ranged:
             here = np.asarray(msg.positions[0], dtype=float)
             kept = [i for i in others if self._in_range(here, i)]
             self.dropped_range += len(others) - len(kept)
