@@ -18,8 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .runner import TRIAL_COLUMNS
-
 SUMMARY_COLUMNS: tuple[str, ...] = (
     "formulation", "agents", "trials", "successes", "success_rate", "separation_violation_trials",
     "obstacle_violation_trials", "trials_with_obstacles", "errors", "min_separation", "min_obstacle_clearance",
