@@ -16,6 +16,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from .campaign import cli as campaign_cli
 from .scenario import ScenarioError, builtin_names, load_scenario
 
 EXIT_USAGE = 2
@@ -159,85 +160,6 @@ def cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
-def _int_list(text: str, option: str, low: int, high: int) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        values = []
-    if not values or any(not low <= v <= high for v in values):
-        raise UsageError(f"{option} {text!r}: expected comma-separated integers in [{low}, {high}], e.g. 3,5,10,20")
-    return list(dict.fromkeys(values))
-
-
-def _number(text: str | None, option: str, kind, low, default):
-    """A number option parsed here (not by argparse) so that a bad value is one UsageError line."""
-    if text is None:
-        return default
-    try:
-        value = kind(text)
-    except ValueError:
-        value = None
-    if value is None or not value >= low or value != value:
-        raise UsageError(f"{option} {text!r}: expected {'an integer' if kind is int else 'a number'} >= {low}")
-    return value
-
-
-def _override_item(item: str) -> tuple[str, str, object]:
-    """'table.key=value' (value in TOML syntax) -> (table, key, value)."""
-    import tomllib
-
-    head, sep, value = item.partition("=")
-    table, dot, key = head.strip().partition(".")
-    try:
-        parsed = tomllib.loads(f"v = {value.strip()}")["v"] if sep and dot and key else None
-    except tomllib.TOMLDecodeError:
-        parsed = None
-    if parsed is None:
-        raise UsageError(f"--set {item!r}: expected TABLE.KEY=VALUE with a TOML value, e.g. planar_mpc.r=1.0")
-    return table, key, parsed
-
-
-def cmd_campaign(args: argparse.Namespace) -> int:
-    import os
-
-    from .campaign import DEFAULT_DURATION, FORMULATIONS, Conditions, format_table, run_campaign
-
-    agents = _int_list(args.agents, "--agents", 1, 1000)
-    trials = _number(args.trials, "--trials", int, 1, 50)
-    seed = _number(args.seed, "--seed", int, 0, 0)
-    forms = list(dict.fromkeys(f.strip() for f in args.formulation.split(",") if f.strip()))
-    if not forms or any(f not in FORMULATIONS for f in forms):
-        raise UsageError(f"--formulation {args.formulation!r}: expected a comma-separated subset of "
-                         f"{', '.join(FORMULATIONS)}")
-    duration = _number(args.duration, "--duration", float, 0.0, DEFAULT_DURATION)
-    if not 0.0 < duration <= 3600.0:
-        raise UsageError(f"--duration {args.duration}: expected seconds in (0, 3600]")
-    workers = _number(args.workers, "--workers", int, 1, os.cpu_count() or 1)
-    out = Path(args.out) if args.out else _default_out("campaign")
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: exists and is not a folder; expected a folder path")
-    levels = ("none", "light", "moderate", "severe")
-    if args.turbulence not in levels:
-        raise UsageError(f"--turbulence {args.turbulence!r}: expected one of {', '.join(levels)}")
-    conditions = Conditions(
-        turbulence=args.turbulence,
-        wind_speed=_number(args.wind_speed, "--wind-speed", float, 0.0, 0.0),
-        delay_steps=_number(args.delay, "--delay", int, 0, 0),
-        loss=_number(args.loss, "--loss", float, 0.0, 0.0),
-    )
-    if not conditions.loss < 1.0 or conditions.wind_speed > 30.0:
-        raise UsageError("--loss must be in [0, 1) and --wind-speed in [0, 30] m/s")
-    overrides = tuple(_override_item(item) for item in args.set)
-    summary = run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
-                           progress=not args.quiet, conditions=conditions, overrides=overrides)
-    print(format_table(summary))
-    failures = out / "failures"
-    if failures.is_dir():
-        print(f"failed trials' scenarios (re-run with 'swarmpc run FILE'): {failures}")
-    print(f"\noutputs: {out}")
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarmpc", description="Distributed MPC for quadcopter swarms")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -280,30 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output file (default: RUN_DIR/viewer.html)")
     p.set_defaults(func=cmd_view)
 
-    p = sub.add_parser(
-        "campaign", help="fly many random reproducible scenarios per formulation and N; trials.csv, summary",
-        description="Random but reproducible trials (seeded from SEED, N, trial; both formulations fly the "
-        "same trials), run in parallel worker processes. A trial succeeds if no two centres come closer "
-        "than 2 r_ag, no agent comes closer than r_ag + r_obs to an obstacle centre, at any step, and the "
-        "mean distance to the reference over the last third of the run is below 1 m + 1.4 r_ag sqrt(N) "
-        "(1.73 / 1.94 / 2.33 / 2.88 m for N = 3 / 5 / 10 / 20). Writes trials.csv, summary.csv, "
-        "summary.png, campaign.json, and failures/*.toml (re-run with 'swarmpc run').")
-    p.add_argument("--agents", default="3,5,10,20", help="swarm sizes N, comma-separated (default 3,5,10,20)")
-    p.add_argument("--trials", default=None, help="trials per N (default 50)")
-    p.add_argument("--seed", default=None, help="campaign seed (default 0)")
-    p.add_argument("--formulation", default="paper,safe", help="comma-separated: paper, safe (default both)")
-    p.add_argument("--duration", default=None, help="simulated seconds per trial (default 12)")
-    p.add_argument("--workers", default=None, help="worker processes (default: os.cpu_count())")
-    p.add_argument("--out", help="output folder (default: a new folder under runs/)")
-    p.add_argument("--turbulence", default="none", help="Dryden turbulence in every trial: none (default), "
-                   "light, moderate, severe")
-    p.add_argument("--wind-speed", default=None, help="mean horizontal wind, m/s, direction drawn per trial")
-    p.add_argument("--delay", default=None, help="plans arrive this many control steps late (default 0)")
-    p.add_argument("--loss", default=None, help="probability a plan message is lost (default 0)")
-    p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
-                   help="set a scenario key in every trial (repeatable), e.g. planar_mpc.thrust_compensation=true")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_campaign)
+    campaign_cli.add_parser(sub)  # swarmpc campaign [merge]: swarmpc/campaign/cli.py
     return parser
 
 

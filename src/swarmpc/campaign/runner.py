@@ -1,9 +1,9 @@
-"""Run campaign trials, serially or in worker processes, and turn each result into one CSV row.
+"""Run campaign trials, serially, in worker processes or on a cluster, and turn each result into one CSV row.
 
 A trial's figures depend only on its :class:`~swarmpc.campaign.generator.TrialSpec`, so a parallel
 run gives the same rows as a serial one (timing columns excepted) and :func:`run_trial` re-runs any
-single trial alone. Workers are forked from the parent after the simulator is imported, so every
-trial of a campaign runs the same code.
+single trial alone. Local workers are forked from the parent after the simulator is imported, so
+every trial of a campaign runs the same code (:mod:`.backends` checks a cluster's workers).
 
 Success of a trial: no step with two centres closer than 2 r_ag, no step with an agent closer than
 r_ag + r_obs to an obstacle centre, and the mean distance to the reference over the last third of
@@ -22,7 +22,7 @@ import os
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, wait
 
 import numpy as np
 
@@ -88,23 +88,33 @@ def audit_columns(g: dict) -> dict:
     }
 
 
+def error_row(spec: TrialSpec, exc: BaseException, wall_time_s: float | None = None) -> dict:
+    """The trials.csv row of a trial that raised: failed, its figures blank, ``error`` naming the exception."""
+    row = {col: None for col in TRIAL_COLUMNS}
+    where = ""
+    if exc.__traceback__ is not None:
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        where = f" ({os.path.basename(last.filename)}:{last.lineno})"
+    message = " ".join(f"{type(exc).__name__}: {exc}".split())[:500]  # one line, whatever the message
+    row.update(formulation=spec.formulation, agents=spec.agents, trial=spec.trial, seed=spec.seed,
+               duration_s=spec.duration, success=False, error=message + where, wall_time_s=wall_time_s)
+    try:
+        scenario = make_scenario(spec)
+        row.update(reference=scenario.reference.type, n_obstacles=len(scenario.obstacles), duration_s=scenario.duration)
+    except Exception:  # noqa: BLE001  (the scenario itself may be what raised)
+        pass
+    return row
+
+
 def run_trial(spec: TrialSpec) -> dict:
     """Generate, fly and score one trial; a crash becomes a failed row naming the exception."""
     from ..simulation import Simulation
 
-    scenario = make_scenario(spec)
     t0 = time.perf_counter()
     try:
-        return trial_row(spec, Simulation(scenario).run())
+        return trial_row(spec, Simulation(make_scenario(spec)).run())
     except Exception as exc:  # a trial that crashes is a failure to report, not a reason to stop
-        row = {col: None for col in TRIAL_COLUMNS}
-        last = traceback.extract_tb(exc.__traceback__)[-1]
-        row.update(formulation=spec.formulation, agents=spec.agents, trial=spec.trial, seed=spec.seed,
-                   reference=scenario.reference.type, n_obstacles=len(scenario.obstacles),
-                   duration_s=scenario.duration, success=False,
-                   error=f"{type(exc).__name__}: {exc} ({os.path.basename(last.filename)}:{last.lineno})",
-                   wall_time_s=time.perf_counter() - t0)
-        return row
+        return error_row(spec, exc, time.perf_counter() - t0)
 
 
 def _cost(spec: TrialSpec) -> float:
@@ -113,36 +123,44 @@ def _cost(spec: TrialSpec) -> float:
 
 
 def run_trials(specs: Sequence[TrialSpec], workers: int = 1,
-               on_row: Callable[[TrialSpec, dict], None] | None = None) -> list[dict]:
-    """Rows for ``specs``, in the order of ``specs``. ``workers`` > 1: a process pool (fork), longest
-    trials first; ``on_row`` is called in the parent as each trial finishes."""
-    rows: list[dict | None] = [None] * len(specs)
-    if workers <= 1 or len(specs) <= 1:
-        for i, spec in enumerate(specs):
-            rows[i] = run_trial(spec)
+               on_row: Callable[[TrialSpec, dict], None] | None = None,
+               executor: Executor | None = None, trial: Callable[[TrialSpec], dict] = run_trial) -> list[dict]:
+    """Rows for ``specs``, in the order of ``specs``; ``on_row`` is called in this process as each
+    trial finishes. Runs ``trial(spec)`` on ``executor`` (any :class:`concurrent.futures.Executor`:
+    :mod:`.backends`), longest trials first; without one, on a local pool of ``workers`` forked
+    processes, or here one after the other for one worker. A trial whose call raises on the
+    executor (it may have killed its worker) becomes an error row; a pool that breaks stops the run."""
+    if executor is None:
+        from .backends import open_local
+
+        with open_local(min(workers, len(specs)) if len(specs) > 1 else 1) as pool:
+            if pool.executor is not None:
+                return run_trials(specs, on_row=on_row, executor=pool.executor, trial=trial)
+        rows = []
+        for spec in specs:
+            rows.append(trial(spec))
             if on_row:
-                on_row(spec, rows[i])
-        return rows  # type: ignore[return-value]
-
-    import multiprocessing
-
-    from .. import simulation  # noqa: F401  (imported before forking: every worker runs this code)
-
+                on_row(spec, rows[-1])
+        return rows
+    rows: list[dict | None] = [None] * len(specs)
     order = sorted(range(len(specs)), key=lambda i: -_cost(specs[i]))
-    ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx) as pool:
-        pending = {pool.submit(run_trial, specs[i]): i for i in order}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    i = pending.pop(fut)
+    pending = {executor.submit(trial, specs[i]): i for i in order}
+    try:
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                i = pending.pop(fut)
+                try:
                     rows[i] = fut.result()
-                    if on_row:
-                        on_row(specs[i], rows[i])
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+                except BrokenExecutor:
+                    raise
+                except Exception as exc:  # noqa: BLE001  (the worker died, or the trial could not be sent)
+                    rows[i] = error_row(specs[i], exc)
+                if on_row:
+                    on_row(specs[i], rows[i])
+    finally:
+        for fut in pending:  # stopped early: what has not started does not start
+            fut.cancel()
     return rows  # type: ignore[return-value]
 
 

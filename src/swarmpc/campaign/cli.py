@@ -1,0 +1,210 @@
+"""The ``swarmpc campaign`` command: run, resume (``--resume DIR``) and merge (``merge DIR... --out DIR``).
+
+:func:`add_parser` adds the command to ``swarmpc``'s sub-commands; :func:`run` carries it out.
+Bad input (an option's value, ``--backend``, ``--scheduler``, ``--shard``, a ``--resume`` folder
+that is not a campaign, merging folders of other parameters or code, an ``--out`` that cannot be
+written) exits with code 2 and one line naming the problem, before any trial runs and before
+anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+from .backends import BACKENDS, BackendError
+
+EXIT_USAGE = 2
+DEFAULT_AGENTS = "3,5,10,20"
+DEFAULT_TRIALS = 50
+GRID_OPTIONS = ("agents", "trials", "seed", "formulation", "duration", "turbulence", "wind_speed", "delay", "loss",
+                "set", "shard")
+
+
+class UsageError(Exception):
+    """Bad input from the user: exit code 2, message only."""
+
+
+def _int_list(text: str, option: str, low: int, high: int) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        values = []
+    if not values or any(not low <= v <= high for v in values):
+        raise UsageError(f"{option} {text!r}: expected comma-separated integers in [{low}, {high}], e.g. 3,5,10,20")
+    return list(dict.fromkeys(values))
+
+
+def _number(text: str | None, option: str, kind, low, default):
+    """A number option parsed here (not by argparse) so that a bad value is one UsageError line."""
+    if text is None:
+        return default
+    try:
+        value = kind(text)
+    except ValueError:
+        value = None
+    if value is None or not value >= low or value != value:
+        raise UsageError(f"{option} {text!r}: expected {'an integer' if kind is int else 'a number'} >= {low}")
+    return value
+
+
+def _override_item(item: str) -> tuple[str, str, object]:
+    """'table.key=value' (value in TOML syntax) -> (table, key, value)."""
+    head, sep, value = item.partition("=")
+    table, dot, key = head.strip().partition(".")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"] if sep and dot and key else None
+    except tomllib.TOMLDecodeError:
+        parsed = None
+    if parsed is None:
+        raise UsageError(f"--set {item!r}: expected TABLE.KEY=VALUE with a TOML value, e.g. planar_mpc.r=1.0")
+    return table, key, parsed
+
+
+def _shard(text: str | None) -> tuple[int, int]:
+    if text is None:
+        return (1, 1)
+    k, slash, m = text.partition("/")
+    try:
+        shard = (int(k), int(m)) if slash else None
+    except ValueError:
+        shard = None
+    if shard is None or not 1 <= shard[0] <= shard[1]:
+        raise UsageError(f"--shard {text!r}: expected K/M with 1 <= K <= M, e.g. 3/8 (the 3rd of 8 slices)")
+    return shard
+
+
+def _workers(args) -> int:
+    return _number(args.workers, "--workers", int, 1, os.cpu_count() or 1)
+
+
+def _backend(args) -> tuple[str, str | None]:
+    backend = args.backend or ("dask" if args.scheduler else "local")
+    if backend not in BACKENDS:
+        raise UsageError(f"--backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    return backend, args.scheduler
+
+
+def _start(args) -> tuple[list[dict], Path]:
+    from .engine import resume_campaign, run_campaign
+    from .generator import DEFAULT_DURATION, FORMULATIONS, Conditions
+
+    workers, (backend, scheduler) = _workers(args), _backend(args)
+    if args.resume is not None:
+        given = [f"--{name.replace('_', '-')}" for name in GRID_OPTIONS + ("out",) if getattr(args, name) is not None]
+        if given:
+            raise UsageError(f"--resume takes the campaign's parameters from its campaign.json; drop {given[0]}")
+        out = Path(args.resume)
+        return resume_campaign(out, workers=workers, progress=not args.quiet, backend=backend,
+                               scheduler=scheduler), out
+    agents = _int_list(DEFAULT_AGENTS if args.agents is None else args.agents, "--agents", 1, 1000)
+    trials = _number(args.trials, "--trials", int, 1, DEFAULT_TRIALS)
+    seed = _number(args.seed, "--seed", int, 0, 0)
+    text = ",".join(FORMULATIONS) if args.formulation is None else args.formulation
+    forms = list(dict.fromkeys(f.strip() for f in text.split(",") if f.strip()))
+    if not forms or any(f not in FORMULATIONS for f in forms):
+        raise UsageError(f"--formulation {text!r}: expected a comma-separated subset of {', '.join(FORMULATIONS)}")
+    duration = _number(args.duration, "--duration", float, 0.0, DEFAULT_DURATION)
+    if not 0.0 < duration <= 3600.0:
+        raise UsageError(f"--duration {args.duration}: expected seconds in (0, 3600]")
+    levels = ("none", "light", "moderate", "severe")
+    turbulence = "none" if args.turbulence is None else args.turbulence
+    if turbulence not in levels:
+        raise UsageError(f"--turbulence {turbulence!r}: expected one of {', '.join(levels)}")
+    conditions = Conditions(
+        turbulence=turbulence,
+        wind_speed=_number(args.wind_speed, "--wind-speed", float, 0.0, 0.0),
+        delay_steps=_number(args.delay, "--delay", int, 0, 0),
+        loss=_number(args.loss, "--loss", float, 0.0, 0.0),
+    )
+    if not conditions.loss < 1.0 or conditions.wind_speed > 30.0:
+        raise UsageError("--loss must be in [0, 1) and --wind-speed in [0, 30] m/s")
+    overrides = tuple(_override_item(item) for item in args.set or ())
+    shard = _shard(args.shard)
+    out = Path(args.out) if args.out else Path("runs") / f"campaign-{time.strftime('%Y%m%d-%H%M%S')}"
+    return run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
+                        progress=not args.quiet, conditions=conditions, overrides=overrides, backend=backend,
+                        scheduler=scheduler, shard=shard), out
+
+
+def _merge(args) -> tuple[list[dict], Path]:
+    from .engine import merge_campaigns
+
+    if not args.out:
+        raise UsageError("merge: --out DIR is required (the folder of the merged campaign)")
+    return merge_campaigns([Path(d) for d in args.dirs], Path(args.out)), Path(args.out)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Carry out ``swarmpc campaign`` (or ``campaign merge``); the exit code."""
+    from ..scenario import ScenarioError
+    from .store import StoreError
+    from .summary import format_table
+
+    try:
+        summary, out = _merge(args) if args.action == "merge" else _start(args)
+    except (UsageError, BackendError, StoreError, ScenarioError) as exc:
+        print(f"swarmpc: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("swarmpc: interrupted; the finished trials are in trials.csv: continue with "
+              "'swarmpc campaign --resume DIR'", file=sys.stderr)
+        return 130
+    print(format_table(summary))
+    if (out / "failures").is_dir():
+        print(f"failed trials' scenarios (re-run with 'swarmpc run FILE'): {out / 'failures'}")
+    print(f"\noutputs: {out}")
+    return 0
+
+
+DESCRIPTION = (
+    "Random but reproducible trials (seeded from SEED, N, trial; both formulations fly the same trials), run in "
+    "parallel worker processes or on a Dask cluster. A trial succeeds if no two centres come closer than 2 r_ag, "
+    "no agent comes closer than r_ag + r_obs to an obstacle centre, at any step, and the mean distance to the "
+    "reference over the last third of the run is below 1 m + 1.4 r_ag sqrt(N) (1.73 / 1.94 / 2.33 / 2.88 m for "
+    "N = 3 / 5 / 10 / 20). Writes trials.csv (each trial as it finishes), summary.csv, summary.png, campaign.json, "
+    "and failures/*.toml (re-run with 'swarmpc run'). A killed campaign continues with --resume DIR; shard "
+    "folders (--shard K/M) are joined with 'swarmpc campaign merge DIR... --out DIR'. See docs/campaigns.md.")
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``campaign`` (and its ``merge``) to ``swarmpc``'s sub-command parsers."""
+    p = subparsers.add_parser(
+        "campaign", help="fly many random reproducible scenarios per formulation and N; trials.csv, summary",
+        description=DESCRIPTION)
+    p.add_argument("--agents", default=None, help=f"swarm sizes N, comma-separated (default {DEFAULT_AGENTS})")
+    p.add_argument("--trials", default=None, help=f"trials per N (default {DEFAULT_TRIALS})")
+    p.add_argument("--seed", default=None, help="campaign seed (default 0)")
+    p.add_argument("--formulation", default=None, help="comma-separated: paper, safe (default both)")
+    p.add_argument("--duration", default=None, help="simulated seconds per trial (default 12)")
+    p.add_argument("--workers", default=None, help="worker processes (default: os.cpu_count()); with "
+                   "--backend dask and no --scheduler, the LocalCluster's workers")
+    p.add_argument("--backend", default=None, help="where trials run: local (default: processes on this "
+                   "machine) or dask (a Dask cluster: --scheduler, or a LocalCluster on 127.0.0.1)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://host:8786 (implies --backend dask)")
+    p.add_argument("--shard", default=None, metavar="K/M",
+                   help="run only the K-th of M disjoint slices of the trials (e.g. a job array's task)")
+    p.add_argument("--resume", default=None, metavar="DIR",
+                   help="continue the campaign in DIR: run the trials its trials.csv lacks, then the summary")
+    p.add_argument("--out", help="output folder (default: a new folder under runs/)")
+    p.add_argument("--turbulence", default=None, help="Dryden turbulence in every trial: none (default), "
+                   "light, moderate, severe")
+    p.add_argument("--wind-speed", default=None, help="mean horizontal wind, m/s, direction drawn per trial")
+    p.add_argument("--delay", default=None, help="plans arrive this many control steps late (default 0)")
+    p.add_argument("--loss", default=None, help="probability a plan message is lost (default 0)")
+    p.add_argument("--set", action="append", default=None, metavar="TABLE.KEY=VALUE",
+                   help="set a scenario key in every trial (repeatable), e.g. planar_mpc.thrust_compensation=true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    actions = p.add_subparsers(dest="action", metavar="merge", required=False)
+    m = actions.add_parser("merge", help="join shard folders of one campaign into one campaign folder",
+                           description="Join the folders of a campaign's shards (same parameters, same code) "
+                           "into one campaign folder with every trial once, and write its summary.")
+    m.add_argument("dirs", nargs="+", metavar="DIR", help="shard folders")
+    m.add_argument("--out", help="the merged campaign's folder (new or empty)")
+    p.set_defaults(func=run, action=None)
+    return p
