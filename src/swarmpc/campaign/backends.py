@@ -77,6 +77,18 @@ def _import_distributed():
     return distributed
 
 
+def _probe(address: str) -> None:
+    """Fail at once when nothing listens at ``address`` (a Dask client would retry until its timeout)."""
+    import socket
+
+    host, _, port = address.split("://", 1)[1].rpartition(":")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        reason = "connection refused" if isinstance(exc, ConnectionRefusedError) else (exc.strerror or type(exc).__name__)
+        raise BackendError(f"--scheduler {address}: no Dask scheduler reached ({reason})") from None
+
+
 @contextlib.contextmanager
 def open_dask(workers: int, scheduler: str | None = None) -> Iterator[Pool]:
     distributed = _import_distributed()
@@ -90,6 +102,7 @@ def open_dask(workers: int, scheduler: str | None = None) -> Iterator[Pool]:
         else:
             from .store import code_fingerprint
 
+            _probe(scheduler)
             try:
                 client = stack.enter_context(distributed.Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"))
             except (OSError, TimeoutError) as exc:

@@ -128,8 +128,8 @@ def run_trials(specs: Sequence[TrialSpec], workers: int = 1,
     """Rows for ``specs``, in the order of ``specs``; ``on_row`` is called in this process as each
     trial finishes. Runs ``trial(spec)`` on ``executor`` (any :class:`concurrent.futures.Executor`:
     :mod:`.backends`), longest trials first; without one, on a local pool of ``workers`` forked
-    processes, or here one after the other for one worker. A trial whose call raises on the
-    executor (it may have killed its worker) becomes an error row; a pool that breaks stops the run."""
+    processes, or here one after the other for one worker. A trial whose call raises (on an
+    executor it may have killed its worker) becomes an error row; a pool that breaks stops the run."""
     if executor is None:
         from .backends import open_local
 
@@ -138,7 +138,11 @@ def run_trials(specs: Sequence[TrialSpec], workers: int = 1,
                 return run_trials(specs, on_row=on_row, executor=pool.executor, trial=trial)
         rows = []
         for spec in specs:
-            rows.append(trial(spec))
+            t0 = time.perf_counter()
+            try:
+                rows.append(trial(spec))
+            except Exception as exc:  # noqa: BLE001  (as on an executor: the row says what happened)
+                rows.append(error_row(spec, exc, time.perf_counter() - t0))
             if on_row:
                 on_row(spec, rows[-1])
         return rows
