@@ -153,6 +153,7 @@ def test_trial_that_raises_becomes_an_error_row(tmp_path, workers):
     assert _keys(rows) == [("safe", "2", "0"), ("safe", "2", "1")]
     assert rows[0]["error"] == "" and rows[0]["min_separation"] != ""
     assert rows[1]["success"] == "false" and rows[1]["error"].startswith("RuntimeError: rotor failure")
+    assert "(test_campaign_backends.py:" in rows[1]["error"]  # where it was raised, also in a worker
     assert rows[1]["min_separation"] == "" and rows[1]["n_obstacles"] != ""
     assert "safe-n02-t001.toml" in _failures(out)
     assert summary[0]["errors"] == 1 and summary[0]["trials"] == 2

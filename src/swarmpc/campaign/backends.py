@@ -7,7 +7,8 @@ other in this process) and a description for campaign.json. The campaign's submi
 entry in :data:`BACKENDS`.
 
 - ``local`` (default): ``workers`` processes forked from this one after the simulator is imported
-  (a :class:`~concurrent.futures.ProcessPoolExecutor`), or this process alone for one worker.
+  (a :class:`~concurrent.futures.ProcessPoolExecutor`), or this process alone for one worker. A
+  worker ends when this process dies, however it dies (a killed campaign leaves no process behind).
 - ``dask``: ``dask.distributed``'s executor (``client.get_executor(pure=False)``: every trial runs,
   even two with the same arguments). With ``scheduler`` (``tcp://host:8786``) it connects to a
   running cluster (SLURM through dask-jobqueue, Kubernetes through dask-kubernetes, or
@@ -25,7 +26,9 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import re
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
@@ -46,6 +49,28 @@ class Pool:
     info: dict = field(default_factory=dict)
 
 
+def _end_with_parent(parent: int) -> None:
+    """In a pool worker: exit when the campaign's process dies (even by SIGKILL), not linger idle."""
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    else:
+        import threading
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True).start()
+    if os.getppid() != parent:  # died before the signal was asked for
+        os._exit(1)
+
+
 @contextlib.contextmanager
 def open_local(workers: int, scheduler: str | None = None) -> Iterator[Pool]:
     if scheduler is not None:
@@ -58,7 +83,8 @@ def open_local(workers: int, scheduler: str | None = None) -> Iterator[Pool]:
 
     from .. import simulation  # noqa: F401  (imported before forking: every worker runs this code)
 
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
+                               initializer=_end_with_parent, initargs=(os.getpid(),))
     try:
         yield Pool(pool, {"backend": "local", "workers": workers})
     except BaseException:

@@ -125,7 +125,7 @@ def _start(args) -> tuple[list[dict], Path]:
         raise UsageError("--loss must be in [0, 1) and --wind-speed in [0, 30] m/s")
     overrides = tuple(_override_item(item) for item in args.set or ())
     shard = _shard(args.shard)
-    out = Path(args.out) if args.out else Path("runs") / f"campaign-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = Path(args.out)
     return run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
                         progress=not args.quiet, conditions=conditions, overrides=overrides, backend=backend,
                         scheduler=scheduler, shard=shard), out
@@ -145,14 +145,17 @@ def run(args: argparse.Namespace) -> int:
     from .store import StoreError
     from .summary import format_table
 
+    if args.action is None and args.resume is None and args.out is None:
+        args.out = str(Path("runs") / f"campaign-{time.strftime('%Y%m%d-%H%M%S')}")
     try:
         summary, out = _merge(args) if args.action == "merge" else _start(args)
     except (UsageError, BackendError, StoreError, ScenarioError) as exc:
         print(f"swarmpc: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("swarmpc: interrupted; the finished trials are in trials.csv: continue with "
-              "'swarmpc campaign --resume DIR'", file=sys.stderr)
+        folder = args.out if args.action == "merge" else (args.resume or args.out)
+        hint = "" if args.action == "merge" else f"; continue with: swarmpc campaign --resume {folder}"
+        print(f"swarmpc: interrupted: the finished trials are in {folder}/trials.csv{hint}", file=sys.stderr)
         return 130
     print(format_table(summary))
     if (out / "failures").is_dir():

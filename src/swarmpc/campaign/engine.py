@@ -87,7 +87,7 @@ def _execute(out: Path, plan: Plan, meta: dict, backend: str, workers: int, sche
     have = {key_of(r) for r in done}
     todo = [s for s in plan.specs() if spec_key(s) not in have]
     idle = contextlib.nullcontext(Pool(None, {"backend": backend, "workers": 0}))  # nothing left to run
-    with open_backend(backend, workers, scheduler) if todo else idle as pool:
+    with open_backend(backend, max(1, min(workers, len(todo))), scheduler) if todo else idle as pool:
         out.mkdir(parents=True, exist_ok=True)
         run = {"backend": pool.info, "machine": _machine(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                "trials_run": 0, "elapsed_s": None}

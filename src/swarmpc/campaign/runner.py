@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -92,7 +93,11 @@ def error_row(spec: TrialSpec, exc: BaseException, wall_time_s: float | None = N
     """The trials.csv row of a trial that raised: failed, its figures blank, ``error`` naming the exception."""
     row = {col: None for col in TRIAL_COLUMNS}
     where = ""
-    if exc.__traceback__ is not None:
+    remote = getattr(exc.__cause__, "tb", None)  # raised in a local pool's worker: its traceback as text
+    frames = re.findall(r'File "([^"]+)", line (\d+)', remote) if isinstance(remote, str) else []
+    if frames:
+        where = f" ({os.path.basename(frames[-1][0])}:{frames[-1][1]})"
+    elif exc.__traceback__ is not None:
         last = traceback.extract_tb(exc.__traceback__)[-1]
         where = f" ({os.path.basename(last.filename)}:{last.lineno})"
     message = " ".join(f"{type(exc).__name__}: {exc}".split())[:500]  # one line, whatever the message
