@@ -123,7 +123,8 @@ def open_dask(workers: int, scheduler: str | None = None) -> Iterator[Pool]:
         if scheduler is None:
             cluster = stack.enter_context(distributed.LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR))
+                dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
+                preload=["swarmpc.simulation"]))  # each worker imports the simulator as it starts
             client = stack.enter_context(distributed.Client(cluster))
         else:
             from .store import code_fingerprint

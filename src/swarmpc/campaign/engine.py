@@ -111,6 +111,7 @@ def _execute(out: Path, plan: Plan, meta: dict, backend: str, workers: int, sche
             log.close()
             update.close()
             run["elapsed_s"] = time.perf_counter() - t0
+            write_json(out / "campaign.json", meta)  # (stopped early: what this run did, still incomplete)
     return _finish(out, plan, meta)
 
 
