@@ -71,12 +71,15 @@ def test_dask_local_cluster_gives_the_same_rows_and_stops(through, tmp_path):
 
 
 def test_running_scheduler_runs_a_shard(through, tmp_path):
-    distributed = pytest.importorskip("distributed")
     import logging
 
+    import dask
+    import distributed
+
     out = tmp_path / "remote"
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, host="127.0.0.1",
-                                  dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster:
+    with dask.config.set({"temporary-directory": str(tmp_path)}), distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         assert _campaign(out, "--scheduler", cluster.scheduler_address, "--shard", "2/4") == 0
     rows = read_csv(out / "trials.csv")

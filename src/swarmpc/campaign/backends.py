@@ -121,9 +121,17 @@ def open_dask(workers: int, scheduler: str | None = None) -> Iterator[Pool]:
 
     with contextlib.ExitStack() as stack:
         if scheduler is None:
+            import shutil
+            import tempfile
+
+            scratch = tempfile.mkdtemp(prefix="swarmpc-dask-")  # the workers' scratch, removed at the end
+            stack.callback(shutil.rmtree, scratch, ignore_errors=True)
+            import dask
+
+            stack.enter_context(dask.config.set({"temporary-directory": scratch}))  # the scheduler's too
             cluster = stack.enter_context(distributed.LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
+                dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, local_directory=scratch,
                 preload=["swarmpc.simulation"]))  # each worker imports the simulator as it starts
             client = stack.enter_context(distributed.Client(cluster))
         else:
