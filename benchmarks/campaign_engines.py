@@ -1,15 +1,15 @@
 """Trials per minute of one campaign on the local process pool and on Dask, in the same run.
 
-    .venv/bin/python benchmarks/campaign_engines.py                  # ~1-2 min on 2 cores
+    .venv/bin/python benchmarks/campaign_engines.py                  # ~3-5 min on 2 cores
     .venv/bin/python benchmarks/campaign_engines.py --repeats 5 --trials 10 --json runs/engines.json
 
-Each repeat runs the same campaign (default: both formulations, N = 3 and 5, 6 trials each, 12 s
-simulated: 24 trials) once per engine, in alternating order, each into a fresh folder, as
+Each repeat runs the same campaign (default: both formulations, N = 3 and 5, 4 trials each, 12 s
+simulated: 16 trials) once per engine, in alternating order, each into a fresh folder, as
 ``swarmpc campaign`` would: the local pool of ``--workers`` forked processes, and Dask with a
 LocalCluster of as many single-threaded workers on 127.0.0.1 (started and stopped inside the run,
 so its start-up is counted). Reported per engine: the median over repeats of trials per minute of
-the whole call (start-up, trials, summary) and of the trial loop alone; and the ratio dask / local
-of the medians and the median of the per-repeat ratios. The load average at start and end tells
+the whole call (start-up, trials, summary) and of the trial loop alone, and the seconds outside
+the loop; and the ratio dask / local of the medians and the median of the per-repeat ratios. The load average at start and end tells
 whether other work shared the cores (figures under load are slower, the ratio less so).
 """
 
@@ -39,17 +39,17 @@ def one_run(engine: str, args, folder: Path) -> dict:
     n = meta["runs"][0]["trials_run"]
     loop = meta["runs"][0]["elapsed_s"]
     return {"engine": engine, "trials": n, "wall_s": wall, "loop_s": loop,
-            "trials_per_min": 60.0 * n / wall, "loop_trials_per_min": 60.0 * n / loop}
+            "outside_loop_s": wall - loop, "trials_per_min": 60.0 * n / wall, "loop_trials_per_min": 60.0 * n / loop}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--agents", default="3,5")
-    p.add_argument("--trials", type=int, default=6)
+    p.add_argument("--trials", type=int, default=4)
     p.add_argument("--duration", type=float, default=12.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--json", help="also write the figures as JSON")
     args = p.parse_args()
     args.agents = [int(n) for n in args.agents.split(",")]
@@ -63,13 +63,16 @@ def main() -> None:
                 r["repeat"] = rep
                 runs.append(r)
                 print(f"repeat {rep} {engine:5s}: {r['trials']} trials, {r['wall_s']:6.1f} s, "
-                      f"{r['trials_per_min']:6.1f} trials/min ({r['loop_trials_per_min']:6.1f} in the trial loop)",
+                      f"{r['trials_per_min']:6.1f} trials/min ({r['loop_trials_per_min']:6.1f} in the trial loop; "
+                      f"{r['outside_loop_s']:4.1f} s start-up and summary)",
                       flush=True)
     load_end = os.getloadavg()
 
     def med(engine: str, key: str) -> float:
         return statistics.median(r[key] for r in runs if r["engine"] == engine)
 
+    paired_loop = [d["loop_trials_per_min"] / loc["loop_trials_per_min"] for loc in runs if loc["engine"] == "local"
+                   for d in runs if d["engine"] == "dask" and d["repeat"] == loc["repeat"]]
     paired = [d["trials_per_min"] / loc["trials_per_min"] for loc in runs if loc["engine"] == "local"
               for d in runs if d["engine"] == "dask" and d["repeat"] == loc["repeat"]]
     report = {
@@ -80,18 +83,22 @@ def main() -> None:
                     "load_average_end": load_end},
         "median_trials_per_min": {e: med(e, "trials_per_min") for e in ENGINES},
         "median_loop_trials_per_min": {e: med(e, "loop_trials_per_min") for e in ENGINES},
+        "median_outside_loop_s": {e: med(e, "outside_loop_s") for e in ENGINES},
         "dask_over_local": med("dask", "trials_per_min") / med("local", "trials_per_min"),
         "dask_over_local_loop": med("dask", "loop_trials_per_min") / med("local", "loop_trials_per_min"),
         "dask_over_local_paired_median": statistics.median(paired),
+        "dask_over_local_loop_paired_median": statistics.median(paired_loop),
         "runs": runs,
     }
     print(f"\nmachine: {report['machine']['cpus']} cpus, load average {load_start[0]:.2f} at start, "
           f"{load_end[0]:.2f} at end")
     for e in ENGINES:
         print(f"{e:5s}: median {report['median_trials_per_min'][e]:6.1f} trials/min "
-              f"({report['median_loop_trials_per_min'][e]:6.1f} in the trial loop)")
+              f"({report['median_loop_trials_per_min'][e]:6.1f} in the trial loop), "
+              f"{report['median_outside_loop_s'][e]:.1f} s start-up and summary")
     print(f"dask / local: {report['dask_over_local']:.3f} (trial loop {report['dask_over_local_loop']:.3f}, "
-          f"median of paired repeats {report['dask_over_local_paired_median']:.3f})")
+          f"median of paired repeats {report['dask_over_local_paired_median']:.3f}, "
+          f"trial loop {report['dask_over_local_loop_paired_median']:.3f})")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")

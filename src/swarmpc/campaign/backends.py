@@ -143,7 +143,11 @@ def open_dask(workers: int, scheduler: str | None = None) -> Iterator[Pool]:
             except (OSError, TimeoutError) as exc:
                 raise BackendError(f"--scheduler {scheduler}: no Dask scheduler answered within "
                                    f"{CONNECT_TIMEOUT_S:.0f} s ({type(exc).__name__})") from None
-            theirs = client.run(code_fingerprint)  # {worker address: fingerprint}, workers there now
+            try:
+                theirs = client.run(code_fingerprint)  # {worker address: fingerprint}, workers there now
+            except Exception as exc:  # noqa: BLE001  (e.g. a worker without swarmpc installed)
+                raise BackendError(f"--scheduler {scheduler}: a worker cannot run swarmpc "
+                                   f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
             other = sorted(w for w, sha in theirs.items() if sha != code_fingerprint())
             if other:
                 raise BackendError(f"--scheduler {scheduler}: worker {other[0]} runs other swarmpc code "
