@@ -8,8 +8,11 @@ simulated: 16 trials) once per engine, in alternating order, each into a fresh f
 ``swarmpc campaign`` would: the local pool of ``--workers`` forked processes, and Dask with a
 LocalCluster of as many single-threaded workers on 127.0.0.1 (started and stopped inside the run,
 so its start-up is counted). Reported per engine: the median over repeats of trials per minute of
-the whole call (start-up, trials, summary) and of the trial loop alone, and the seconds outside
-the loop; and the ratio dask / local of the medians and the median of the per-repeat ratios. The load average at start and end tells
+the whole call (start-up, trials, summary) and of the trial loop alone, the seconds outside the
+loop, and the share of the workers' time in the loop not spent inside a trial (1 - the sum of the
+trials' ``wall_time_s`` / (loop time x workers): dispatch, result transfer and the tail where one
+worker has nothing left to do); and the ratio dask / local of the medians and the median of the
+per-repeat ratios. The load average at start and end tells
 whether other work shared the cores (figures under load are slower, the ratio less so).
 """
 
@@ -28,7 +31,7 @@ ENGINES = ("local", "dask")
 
 
 def one_run(engine: str, args, folder: Path) -> dict:
-    from swarmpc.campaign import run_campaign
+    from swarmpc.campaign import read_csv, run_campaign
 
     out = folder / engine
     t0 = time.perf_counter()
@@ -38,7 +41,9 @@ def one_run(engine: str, args, folder: Path) -> dict:
     meta = json.loads((out / "campaign.json").read_text())
     n = meta["runs"][0]["trials_run"]
     loop = meta["runs"][0]["elapsed_s"]
+    in_trials = sum(float(r["wall_time_s"]) for r in read_csv(out / "trials.csv"))
     return {"engine": engine, "trials": n, "wall_s": wall, "loop_s": loop,
+            "idle_share": 1.0 - in_trials / (loop * args.workers),
             "outside_loop_s": wall - loop, "trials_per_min": 60.0 * n / wall, "loop_trials_per_min": 60.0 * n / loop}
 
 
@@ -64,7 +69,8 @@ def main() -> None:
                 runs.append(r)
                 print(f"repeat {rep} {engine:5s}: {r['trials']} trials, {r['wall_s']:6.1f} s, "
                       f"{r['trials_per_min']:6.1f} trials/min ({r['loop_trials_per_min']:6.1f} in the trial loop; "
-                      f"{r['outside_loop_s']:4.1f} s start-up and summary)",
+                      f"{r['outside_loop_s']:4.1f} s start-up and summary; workers idle "
+                      f"{100 * r['idle_share']:4.1f} % of the loop)",
                       flush=True)
     load_end = os.getloadavg()
 
@@ -84,6 +90,7 @@ def main() -> None:
         "median_trials_per_min": {e: med(e, "trials_per_min") for e in ENGINES},
         "median_loop_trials_per_min": {e: med(e, "loop_trials_per_min") for e in ENGINES},
         "median_outside_loop_s": {e: med(e, "outside_loop_s") for e in ENGINES},
+        "median_idle_share": {e: med(e, "idle_share") for e in ENGINES},
         "dask_over_local": med("dask", "trials_per_min") / med("local", "trials_per_min"),
         "dask_over_local_loop": med("dask", "loop_trials_per_min") / med("local", "loop_trials_per_min"),
         "dask_over_local_paired_median": statistics.median(paired),
@@ -95,7 +102,8 @@ def main() -> None:
     for e in ENGINES:
         print(f"{e:5s}: median {report['median_trials_per_min'][e]:6.1f} trials/min "
               f"({report['median_loop_trials_per_min'][e]:6.1f} in the trial loop), "
-              f"{report['median_outside_loop_s'][e]:.1f} s start-up and summary")
+              f"{report['median_outside_loop_s'][e]:.1f} s start-up and summary, workers idle "
+              f"{100 * report['median_idle_share'][e]:.1f} % of the trial loop")
     print(f"dask / local: {report['dask_over_local']:.3f} (trial loop {report['dask_over_local_loop']:.3f}, "
           f"median of paired repeats {report['dask_over_local_paired_median']:.3f}, "
           f"trial loop {report['dask_over_local_loop_paired_median']:.3f})")
