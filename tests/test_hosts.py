@@ -82,5 +82,5 @@ def test_block_with_plan_keys_equals_inboxes_and_forgets_old_plans():
         sim.step()
         published = list(sim._published)
         for i, (cmd, msg) in enumerate(keyed):
-            assert np.array_equal(cmd.plan, sim._rec.plans[k, i]) and msg.step == k
+            assert np.array_equal(cmd.plan, sim.recorder.recording.plans[k, i]) and msg.step == k
         assert len(block.plans) <= 3 * 3  # plans of the last steps only

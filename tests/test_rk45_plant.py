@@ -17,6 +17,7 @@ from swarmpc import Simulation, load_scenario
 from swarmpc.dynamics import TABLE_I, Vehicle, swarm_derivative
 from swarmpc.dynamics.compiled import derivative_into, plant_arrays
 from swarmpc.dynamics.integrators import Integrator, PlantInputs, plant_step
+from swarmpc.dynamics.vehicle import vehicle_of
 from swarmpc.dynamics.rk45_plant import RK45_ATOL, RK45_RTOL, RK45Plant, _RestartableRK45, step_rk45
 from test_dynamics import random_states
 
@@ -151,15 +152,14 @@ def test_closed_loop_with_carried_step_matches_from_scratch():
     sc = load_scenario("case2")
     runs = {}
     for carry in (True, False):
-        sim = Simulation(sc, integrator="rk45")
-        sim._rk45_plant = RK45Plant(sim.vehicle, carry_step=carry)
+        sim = Simulation(sc, plant=RK45Plant(vehicle_of(sc), carry_step=carry))
         for _ in range(150):
             sim.step()
         runs[carry] = sim
     a, b = runs[True], runs[False]
     np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-8)
-    assert a._rk45_plant.intervals == 150 * sc.attitude.rate_multiple
-    assert a._rk45_plant.evaluations < 7.1 * a._rk45_plant.intervals < b._rk45_plant.evaluations
+    assert a.plant.intervals == 150 * sc.attitude.rate_multiple
+    assert a.plant.evaluations < 7.1 * a.plant.intervals < b.plant.evaluations
 
 
 def test_without_restart_the_same_numbers(monkeypatch):

@@ -179,7 +179,7 @@ def test_a_workers_block_keeps_its_own_plans():
         sim.step()
         published = list(sim._published)
         for i, (cmd, msg) in zip((1, 2), out):
-            assert np.array_equal(cmd.plan, sim._rec.plans[k, i]) and msg.step == k
+            assert np.array_equal(cmd.plan, sim.recorder.recording.plans[k, i]) and msg.step == k
 
 
 def test_local_pids_hold_the_simulators_integrals():

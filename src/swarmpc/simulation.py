@@ -14,61 +14,37 @@ afterwards. Per control step k:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .control.altitude import Fallback
 from .control.attitude import AttitudePID
-from .control.qp import QPStatus
 from .coordination.transport import LinkModelTransport, Transport
 from .dynamics.compiled import plant_arrays
-from .dynamics.integrators import Integrator, PlantInputs, plant_step
+from .dynamics.integrators import Integrator, PlantInputs
+from .dynamics.plant import Plant, RK4Plant, make_plant
 from .dynamics.rigid_body import inertial_velocities
 from .dynamics.state import POS, STATE_DIM
-from .dynamics.vehicle import Vehicle
+from .dynamics.vehicle import vehicle_of
 from .inner_loop import pid_rk4_substeps, pid_step
-from .metrics import compute_metrics
-from .result import SimulationResult, SolverLog
+from .recorder import Recorder
+from .result import SimulationResult
 from .scenario import Scenario
 from .hosts import AgentInput, Fleet, Snapshot
 from .world import World
 
-_STATUS = {QPStatus.OPTIMAL: 0, QPStatus.INFEASIBLE: 1, QPStatus.FAILED: 2}
-_FALLBACK = {Fallback.NONE: 0, Fallback.SOFT: 1, Fallback.HOLD: 2}  # by member: Enum.value is a slow property
 _NO_WIND = np.zeros((0, 3))
-_LOG_FIELDS = ("altitude_status", "altitude_fallback", "altitude_time", "planar_status", "planar_fallback",
-               "planar_time", "planar_slack", "planar_near_slack", "agent_rows", "obstacle_rows")
-
-
-@dataclass(frozen=True)
-class _Recording:
-    """The recorded signals, allocated for all K+1 steps: (K+1, N, ...) arrays (as in the result)."""
-
-    states: np.ndarray
-    reference: np.ndarray
-    thrust: np.ndarray
-    virtual: np.ndarray
-    setpoint: np.ndarray
-    plans: np.ndarray
-    sensed: np.ndarray
-    plan_steps: np.ndarray
-
-
-def vehicle_of(scenario: Scenario) -> Vehicle:
-    """The plant's parameters (Table I, plus the wind table's drag when there is wind)."""
-    v = scenario.vehicle
-    drag = scenario.wind.drag if scenario.wind is not None else 0.0
-    return Vehicle(mass=v.mass, arm_length=v.arm_length, radius=v.radius, inertia=v.inertia, gravity=v.gravity,
-                   drag=drag)
 
 
 class Simulation:
     """Configure, then :meth:`step` or :meth:`run`.
 
-    ``workers``: processes the agents' controllers run in (default ``[simulation] workers``, 1);
-    any number gives the same run (:mod:`.hosts`). :meth:`run` stops them at the end; after
-    stepping by hand, call ``fleet.close()`` (or let the simulation be garbage-collected)."""
+    ``plant``: what the agents fly (:class:`~swarmpc.dynamics.plant.Plant`: all agents' states,
+    thrust and torques in, states after dt out); default swarmpc's own for ``integrator``
+    (default ``[simulation] integrator``). ``transport``: how plans travel (default the
+    ``[communication]`` table's link model). ``workers``: processes the agents' controllers run
+    in (default ``[simulation] workers``, 1); any number gives the same run (:mod:`.hosts`).
+    :meth:`run` stops them at the end; after stepping by hand, call ``fleet.close()`` (or let the
+    simulation be garbage-collected)."""
 
     def __init__(
         self,
@@ -78,10 +54,14 @@ class Simulation:
         integrator: str | None = None,
         transport: Transport | None = None,
         workers: int | None = None,
+        plant: Plant | None = None,
     ) -> None:
         self.scenario = scenario
         self.vehicle = vehicle_of(scenario)
         self.integrator = Integrator(integrator or scenario.simulation.integrator.value)
+        if plant is not None and not isinstance(plant, Plant):
+            raise TypeError(f"plant must have a step(states, inputs, dt) method, not {type(plant).__name__}")
+        self.plant = plant if plant is not None else make_plant(self.integrator, self.vehicle)
         self.solver = solver or scenario.simulation.solver.value
         n = len(scenario.agents)
         self.n = n
@@ -93,7 +73,7 @@ class Simulation:
         self.states = np.zeros((n, STATE_DIM))
         self.states[:, POS] = np.array([a.start for a in scenario.agents], dtype=float)
         self.k = 0
-        self._allocate()
+        self.recorder = Recorder(scenario, self.world)
         pid = AttitudePID(scenario.attitude, scenario.dt / scenario.attitude.rate_multiple)  # one tuning for all
         self._pid = (*(np.tile(g, (n, 1)) for g in (pid.kp, pid.ki, pid.kd)), pid.dt, pid.integral_limit,
                      pid.torque_limit)
@@ -108,22 +88,6 @@ class Simulation:
             self.transport.publish(msg)
         self.transport.end_step()
 
-    def _allocate(self) -> None:
-        steps, n, m = self.scenario.steps + 1, self.n, self.world.radii.size
-        hp = self.scenario.planar_mpc.prediction_horizon
-        self._rec = _Recording(
-            states=np.zeros((steps, n, STATE_DIM)),
-            reference=np.zeros((steps, n, 3)),
-            thrust=np.zeros((steps, n)),
-            virtual=np.zeros((steps, n, 2)),
-            setpoint=np.zeros((steps, n, 3)),
-            plans=np.zeros((steps, n, hp + 1, 3)),
-            sensed=np.zeros((steps, n, m), dtype=bool),
-            plan_steps=np.full((steps, n, n), -1, dtype=np.int32),
-        )
-        self._log = SolverLog.allocate(steps, n)
-        self._log_columns = tuple(getattr(self._log, name) for name in _LOG_FIELDS)  # what _record writes, per step
-
     @property
     def time(self) -> float:
         return self.k * self.scenario.dt
@@ -136,7 +100,6 @@ class Simulation:
         """One control step k: observe, solve, publish, record, then advance the plant (k < K)."""
         k, t = self.k, self.time
         states = self.states
-        self._rec.states[k] = states
         velocities = inertial_velocities(states)
         detection, local = self.scenario.avoidance.detection_range, len(self.agents)
         # the local controllers' observations here; worker processes make theirs from the snapshot
@@ -170,28 +133,9 @@ class Simulation:
     def _record(self, k: int, cmds: list, masks: np.ndarray) -> None:
         """Step k's commands (agent order) into the recording, and the thrust and set-points the
         inner loop holds."""
-        rec = self._rec
-        thrust, setpoint, reference, virtual, plans, plan_steps = (rec.thrust[k], rec.setpoint[k], rec.reference[k],
-                                                                   rec.virtual[k], rec.plans[k], rec.plan_steps[k])
-        a_status, a_fallback, a_time, p_status, p_fallback, p_time, slack, near, n_agent, n_obstacle = (
-            column[k] for column in self._log_columns)
+        self.recorder.record(k, self.states, cmds, masks)
         for i, cmd in enumerate(cmds):
-            thrust[i], setpoint[i] = cmd.thrust, cmd.setpoint
-            reference[i] = cmd.reference  # offsets; a failed agent's hold
-            virtual[i], plans[i] = cmd.virtual, cmd.plan
-            if cmd.plan_steps:  # per item: cheaper than a fancy assignment up to many dozens
-                row = plan_steps[i]
-                for j, s in cmd.plan_steps.items():
-                    row[j] = s
-            alt, pl = cmd.altitude, cmd.planar
-            a_status[i], a_fallback[i], a_time[i] = _STATUS[alt.status], _FALLBACK[alt.fallback], alt.solve_time
-            p_status[i], p_fallback[i], p_time[i] = _STATUS[pl.status], _FALLBACK[pl.fallback], pl.solve_time
-            slack[i], near[i] = pl.slack, pl.near_slack
-            n_agent[i], n_obstacle[i] = cmd.n_agent_rows, cmd.n_obstacle_rows
-        self._thrust[:] = thrust
-        self._setpoint[:] = setpoint
-        if masks.size:
-            rec.sensed[k] = masks
+            self._thrust[i], self._setpoint[i] = cmd.thrust, cmd.setpoint
 
     def _advance_plant(self, wind: np.ndarray | None = None) -> None:
         """The inner loop (see :mod:`.inner_loop`): every agent's PID and the plant, ``rate_multiple``
@@ -208,19 +152,16 @@ class Simulation:
         states = np.array(self.states, dtype=float, order="C")
         if wind is not None:
             wind = np.ascontiguousarray(wind, dtype=float).reshape(self.n, 3)
-        if self.integrator is Integrator.RK4:  # one compiled call: PID + RK4, all sub-steps, all agents
+        if type(self.plant) is RK4Plant:  # swarmpc's RK4: PID + RK4, all sub-steps, all agents in one compiled call
             finite = pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim, sub,
                                       *self._plant, _NO_WIND if wind is None else wind, wind is not None)
-        else:  # SciPy RK45 per sub-step; one solver for the run, the step size carried (RK45Plant)
-            plant = self.__dict__.get("_rk45_plant")
-            if plant is None:
-                from .dynamics.rk45_plant import RK45Plant
-
-                plant = self._rk45_plant = RK45Plant(self.vehicle)
+        else:  # any plant: the PID, then the plant's step, per sub-interval
             for _ in range(sub):
                 torque = pid_step(states, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim)
-                states = plant_step(states, PlantInputs(thrust, torque, wind), dt_in, self.vehicle, self.integrator,
-                                    plant)
+                states = np.array(self.plant.step(states, PlantInputs(thrust, torque, wind), dt_in), dtype=float,
+                                  order="C")
+                if states.shape != (self.n, STATE_DIM):
+                    raise ValueError(f"the plant returned states of shape {states.shape}, not ({self.n}, {STATE_DIM})")
             finite = np.all(np.isfinite(states))
         self.states = states
         if not finite:
@@ -245,17 +186,8 @@ class Simulation:
         return self.result(wall)
 
     def result(self, wall_time_s: float = float("nan")) -> SimulationResult:
-        steps = self.k
-        rec = {f.name: getattr(self._rec, f.name)[:steps] for f in fields(_Recording)}
-        t = np.arange(steps) * self.scenario.dt
-        log = SolverLog(*(getattr(self._log, f)[:steps] for f in self._log.__dataclass_fields__))
-        res = SimulationResult(
-            scenario=self.scenario, t=t, **rec,
-            obstacle_centers=self.world.centers(t).reshape(steps, -1, 3),
-            obstacle_radii=self.world.radii, solver=log, wall_time_s=wall_time_s,
-        )
-        res.metrics.update(compute_metrics(res))
-        return res
+        """The steps run so far, with the metrics and the guarantee audit."""
+        return self.recorder.result(wall_time_s)
 
 
 def run(scenario: Scenario | str, *, solver: str | None = None, integrator: str | None = None,

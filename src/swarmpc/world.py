@@ -1,7 +1,7 @@
 """The environment the agents fly in: obstacles (possibly moving), wind, and what sensors see.
 
 The simulator owns the world; agents only get what their sensors report (obstacles and other
-vehicles within the detection range d_thres), through :class:`~swarmpc.control.agent.Observation`.
+vehicles within the detection range d_thres), through :class:`~swarmpc.observation.Observation`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from .control.agent import Observation
+from .dynamics.rigid_body import inertial_velocities
+from .observation import Observation
 from .coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from .dynamics.state import POS
 from .dynamics.wind import WindField
@@ -80,6 +81,8 @@ class World:
         self.agent_radius = scenario.vehicle.radius
         n = len(scenario.agents)
         self.wind = WindField(scenario.wind, n, scenario.dt) if scenario.wind is not None else None
+        self.dt = scenario.dt
+        self.detection_range = scenario.avoidance.detection_range
 
     def centers(self, t) -> np.ndarray:
         """(M, 3) obstacle centres at time t, m; for times t (K,), (K, M, 3)."""
@@ -147,6 +150,13 @@ class World:
         ids = range(states.shape[0]) if agents is None else agents
         observations = [Observation(step, t, own[i], obstacles[a], neighbours[a], vel[i]) for a, i in enumerate(ids)]
         return observations, masks
+
+    def observations(self, step: int, states: np.ndarray) -> tuple[list[Observation], np.ndarray]:
+        """Every agent's :class:`~swarmpc.observation.Observation` at step k from the vehicles'
+        states (N, 12) (NED, swarmpc's 12-state), as the simulator's sensors make them (the
+        scenario's obstacles and d_thres), and the masks (N, M) of the obstacles each senses."""
+        states = np.ascontiguousarray(states, dtype=float)
+        return self.observe(step, step * self.dt, states, inertial_velocities(states), self.detection_range)
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
         """(N, 3) inertial wind at each agent for this control step, or None in still air."""

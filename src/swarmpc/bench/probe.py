@@ -125,13 +125,13 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
     world = sim.world  # the simulator's own parts (in "simulator": the rest of the step)
     world.observe = _timed(world.observe, lambda dt, _a: probe.spread("sensing", dt))
     sim._record = _timed(sim._record, lambda dt, _a: probe.spread("recording", dt))
+    sim.plant.step = _timed(sim.plant.step, lambda dt, _a: probe.spread("plant", dt))
     tr = sim.transport
     tr.publish = _timed(tr.publish, lambda dt, a: probe.add("messaging", dt, a[0].sender))
     tr.receive = _timed(tr.receive, lambda dt, a: probe.add("messaging", dt, a[0]))
     tr.end_step = _timed(tr.end_step, lambda dt, _a: probe.spread("messaging", dt))
     patches = {
         (simulation_module, "pid_step"): lambda dt, _a: probe.spread("pid", dt),
-        (simulation_module, "plant_step"): lambda dt, _a: probe.spread("plant", dt),
         (simulation_module, "pid_rk4_substeps"): lambda dt, _a: probe.spread("inner_loop", dt),
         # the one-call agent step as Python calls it: numba's argument conversion and dispatch + its inside
         (cascade_module, "cascade_step"): lambda dt, _a: probe.add("compiled_call", dt),

@@ -30,6 +30,7 @@ from ..coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
 from ..dynamics.vehicle import Vehicle
+from ..observation import Observation
 from ..reference import Reference
 from ..scenario.schema import Formulation, HoverReference, Scenario
 from .altitude import AltitudeMPC, MPCOutcome
@@ -40,34 +41,22 @@ from .qp import make_solver
 from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
 
 
-@dataclass(frozen=True, init=False)
-class Observation:
-    """What an agent measures at step k: its state (12,), and the obstacles and other vehicles its
-    sensor reports within the detection range. ``velocity`` (3,) is its inertial velocity
-    v_I = R v_B (eq. 1a) of ``state``, if the sensor reports it (else the agent computes it)."""
-
-    step: int
-    time: float
-    state: np.ndarray
-    obstacles: tuple[SensedObstacle, ...] = ()
-    neighbours: SensedAgents = NO_AGENTS
-    velocity: np.ndarray | None = None
-
-    def __init__(self, step: int, time: float, state: np.ndarray, obstacles: tuple[SensedObstacle, ...] = (),
-                 neighbours: SensedAgents = NO_AGENTS, velocity: np.ndarray | None = None) -> None:
-        """The dataclass's fields, set through the instance dict (frozen; one update instead of a
-        call per field: every agent observes every step)."""
-        self.__dict__.update(step=step, time=time, state=state, obstacles=obstacles, neighbours=neighbours,
-                             velocity=velocity)
-
-
-@dataclass(frozen=True, init=False)
+@dataclass(frozen=True)
 class AgentCommand:
-    """Result of one MPC step of one agent.
+    """What one MPC step of one agent commands (eqs. 10-13), at two levels.
 
-    thrust: f_t(k), N. virtual: (2,) [u_x, u_y](k). setpoint: (3,) [phi_d, theta_d, psi_d], rad.
-    plan: (Hp+1, 3) positions, row 0 measured, rows 1.. predicted (altitude plan for z).
-    reference: (3,) the agent's reference position p_d(t_k) (with its offset), m.
+    - For a simulator with its own attitude controller: ``thrust`` f_t(k), N (collective, along
+      the body's -z axis in NED), and ``setpoint`` (3,) [phi_d, theta_d, psi_d], rad (ZYX Euler,
+      NED/FRD); :meth:`to_zup` gives them in z-up/FLU conventions.
+    - For a simulator that takes body torques: the same thrust, and the torques of the attitude
+      PID (eq. 19) from :meth:`swarmpc.Controller.torque` at the inner-loop rate.
+
+    virtual: (2,) [u_x, u_y](k), the x-y MPC's virtual inputs (11a-b). plan: (Hp+1, 3) the
+    positions it plans, m (row 0 measured, rows 1.. predicted; the altitude plan for z).
+    altitude, planar: the two MPCs' outcomes (status, fallback, solve time, slack). n_agent_rows,
+    n_obstacle_rows: avoidance rows of each kind in the x-y QP. plan_steps: per neighbour, the
+    step s of the plan pair its separating planes used. reference: (3,) p_d(t_k) with the agent's
+    offset, m.
     """
 
     thrust: float
@@ -78,17 +67,22 @@ class AgentCommand:
     planar: MPCOutcome
     n_agent_rows: int
     n_obstacle_rows: int
-    plan_steps: dict[int, int] = field(default_factory=dict)  # neighbour -> step s of the plan pair its planes used
+    plan_steps: dict[int, int] = field(default_factory=dict)
     reference: np.ndarray | None = None
 
-    def __init__(self, thrust: float, virtual: np.ndarray, setpoint: np.ndarray, plan: np.ndarray,
-                 altitude: MPCOutcome, planar: MPCOutcome, n_agent_rows: int, n_obstacle_rows: int,
-                 plan_steps: dict[int, int] | None = None, reference: np.ndarray | None = None) -> None:
-        """The dataclass's fields, set through the instance dict (frozen; one update instead of a
-        call per field: a command is made every agent-step)."""
-        self.__dict__.update(thrust=thrust, virtual=virtual, setpoint=setpoint, plan=plan, altitude=altitude,
-                             planar=planar, n_agent_rows=n_agent_rows, n_obstacle_rows=n_obstacle_rows,
-                             plan_steps={} if plan_steps is None else plan_steps, reference=reference)
+    @property
+    def attitude(self) -> tuple[float, float, float, float]:
+        """(f_t N, phi_d, theta_d, psi_d rad): collective thrust and attitude set-point, NED/FRD."""
+        phi, theta, psi = (float(v) for v in self.setpoint)
+        return float(self.thrust), phi, theta, psi
+
+    def to_zup(self) -> tuple[float, np.ndarray]:
+        """(f_t N, quaternion (x, y, z, w)): the thrust (along the FLU body's +z) and the attitude
+        set-point as a body-to-world quaternion in a z-up world (R_zup = D R_NED D)."""
+        from ..observation import FLIP, quaternion_from_rotation, rotation_from_euler
+
+        rot = FLIP[:, None] * rotation_from_euler(*(float(v) for v in self.setpoint)) * FLIP[None, :]
+        return float(self.thrust), quaternion_from_rotation(rot)
 
 
 class AvoidanceRows(NamedTuple):

@@ -43,3 +43,12 @@ class Vehicle:
 
 
 TABLE_I = Vehicle()
+
+
+def vehicle_of(scenario) -> Vehicle:
+    """A scenario's vehicle: its ``[vehicle]`` table (Table I), plus the ``[wind]`` table's drag
+    when there is wind."""
+    v = scenario.vehicle
+    drag = scenario.wind.drag if scenario.wind is not None else 0.0
+    return Vehicle(mass=v.mass, arm_length=v.arm_length, radius=v.radius, inertia=v.inertia, gravity=v.gravity,
+                   drag=drag)
