@@ -17,8 +17,8 @@ import tracemalloc
 
 import numpy as np
 
-import swarmpc.control.compiled_mpc as compiled_mpc
-from swarmpc.control import daqp_c
+import swarmpc.kernels.mpc_step as compiled_mpc
+from swarmpc.kernels import daqp_c
 from swarmpc.bench import grid_scenario
 from swarmpc.coordination.transport import LinkModelTransport
 from swarmpc.simulation import Simulation

@@ -10,7 +10,8 @@ import pytest
 
 import swarmpc
 from swarmpc.bench import truncated
-from swarmpc.control import cascade, compiled_mpc
+from swarmpc.control import cascade
+from swarmpc.kernels import mpc_step as compiled_mpc
 from swarmpc.scenario import load_scenario, parse_scenario
 
 FIELDS = ("states", "thrust", "virtual", "setpoint", "plans", "reference", "sensed", "plan_steps")
@@ -93,7 +94,7 @@ def test_a_grid_swarm_with_pruned_links_is_the_python_path_bit_for_bit(monkeypat
 def test_a_warm_slot_keeps_its_multipliers_when_it_grows():
     """Growing a warm-start slot (a caller asked for a larger workspace) keeps what the next solve
     starts from: the multipliers by row and by key, and which keys the last solve had."""
-    from swarmpc.control.daqp_c import WarmSlot
+    from swarmpc.kernels.daqp_c import WarmSlot
 
     slot = WarmSlot()
     slot.lam[:5], slot.keyed[:7], slot.prev[:3], slot.info[:] = np.arange(5) + 1.0, np.arange(7) + 2.0, [1, 2, 3], \

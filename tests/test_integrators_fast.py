@@ -13,11 +13,11 @@ import pytest
 from swarmpc import Simulation, load_scenario
 from swarmpc.control.attitude import AttitudePID, pid_torques, pid_torques_compiled
 from swarmpc.dynamics import TABLE_I, Vehicle, swarm_derivative
-from swarmpc.dynamics.compiled import derivative, plant_arrays, rk4
+from swarmpc.kernels.plant import derivative, plant_arrays, rk4
 from swarmpc.dynamics.integrators import Integrator, PlantInputs, plant_step, step_rk4_numpy
 from swarmpc.dynamics.rigid_body import euler_rates
 from swarmpc.dynamics.state import ANG
-from swarmpc.inner_loop import pid_rk4_substeps, pid_step
+from swarmpc.kernels.inner_loop import pid_rk4_substeps, pid_step
 from swarmpc.metrics import PAPER_TABLE_V, min_separation_per_step, obstacle_clearance_per_step
 from test_dynamics import random_states as dynamics_random_states
 

@@ -17,8 +17,8 @@ from swarmpc.control.agent import AgentController
 from swarmpc.control.altitude import AltitudeMPC, Fallback
 from swarmpc.control.planar import PlanarMPC
 from swarmpc.control.qp import DAQPSolver, QPStatus, QuadraticProgram, SLSQPSolver, make_solver
-from swarmpc.control.setpoints import attitude_setpoint
-from swarmpc.control.tracking import cumulative_rows, tracking_terms
+from swarmpc.kernels.setpoints import attitude_setpoint
+from swarmpc.kernels.tracking import cumulative_rows, tracking_terms
 from swarmpc.coordination.constraints import HalfSpaces, KeepOuts, Kind, keepout_distances
 from swarmpc.coordination.messages import PlanMessage
 from swarmpc.dynamics import TABLE_I, S

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from swarmpc.control.packed import Packed, item, mat, pack_checked, vec
+from swarmpc.kernels.packed import Packed, item, mat, pack_checked, vec
 
 ITEMS = (2.5, np.arange(6.0).reshape(2, 3), 7, np.array([3, 1, 4]), np.arange(4.0), np.ones((0, 2)),
          np.arange(6).reshape(3, 2), True)

@@ -1,4 +1,4 @@
-"""The planar MPC's compiled QP (:func:`swarmpc.control.planar_rows.planar_qp`) equals the NumPy
+"""The planar MPC's compiled QP (:func:`swarmpc.kernels.planar_rows.planar_qp`) equals the NumPy
 code it replaced (kept here as references: the cost (17) per axis, the input rows, the half-space
 and speed rows), to rounding: the compiled loops sum in another order than BLAS (rtol 1e-12)."""
 
@@ -9,7 +9,7 @@ import pytest
 
 from swarmpc.control.planar import PlanarMPC
 from swarmpc.control.qp import DAQPSolver, QPStatus, QuadraticProgram
-from swarmpc.control.tracking import cumulative_rows
+from swarmpc.kernels.tracking import cumulative_rows
 from swarmpc.coordination.constraints import HalfSpaces, Kind
 from swarmpc.dynamics.vehicle import TABLE_I
 from swarmpc.scenario import load_scenario
@@ -51,7 +51,7 @@ def speed_rows_reference(mpc: PlanarMPC, gain: float, free_v: np.ndarray):
 def cost_reference(mpc: PlanarMPC, gain, free_p, free_v, ref_p, ref_v, previous):
     """The cost (17) per axis and term from the gains (tracking_terms), plus the slack penalties."""
     from swarmpc.control.planar import BRAKING_FACTOR, NEAR_FACTOR
-    from swarmpc.control.tracking import tracking_terms
+    from swarmpc.kernels.tracking import tracking_terms
 
     def axis_tracking_terms(axis, beta, err_p, err_v, q1, q2, r):
         return tracking_terms(beta * axis.sp, beta * axis.sv, err_p, err_v, q1, q2, r)

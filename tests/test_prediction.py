@@ -119,7 +119,7 @@ def test_prediction_is_affine_in_the_moves():
 
 def test_axis_tracking_terms_equal_the_general_form():
     """The compiled Gram-matrix cost (H, f added into a block) equals building it from the gains."""
-    from swarmpc.control.tracking import axis_terms_into, tracking_terms
+    from swarmpc.kernels.tracking import axis_terms_into, tracking_terms
 
     rng = np.random.default_rng(7)
     for lag in (0.0, 0.67):

@@ -15,7 +15,7 @@ from scipy.integrate import RK45, solve_ivp
 
 from swarmpc import Simulation, load_scenario
 from swarmpc.dynamics import TABLE_I, Vehicle, swarm_derivative
-from swarmpc.dynamics.compiled import derivative_into, plant_arrays
+from swarmpc.kernels.plant import derivative_into, plant_arrays
 from swarmpc.dynamics.integrators import Integrator, PlantInputs, plant_step
 from swarmpc.dynamics.vehicle import vehicle_of
 from swarmpc.dynamics.rk45_plant import RK45_ATOL, RK45_RTOL, RK45Plant, _RestartableRK45, step_rk45

@@ -20,7 +20,7 @@ from swarmpc.coordination.avoidance import (
     sensed_agent_keepouts,
     separating_planes,
 )
-from swarmpc.coordination.compiled import tangent_rows
+from swarmpc.kernels.planes import tangent_rows
 from swarmpc.coordination.constraints import KeepOuts, Kind, linearize
 from swarmpc.coordination.messages import PlanMessage
 from swarmpc.reference import Reference

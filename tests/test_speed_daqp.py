@@ -13,7 +13,7 @@ from test_mpc import RecordingSolver, assert_same_solution, random_altitude_like
 
 import swarmpc
 from swarmpc.bench import truncated
-from swarmpc.control import daqp_c
+from swarmpc.kernels import daqp_c
 from swarmpc.control import qp as qp_module
 from swarmpc.control.qp import DAQPSolver, QPStatus, QuadraticProgram
 from swarmpc.scenario import load_scenario

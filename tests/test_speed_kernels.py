@@ -12,7 +12,7 @@ import pytest
 
 from swarmpc.control.altitude import AltitudeMPC, Fallback, MPCOutcome
 from swarmpc.control.qp import DAQPSolver, QPSolution, QPStatus, QuadraticProgram
-from swarmpc.control.tracking import axis_terms_into, cumulative_rows
+from swarmpc.kernels.tracking import axis_terms_into, cumulative_rows
 from swarmpc.dynamics.prediction import CondensedAxis
 from swarmpc.dynamics.vehicle import TABLE_I
 from swarmpc.scenario.schema import AltitudeMPCConfig

@@ -13,7 +13,8 @@ from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
+
+from .kernels.reference import _spiral_grid
 
 from .scenario.schema import (
     HoverReference,
@@ -212,22 +213,6 @@ def _columns(x: np.ndarray, y: np.ndarray, z) -> np.ndarray:
     out = np.empty((x.size, 3))
     out[:, 0], out[:, 1], out[:, 2] = x, y, z
     return out
-
-
-@njit(cache=True)
-def _spiral_grid(t0s, dt, n, cx, cy, radius, z0, climb, omega, phase):
-    """A spiral's positions and velocities (B, n, 3) at t0s[b] + dt j, j = 0..n-1, as ``_position`` /
-    ``_velocity`` evaluate them (scalar libm cos/sin instead of NumPy's array loops: an ulp or so)."""
-    pos, vel = np.empty((t0s.shape[0], n, 3)), np.empty((t0s.shape[0], n, 3))
-    for b in range(t0s.shape[0]):
-        t0 = t0s[b]
-        for j in range(n):
-            t = t0 + dt * float(j)
-            ang = omega * t + phase
-            cos, sin = np.cos(ang), np.sin(ang)
-            pos[b, j, 0], pos[b, j, 1], pos[b, j, 2] = cx + radius * cos, cy + radius * sin, z0 + climb * t
-            vel[b, j, 0], vel[b, j, 1], vel[b, j, 2] = -radius * omega * sin, radius * omega * cos, climb
-    return pos, vel
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:

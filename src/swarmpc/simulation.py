@@ -19,13 +19,13 @@ import numpy as np
 
 from .control.attitude import AttitudePID
 from .coordination.transport import LinkModelTransport, Transport
-from .dynamics.compiled import plant_arrays
+from .kernels.plant import plant_arrays
 from .dynamics.integrators import Integrator, PlantInputs
 from .dynamics.plant import Plant, RK4Plant, make_plant
 from .dynamics.rigid_body import inertial_velocities
 from .dynamics.state import POS, STATE_DIM
 from .dynamics.vehicle import vehicle_of
-from .inner_loop import pid_rk4_substeps, pid_step
+from .kernels.inner_loop import pid_rk4_substeps, pid_step
 from .recorder import Recorder
 from .result import SimulationResult
 from .scenario import Scenario

@@ -9,7 +9,8 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
+
+from .kernels.sensing import _within
 
 from .dynamics.rigid_body import inertial_velocities
 from .observation import Observation
@@ -20,32 +21,6 @@ from .scenario import Scenario
 
 _NO_MASK = np.zeros((0, 0), dtype=bool)
 _NO_MASK.setflags(write=False)
-
-
-@njit(cache=True)
-def _within(points, rows, targets, detection_range, skip_self):
-    """For each sensor points[rows[a]]: the targets closer than ``detection_range`` (strict <), by
-    the distance sqrt((dx^2 + dy^2) + dz^2) of d = target - point (the sum np.add.reduce makes of
-    a row of three), skipping target rows[a] itself if ``skip_self``. Returns ends (n,) (sensor
-    a's targets are seen[ends[a-1]:ends[a]], ascending), seen and the mask (n, M)."""
-    n, m = rows.shape[0], targets.shape[0]
-    ends = np.empty(n, dtype=np.intp)
-    seen = np.empty(n * m, dtype=np.intp)
-    mask = np.zeros((n, m), dtype=np.bool_)
-    c = 0
-    for a in range(n):
-        i = rows[a]
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        for j in range(m):
-            if skip_self and j == i:
-                continue
-            dx, dy, dz = targets[j, 0] - px, targets[j, 1] - py, targets[j, 2] - pz
-            if np.sqrt(dx * dx + dy * dy + dz * dz) < detection_range:
-                seen[c] = j
-                mask[a, j] = True
-                c += 1
-        ends[a] = c
-    return ends, seen[:c], mask
 
 
 def _rows(agents, n: int) -> np.ndarray:

@@ -43,7 +43,7 @@ class BenchConfig:
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) the kernels and import everything; seconds taken.
+    """Compile (or load from the kernels' cache) the kernels and import everything; seconds taken.
     Case 1 takes the compiled agent step (control/cascade.py); Case 2's start, with the
     obstacle moved into range, the same with obstacle and braking rows; and with the paper's
     formulation, the Python path through the MPCs' compiled steps."""

@@ -16,13 +16,13 @@ from .scenarios import grid_scenario
 def bench_plant(ns: tuple[int, ...], repeats: int) -> dict:
     """One control interval's inner loop (rate_multiple PID updates + plant steps) for N agents."""
     from ..control.attitude import AttitudePID
-    from ..dynamics.compiled import plant_arrays
+    from ..kernels.plant import plant_arrays
     from ..dynamics.integrators import PlantInputs, step_rk4_numpy
     from ..dynamics.rk45_plant import RK45Plant, step_rk45
     from ..dynamics.rigid_body import euler_rates
     from ..dynamics.state import ANG
     from ..dynamics.vehicle import TABLE_I
-    from ..inner_loop import pid_rk4_substeps, pid_step
+    from ..kernels.inner_loop import pid_rk4_substeps, pid_step
 
     sc = load_scenario("case1")
     cfg = sc.attitude

@@ -25,14 +25,13 @@ def machine_info() -> dict:
     except OSError:
         pass
     import daqp  # noqa: F401
-    import numba
     import scipy
 
     from importlib.metadata import version
 
     return {
         "cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0], "platform": platform.platform(),
-        "numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__, "daqp": version("daqp"),
+        "numpy": np.__version__, "scipy": scipy.__version__, "numba": version("numba"), "daqp": version("daqp"),
         "load_average_at_start": list(os.getloadavg()),
         "cpu_probe_s_at_start": cpu_probe(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),

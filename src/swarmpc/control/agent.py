@@ -38,7 +38,7 @@ from .attitude import AttitudePID
 from .cascade import Cascade
 from .planar import PlanarMPC
 from .qp import make_solver
-from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
+from ..kernels.setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
 
 
 @dataclass(frozen=True)

@@ -11,11 +11,11 @@ import numpy as np
 from ..dynamics.prediction import CondensedAxis, axis_plan
 from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AltitudeMPCConfig
-from . import compiled_mpc
+from ..kernels import mpc_step as compiled_mpc
 from .qp import QPSolution, QPStatus, QuadraticProgram
-from . import packed
-from .altitude_rows import adaptive_gain, altitude_constants, altitude_qp, clipped_thrust, soften_terminal
-from .tracking import cumulative_rows
+from ..kernels import packed
+from ..kernels.altitude_rows import adaptive_gain, altitude_constants, altitude_qp, clipped_thrust, soften_terminal
+from ..kernels.tracking import cumulative_rows
 
 
 class Fallback(str, Enum):

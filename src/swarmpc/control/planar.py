@@ -34,10 +34,10 @@ from ..dynamics.vehicle import Vehicle
 from ..scenario.schema import AvoidanceConfig, Formulation, PlanarMPCConfig
 from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
-from . import compiled_mpc
-from . import packed
-from .planar_rows import planar_constants, planar_input, planar_plan, planar_qp, slack_tables
-from .tracking import cumulative_rows
+from ..kernels import mpc_step as compiled_mpc
+from ..kernels import packed
+from ..kernels.planar_rows import planar_constants, planar_input, planar_plan, planar_qp, slack_tables
+from ..kernels.tracking import cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
 N_SLACK = 5  # s_agent, s_obstacle, s_braking (by Kind), s_speed, s_near

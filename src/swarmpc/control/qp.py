@@ -17,7 +17,7 @@ import time
 import daqp
 import numpy as np
 
-from . import daqp_c
+from ..kernels import daqp_c
 from .blas import blas_threads
 from .qp_problem import QPSolution, QPStatus, QuadraticProgram, _status_of
 

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
-from numba import njit
+
+from ..kernels.qp_status import status_code
 
 
 class QPStatus(str, Enum):
@@ -57,15 +58,6 @@ class QPSolution:
     objective: float
     solve_time: float
     iterations: int
-
-
-@njit(cache=True)
-def status_code(flag, finite):
-    """A DAQP exit flag as an index into :data:`STATUS_BY_CODE` (1, 2: optimal, soft optimal,
-    if x is finite; -1: infeasible; else failed): compiled steps return it, Python reads it."""
-    if flag == 1 or flag == 2:
-        return 0 if finite else 2
-    return 1 if flag == -1 else 2
 
 
 STATUS_BY_CODE = (QPStatus.OPTIMAL, QPStatus.INFEASIBLE, QPStatus.FAILED)

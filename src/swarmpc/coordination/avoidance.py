@@ -13,11 +13,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from .compiled import (braking_layout, braking_rows, obstacle_rows, per_step_layout, plane_layout, sensed_rows,
+from ..kernels.planes import (braking_layout, braking_rows, obstacle_rows, per_step_layout, plane_layout, sensed_rows,
                        separating_rows)
 from .constraints import HalfSpaces, KeepOuts, Kind
 from .messages import PlanMessage
-from .safe_rows import obstacle_columns, stacked_obstacles
+from ..kernels.safe_rows import obstacle_columns, stacked_obstacles
 from .sensing import NO_AGENTS, SensedAgent, SensedAgents, SensedObstacle  # noqa: F401 (re-exported)
 
 

@@ -15,7 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .compiled import tangent_rows
+from ..kernels.planes import tangent_rows
 
 
 class Kind(IntEnum):
@@ -78,7 +78,7 @@ class HalfSpaces(_Rows):
     the row is about among the rows of its kind and step (the neighbour's agent id; the
     obstacle's index; for braking rows 2 x the obstacle's index + which of its two rows), or -1
     when unknown: with it the solver carries a row's active-set guess from step to step even
-    when other rows come or go (:func:`~swarmpc.control.planar_rows.planar_qp`)."""
+    when other rows come or go (:func:`~swarmpc.kernels.planar_rows.planar_qp`)."""
 
     step: np.ndarray
     normal: np.ndarray

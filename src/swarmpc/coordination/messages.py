@@ -6,7 +6,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
+
+from ..kernels.messages import _write_header
 
 
 @dataclass(frozen=True)
@@ -107,13 +108,6 @@ def _extrapolation(offset: int, horizon: int, last: int) -> tuple:
         if arr is not None:
             arr.setflags(write=False)
     return index, covered, extra, coef
-
-
-@njit(cache=True)
-def _write_header(buffer, step, sender, radius):
-    """``packed``'s header rows: (L, step, sender), (radius, 0, 0) (one compiled call, not six item writes)."""
-    buffer[0, 0], buffer[0, 1], buffer[0, 2] = buffer.shape[0] - 2, step, sender
-    buffer[1, 0], buffer[1, 1], buffer[1, 2] = radius, 0.0, 0.0
 
 
 def plan_buffer(rows: int) -> np.ndarray:

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .compiled import rk4
+from ..kernels.plant import rk4
 from .rigid_body import swarm_derivative
 from .vehicle import Vehicle
 

@@ -26,7 +26,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+
+from ..kernels.prediction import _free_response, axis_plan
 
 
 @dataclass(frozen=True)
@@ -136,37 +137,6 @@ class CondensedAxis:
     def inputs(self, u_prev: float, moves: np.ndarray) -> np.ndarray:
         """Commanded inputs (Hp,) u(k..k+Hp-1) for moves (Hc,)."""
         return u_prev + self.move_to_input @ moves
-
-
-@njit(cache=True)
-def _free_response(p0, v0, u_prev, u_meas, beta, gamma, ts, steps, v_prev, v_meas, p_prev, p_meas, gamma_p):
-    """Kernel of :meth:`CondensedAxis.free_response` (same operations, same order, per element)."""
-    n = steps.shape[0]
-    p = np.empty(n)
-    v = np.empty(n)
-    tv = ts * v0
-    tg = ts * gamma
-    for i in range(n):
-        v[i] = v0 + beta * (u_prev * v_prev[i] + u_meas * v_meas[i]) + gamma * steps[i]
-        p[i] = p0 + tv * steps[i] + beta * (u_prev * p_prev[i] + u_meas * p_meas[i]) + tg * gamma_p[i]
-    return p, v
-
-
-@njit(cache=True)
-def axis_plan(moves, beta, sp, sv, p_free, v_free):
-    """Positions and velocities (Hp,) of one axis for moves (Hc,): P = P_free + beta Sp ΔU (eq. 7)."""
-    hp, hc = sp.shape
-    pos = np.empty(hp)
-    vel = np.empty(hp)
-    for i in range(hp):
-        dp = 0.0
-        dv = 0.0
-        for j in range(hc):
-            dp += sp[i, j] * moves[j]
-            dv += sv[i, j] * moves[j]
-        pos[i] = p_free[i] + beta * dp
-        vel[i] = v_free[i] + beta * dv
-    return pos, vel
 
 
 def simulate_axis(

@@ -8,8 +8,8 @@ Pure functions ``f(state, input, *, params)``; no hidden state. The batched form
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from ..kernels.rigid_body import _inertial_velocities_into, _rotation_elements, _rotations_into
 from .state import ANG, POS, RATE_B, VEL_B, S
 from .vehicle import TABLE_I, Vehicle
 
@@ -34,32 +34,6 @@ def rotation_matrices(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np
         for j, value in enumerate(row):
             rot[..., i, j] = value
     return rot
-
-
-@njit(cache=True)
-def _rotations_into(cf, sf, ct, st, cp, sp, rot):
-    """rot[n] = the nine elements of :func:`_rotation_elements` of attitude n (the same expressions)."""
-    for n in range(rot.shape[0]):
-        rot[n, 0, 0], rot[n, 0, 1], rot[n, 0, 2], rot[n, 1, 0], rot[n, 1, 1], rot[n, 1, 2], rot[n, 2, 0], \
-            rot[n, 2, 1], rot[n, 2, 2] = _elements_flat(cf[n], sf[n], ct[n], st[n], cp[n], sp[n])
-
-
-@njit(cache=True, inline="always")
-def _elements_flat(cf, sf, ct, st, cp, sp):
-    (a, b, c), (d, e, f), (g, h, i) = _rotation_elements_jit(cf, sf, ct, st, cp, sp)
-    return a, b, c, d, e, f, g, h, i
-
-
-def _rotation_elements(cf, sf, ct, st, cp, sp) -> tuple:
-    """The nine elements of R (eq. 2a, ZYX) from the angles' cosines and sines (arrays or scalars)."""
-    return (
-        (ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp),
-        (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
-        (-st, sf * ct, cf * ct),
-    )
-
-
-_rotation_elements_jit = njit(cache=True, inline="always")(_rotation_elements)  # the same source, compiled
 
 
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
@@ -175,19 +149,6 @@ def inertial_velocities(states: np.ndarray) -> np.ndarray:
     return out
 
 
-_PHI, _THETA, _PSI, _U = int(S.PHI), int(S.THETA), int(S.PSI), int(S.U)  # plain ints for the kernel
-
-
-@njit(cache=True)
-def _inertial_velocities_into(states, out):
-    for n in range(states.shape[0]):
-        phi, theta, psi = states[n, _PHI], states[n, _THETA], states[n, _PSI]
-        (a, b, c), (d, e, f), (g, h, i) = _rotation_elements_jit(np.cos(phi), np.sin(phi), np.cos(theta),
-                                                                 np.sin(theta), np.cos(psi), np.sin(psi))
-        u, v, w = states[n, _U], states[n, _U + 1], states[n, _U + 2]
-        out[n, 0] = a * u + b * v + c * w
-        out[n, 1] = d * u + e * v + f * w
-        out[n, 2] = g * u + h * v + i * w
 
 
 def euler_rates(states: np.ndarray) -> np.ndarray:

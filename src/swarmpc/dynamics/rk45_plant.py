@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import RK45
 
-from .compiled import derivative_into, plant_arrays
+from ..kernels.plant import derivative_into, plant_arrays
 from .integrators import PlantInputs
 from .vehicle import Vehicle
 

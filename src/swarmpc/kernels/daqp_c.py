@@ -11,10 +11,12 @@ from typing import TYPE_CHECKING
 import daqp
 import numpy as np
 
-from .qp_problem import QPSolution, QPStatus, QuadraticProgram, _status_of
+from . import jit
+
+from ..control.qp_problem import QPSolution, QPStatus, QuadraticProgram, _status_of
 
 if TYPE_CHECKING:
-    from .qp import DAQPSolver
+    from ..control.qp import DAQPSolver
 
 
 
@@ -77,15 +79,16 @@ def _load_daqp_c():
 
 try:  # the kernel finds daqp_quadprog by name; the address is registered in every process
     import llvmlite.binding as _llvm
-    from numba import njit, types as _nb_types
+    from numba import types as _nb_types
 
     _defaults_fn, _quadprog_addr = _load_daqp_c()
     _llvm.add_symbol("daqp_quadprog", _quadprog_addr)
     _c_quadprog = _nb_types.ExternalFunction(
         "daqp_quadprog", _nb_types.void(_nb_types.voidptr, _nb_types.voidptr, _nb_types.voidptr))
+    _C_LOADED = True
 except Exception as exc:  # no numba, another daqp: the Python binding is used
     _DAQP_C_OK, _DAQP_C_REASON = False, f"{type(exc).__name__}: {exc}"
-    njit = None
+    _C_LOADED = False
 
 #: Indices in :meth:`DaqpCall.workspace`'s tuple: the solver's float buffers and sense flags
 #: (:func:`buffers`), and the first of the warm-start slot's arrays (the part before it is the
@@ -93,9 +96,9 @@ except Exception as exc:  # no numba, another daqp: the Python binding is used
 WS_FLOATS, WS_SENSE, WS_SLOT = 3, 4, 6
 
 
-if njit is not None:
+if _C_LOADED:
 
-    @njit(cache=True)
+    @jit
     def _daqp_kernel(H, f, A, lb, ub, lower, upper, eq, settings, prob, res, res_f, bu, bl, sense, x, lam, warm):
         """Fill the bound and sense buffers, point the problem at the data, call daqp_quadprog.
 
@@ -144,25 +147,25 @@ if njit is not None:
                 finite = False
         return flag, word >> 32, res_f[_R_FVAL], res_f[_R_SETUP] + res_f[_R_SOLVE], finite
 
-    @njit(cache=True, inline="always")
+    @jit(inline="always")
     def buffers(floats, sense):
         """The solver's buffers from :meth:`DaqpCall.workspace`'s ``floats`` (bu, bl, lam of the
         bounds + rows capacity M = sense's size, then x): bu, bl, lam (M,), x."""
         cap = sense.shape[0]
         return floats[:cap], floats[cap:2 * cap], floats[2 * cap:3 * cap], floats[3 * cap:]
 
-    @njit(cache=True, inline="always")
+    @jit(inline="always")
     def slot_arrays(slot_f, slot_i):
         """A :class:`WarmSlot`'s arrays from its two buffers: lam (L,), keyed, prev (L,), info (4,)."""
         size = slot_i.shape[0] - 4
         return slot_f[:size], slot_f[size:], slot_i[:size], slot_i[size:]
 
-    @njit(cache=True)
+    @jit
     def solution(ws):
         """The x buffer of a :meth:`DaqpCall.workspace` (the last solve's solution first)."""
         return buffers(ws[WS_FLOATS], ws[WS_SENSE])[3]
 
-    @njit(cache=True)
+    @jit
     def warm_solve(H, f, A, lb, ub, lower, upper, eq, keys, n_keys, settings, prob, res, floats, sense, warm_on,
                    slot_f, slot_i):
         """:func:`_daqp_kernel` started from the active set of the slot's last optimal solve.
@@ -349,7 +352,7 @@ def _check_daqp_c() -> str:
     qp = QuadraticProgram(H, np.array([-1.0, 2.0, -3.0]), np.full(3, -0.8), np.full(3, 0.8),
                           np.array([[1.0, 1.0, 1.0], [1.0, -1.0, 0.0]]), np.array([0.3, 0.1]),
                           np.array([np.inf, 0.1]), np.array([False, True]))
-    from .qp import DAQPSolver  # the Python binding is the reference
+    from ..control.qp import DAQPSolver  # the Python binding is the reference
 
     ref = DAQPSolver(backend="python")
     want = ref.solve(qp)

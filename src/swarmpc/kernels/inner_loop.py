@@ -12,16 +12,16 @@ gathers them into an (N, 3) array for the arithmetic and hands them back.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from . import jit
 
-from .control.attitude import pid_torques_compiled
-from .dynamics.compiled import euler_rates_into, rk4_inplace
-from .dynamics.state import S
+from .attitude import pid_torques_compiled
+from .plant import euler_rates_into, rk4_inplace
+from ..dynamics.state import S
 
 _PHI, _THETA, _PSI = int(S.PHI), int(S.THETA), int(S.PSI)  # plain ints: constants in compiled code
 
 
-@njit(cache=True, inline="always")
+@jit(inline="always")
 def _angles_into(states, angles):
     """angles[i] = [phi theta psi] of states[i]."""
     for i in range(states.shape[0]):
@@ -30,7 +30,7 @@ def _angles_into(states, angles):
         angles[i, 2] = states[i, _PSI]
 
 
-@njit(cache=True)
+@jit
 def pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_in, integral_limit, torque_limit,
                      substeps, mass, gravity, inertia, drag, wind, has_wind):
     """Advance ``states`` (N, 12) in place over ``substeps`` intervals of dt_in: at each, the PID
@@ -54,7 +54,7 @@ def pid_rk4_substeps(states, thrust, setpoints, integral, kp, ki, kd, dt_in, int
     return np.all(np.isfinite(states))
 
 
-@njit(cache=True)
+@jit
 def pid_step(states, setpoints, integral, kp, ki, kd, dt_in, integral_limit, torque_limit):
     """One PID update for all agents from their states (N, 12): torques (N, 3)."""
     n = states.shape[0]

@@ -19,13 +19,13 @@ compare against the NumPy expressions at 1e-12 relative).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from . import jit
 
 #: rows shorter than this are degenerate (the direction is replaced by a fixed one)
 TINY = 1e-9
 
 
-@njit(cache=True)
+@jit
 def _plan_point(plans, start, length, row):
     """Row ``row`` of the plan at plans[start : start + length], extrapolated past its end as
     ``PlanMessage.positions_at`` does (the last velocity and acceleration held: e steps past the
@@ -40,14 +40,14 @@ def _plan_point(plans, start, length, row):
     return _extrapolated(plans, i, 0, e, c), _extrapolated(plans, i, 1, e, c), _extrapolated(plans, i, 2, e, c)
 
 
-@njit(cache=True, inline="always")
+@jit(inline="always")
 def _extrapolated(plans, i, k, e, c):
     v = plans[i, k] - plans[i - 1, k]
     a = v - (plans[i - 1, k] - plans[i - 2, k])
     return plans[i, k] + e * v + c * a
 
 
-@njit(cache=True)
+@jit
 def _layout(packed):
     """The plans stacked in ``packed`` (``PlanMessage.packed`` one after another): each one's first
     position row, length, step, radius and sender."""
@@ -66,7 +66,7 @@ def _layout(packed):
     return start, length, step, radius, sender
 
 
-@njit(cache=True)
+@jit
 def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, ts, cap):
     """Rows of the separating planes with every usable neighbour plan, at prediction steps
     first+1..horizon (m = horizon - first per neighbour).
@@ -131,7 +131,7 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
     return pair >= 0, count, normal, offset
 
 
-@njit(cache=True)
+@jit
 def plane_layout(others, used, first, horizon, sensed):
     """The rest of the rows :func:`separating_rows` made from the plans ``others`` it ``used``
     (``avoidance.separating_planes`` and the one-call agent step both take them from here): step
@@ -158,7 +158,7 @@ def plane_layout(others, used, first, horizon, sensed):
     return step, kind, lead, source, unplanned
 
 
-@njit(cache=True)
+@jit
 def per_step_layout(horizon, ids, kind):
     """The layout of rows made per thing (sensed vehicle, obstacle) and prediction step: steps
     1..horizon for each of ``ids``, all of ``kind``, no look-ahead, the thing's id as source
@@ -171,7 +171,7 @@ def per_step_layout(horizon, ids, kind):
     return step, kinds, np.zeros(n), source
 
 
-@njit(cache=True)
+@jit
 def braking_layout(index, tau, horizon, kind):
     """The layout of :func:`braking_rows`' rows for the obstacles tracked as ``index`` (two rows
     each, all at step ``horizon``, of ``kind``): look-ahead ``tau`` on the first of each pair, 0 on
@@ -184,7 +184,7 @@ def braking_layout(index, tau, horizon, kind):
     return np.full(2 * m, horizon, np.int64), np.full(2 * m, kind, np.int64), lead, source
 
 
-@njit(cache=True)
+@jit
 def tangent_rows(points, center, distance):
     """Tangent half-spaces of keep-out spheres ``center`` (m, 3), radius ``distance`` (m,), seen from
     ``points`` (m, 3): normal (m, 3) unit, offset (m,)."""
@@ -204,7 +204,7 @@ def tangent_rows(points, center, distance):
     return normal, offset
 
 
-@njit(cache=True)
+@jit
 def obstacle_rows(center0, velocity, radii, radius, ts, eps, around):
     """Tangent planes of the tightened keep-out spheres of M sensed obstacles (``avoidance.obstacle_planes``):
     obstacle m at h = 1..H is predicted at center0[m] + (h ts) velocity[m] with radius
@@ -226,7 +226,7 @@ def obstacle_rows(center0, velocity, radii, radius, ts, eps, around):
     return normal, offset
 
 
-@njit(cache=True, inline="always")
+@jit(inline="always")
 def _unit(dx, dy, dz, fx, fy, fz):
     """(dx, dy, dz) / its length, or the fallback (fx, fy, fz) (a unit vector) for length <= TINY."""
     norm = np.sqrt(dx * dx + dy * dy + dz * dz)
@@ -235,7 +235,7 @@ def _unit(dx, dy, dz, fx, fy, fz):
     return fx, fy, fz
 
 
-@njit(cache=True)
+@jit
 def braking_rows(tail, center0, velocity, radii, radius, ts, horizon, eps_end, decel, jerk, lag, centred):
     """The braking rows of ``avoidance.braking_planes`` (see there) for M sensed obstacles: from the
     last three plan points ``tail`` (3, 3), the end velocity, acceleration and look-ahead tau, then
@@ -274,7 +274,7 @@ def braking_rows(tail, center0, velocity, radii, radius, ts, horizon, eps_end, d
     return tau, normal, offset
 
 
-@njit(cache=True)
+@jit
 def sensed_rows(positions, velocities, radii, times, eps, drift, around):
     """Tangent planes of the keep-out spheres of vehicles known only from sensing (``avoidance.
     sensed_agent_keepouts`` linearised by ``constraints.linearize``): vehicle a at h = 1..H is

@@ -6,9 +6,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from . import jit
 
-from ..dynamics.prediction import _free_response
+from .prediction import _free_response
 from .packed import item, mat, vec
 from .tracking import axis_terms_into
 
@@ -17,7 +17,7 @@ from .tracking import axis_terms_into
 SP, SV, TERMINAL, LB, UB, EQ_TERMINAL, EQ_ROWS, SOFT_W = 8, 9, 15, 16, 17, 18, 19, 20
 
 
-@njit(cache=True)
+@jit
 def altitude_constants(f, i, lay):
     """:attr:`AltitudeMPC._consts <swarmpc.control.altitude.AltitudeMPC>` unpacked (:mod:`.packed`):
     gamma, the free response's constants, sp, sv, the Gram matrix, q1, q2, r, the input rows,
@@ -30,19 +30,19 @@ def altitude_constants(f, i, lay):
             vec(i, lay, EQ_ROWS), item(f, lay, SOFT_W))
 
 
-@njit(cache=True)
+@jit
 def adaptive_gain(scale, phi, theta):
     """B_k of (7), -(Ts/m) cos(phi) cos(theta) at the measured roll and pitch (``scale`` = -Ts/m)."""
     return scale * math.cos(phi) * math.cos(theta)
 
 
-@njit(cache=True)
+@jit
 def clipped_thrust(thrust_prev, move, lower, upper):
     """f_t(k) = f_t(k-1) + Δf_t(k) within the thrust bounds (10f), N."""
     return min(max(thrust_prev + move, lower), upper)
 
 
-@njit(cache=True)
+@jit
 def altitude_qp(z, z_rate, thrust_prev, beta, z_ref, z_rate_ref, low, up, consts,
                 hess, lin, a, lower, upper, p_free, v_free, err_end):
     """The altitude QP (8)-(10) in one call: the free response G of (7) (all moves zero) into
@@ -81,7 +81,7 @@ def altitude_qp(z, z_rate, thrust_prev, beta, z_ref, z_rate_ref, low, up, consts
 
 
 
-@njit(cache=True)
+@jit
 def soften_terminal(beta, sp, sv, err_end, soft_w, hess, lin):
     """The terminal rows (10g-h) as a penalty instead, added into ``hess`` and ``lin``:
     soft_w/2 (e_z(Hp)^2 + ė_z(Hp)^2) in the moves, i.e. H += w (g_p g_p^T + g_v g_v^T),
@@ -95,13 +95,13 @@ def soften_terminal(beta, sp, sv, err_end, soft_w, hess, lin):
         lin[i] = lin[i] + soft_w * (gp_i * err_end[0] + gv_i * err_end[1])
 
 
-@njit(cache=True)
+@jit
 def scratch_size(hc, hp):
     """Floats of :func:`scratch_views`' buffer."""
     return hc * hc + hc + (hc + 2) * hc + 2 * (hc + 2) + 2 * hp + 2
 
 
-@njit(cache=True)
+@jit
 def scratch_views(buf, hc, hp):
     """:func:`altitude_qp`'s outputs as views of one buffer (one argument instead of eight for a
     compiled call): hess (Hc, Hc), lin (Hc,), a (Hc + 2, Hc), lower, upper (Hc + 2,), p_free,

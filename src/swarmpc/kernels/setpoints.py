@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from . import jit
 
 
-@njit(cache=True)
+@jit
 def virtual_from_attitude(phi: float, theta: float, psi: float) -> tuple[float, float]:
     """(u_x, u_y) of eqs. (11a)-(11b) realised by the attitude (phi, theta, psi)."""
     cf, sf, st = math.cos(phi), math.sin(phi), math.sin(theta)  # scalars: libm, not NumPy's ufuncs
@@ -20,7 +20,7 @@ def virtual_from_attitude(phi: float, theta: float, psi: float) -> tuple[float, 
     return cf * cp * st + sf * sp, cf * sp * st - cp * sf
 
 
-@njit(cache=True)
+@jit
 def attitude_setpoint(u_x: float, u_y: float, psi: float) -> tuple[float, float]:
     """(phi_d, theta_d) in rad such that (11a)-(11b) hold for the given yaw psi.
 
@@ -39,14 +39,14 @@ def attitude_setpoint(u_x: float, u_y: float, psi: float) -> tuple[float, float]
     return phi, theta
 
 
-@njit(cache=True)
+@jit
 def _clip1(x) -> float:
     """np.clip(x, -1, 1) for a scalar (NaN stays NaN), as a Python float."""
     x = float(x)
     return x if -1.0 <= x <= 1.0 or x != x else (1.0 if x > 1.0 else -1.0)
 
 
-@njit(cache=True)
+@jit
 def from_hover_units(u_x: float, u_y: float, hover: float, thrust: float, bound: float) -> tuple[float, float]:
     """Thrust compensation: the virtual controls u = u_n f_h / f_t(k) of the x-y MPC's decision
     u_n in hover-thrust units (f_h = m g the hover thrust), each within |u| <= ``bound``."""

@@ -17,9 +17,9 @@ tests/test_planar_kernel.py keeps that NumPy code (and the cost's) as the refere
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from . import jit
 
-from ..dynamics.prediction import _free_response, axis_plan
+from .prediction import _free_response, axis_plan
 from .packed import item, mat, vec
 from .tracking import axis_terms_into
 
@@ -34,7 +34,7 @@ def slack_tables(weight_of, column_of, horizon: int, n_kinds: int) -> tuple[np.n
     return weight, column
 
 
-@njit(cache=True)
+@jit
 def halfspace_rows(step, normal, offset, kind, lead, source, src_base, gain, sp, sv, free_p, free_v, z_plan, weight,
                    column, delta, rows, lower, keys, key0):
     """Write the rows that can be active (into ``rows``, compacted in order, each row zeroed first)
@@ -82,7 +82,7 @@ def halfspace_rows(step, normal, offset, kind, lead, source, src_base, gain, sp,
     return kept
 
 
-@njit(cache=True)
+@jit
 def speed_rows(gain, d, h, sv_h, bound, free_v, slack_col, rows, lower):
     """Write the speed rows (directions d (m, 2) at steps h (m,), sv_h = sv[h]) into ``rows``
     (each row zeroed first) and ``lower``."""
@@ -106,7 +106,7 @@ def speed_rows(gain, d, h, sv_h, bound, free_v, slack_col, rows, lower):
 SP, SV, LB, UB = 7, 8, 26, 27
 
 
-@njit(cache=True)
+@jit
 def planar_constants(f, i, lay):
     """:attr:`PlanarMPC._consts <swarmpc.control.planar.PlanarMPC>` unpacked (:mod:`.packed`): the
     free response's constants (:meth:`~swarmpc.dynamics.prediction.CondensedAxis.response_constants`),
@@ -120,7 +120,7 @@ def planar_constants(f, i, lay):
             item(i, lay, 25), vec(f, lay, LB), vec(f, lay, UB), vec(i, lay, 28), vec(i, lay, 29))
 
 
-@njit(cache=True)
+@jit
 def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan,
               hs_step, hs_normal, hs_offset, hs_kind, hs_lead, hs_source, consts,
               hess, lin, a, lower, upper, keys, free_p, free_v):
@@ -206,7 +206,7 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
     return kept, n_in + hs_keys + n_speed
 
 
-@njit(cache=True)
+@jit
 def drop_implied_rows(a, lower, lb, ub, first, keys):
     """Presolve: remove the rows i >= ``first`` of a x >= lower that every x in the box
     lb <= x <= ub meets, min_box a_i^T x = sum_j min(a_ij lb_j, a_ij ub_j) >= lower_i + 1e-9
@@ -233,7 +233,7 @@ def drop_implied_rows(a, lower, lb, ub, first, keys):
     return kept
 
 
-@njit(cache=True)
+@jit
 def planar_plan(x, gain, sp, sv, free_p, free_v, z_plan):
     """The plan of decision x: positions (Hp, 3) (z from the altitude plan) and velocities (Hp, 2)
     (:func:`planar_plan_into` new arrays)."""
@@ -244,7 +244,7 @@ def planar_plan(x, gain, sp, sv, free_p, free_v, z_plan):
     return pos, vel
 
 
-@njit(cache=True)
+@jit
 def planar_plan_into(x, gain, sp, sv, free_p, free_v, z_plan, pos, vel):
     """The plan of decision x into ``pos`` (Hp, 3) (z from the altitude plan) and ``vel`` (Hp, 2),
     per axis P = P_free + beta Sp ΔU (eqs. 14-15, :func:`~swarmpc.dynamics.prediction.axis_plan`)."""
@@ -258,7 +258,7 @@ def planar_plan_into(x, gain, sp, sv, free_p, free_v, z_plan, pos, vel):
         pos[i, 2] = z_plan[i]
 
 
-@njit(cache=True)
+@jit
 def planar_input(u_prev, x, hc, bound, slacks, u_out):
     """u(k) = u(k-1) + Δu(k) of decision x into ``u_out`` (2,), within |u| <= ``bound`` or, when
     u(k-1) lies outside it (the bound shrank), within |u(k-1)|: back towards it at the allowed
@@ -272,13 +272,13 @@ def planar_input(u_prev, x, hc, bound, slacks, u_out):
     return max(x[slacks[0]], x[slacks[1]], near, 0.0), max(near, 0.0)
 
 
-@njit(cache=True)
+@jit
 def scratch_size(n, hp):
     """Floats of :func:`scratch_views`' buffer."""
     return n * n + n + 4 * hp
 
 
-@njit(cache=True)
+@jit
 def scratch_views(buf, n, hp):
     """:func:`planar_qp`'s fixed-size outputs as views of one buffer (one argument instead of
     four for a compiled call): hess (n, n), lin (n,), free_p, free_v (Hp, 2)."""
@@ -288,7 +288,7 @@ def scratch_views(buf, n, hp):
     return hess, lin, buf[o:o + 2 * hp].reshape((hp, 2)), buf[o + 2 * hp:o + 4 * hp].reshape((hp, 2))
 
 
-@njit(cache=True)
+@jit
 def row_views(buf, n):
     """:func:`planar_qp`'s rows as views of one buffer of R (n + 2) floats: a (R, n), lower, upper (R,)."""
     rows = buf.shape[0] // (n + 2)

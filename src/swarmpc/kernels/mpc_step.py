@@ -12,14 +12,15 @@ the same bit for bit (``tests/test_compiled_mpc.py``); what goes is the Python b
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from . import jit
 
 from . import daqp_c
-from ..dynamics.prediction import axis_plan
+from .prediction import axis_plan
 from . import altitude_rows, planar_rows
 from .altitude_rows import altitude_constants, altitude_qp, soften_terminal
 from .planar_rows import planar_constants, planar_plan_into, planar_qp
-from .qp_problem import QPStatus, _status_of, status_code
+from ..control.qp_problem import QPStatus, _status_of
+from .qp_status import status_code
 
 
 def usable(solver) -> bool:
@@ -45,12 +46,12 @@ class CompiledStepOwner:
         self._compiled = self.step_class(self) if usable(solver) else None
 
 
-@njit(cache=True)
+@jit
 def _optimal(flag, finite):
     return status_code(flag, finite) == 0
 
 
-@njit(cache=True)
+@jit
 def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, scratch, rows, keys, eq):
     """:func:`~.planar_rows.planar_qp` (``args``: its per-step arguments, ``consts``: the MPC's
     constants, ``scratch`` and ``rows``: its outputs' buffers, :func:`~.planar_rows.scratch_views`
@@ -78,7 +79,7 @@ def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, scratch, rows, 
     return flag, iters, c_time, finite, 0
 
 
-@njit(cache=True)
+@jit
 def row_buffers(rows, n):
     """:func:`planar_step`'s ``rows``, ``keys`` and ``eq`` for ``rows`` rows of n columns."""
     return np.empty(rows * (n + 2)), np.empty(rows, np.int64), np.zeros(rows, np.bool_)
@@ -124,7 +125,7 @@ class PlanarStep:
         return x, status, iters, ((pos, vel) if status is QPStatus.OPTIMAL else None), self.free_p, self.free_v
 
 
-@njit(cache=True)
+@jit
 def altitude_step(args, consts, beta, scratch, ws, moves, pos, vel):
     """:meth:`~.altitude.AltitudeMPC.update`'s solves in one call: :func:`~.altitude_rows.altitude_qp`
     (``args``: its per-step arguments, ``consts``: the MPC's constants, ``scratch``: its outputs'

@@ -12,10 +12,10 @@ lead, source). Sensed obstacles travel as one (M, 8) array, :func:`stacked_obsta
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from . import jit
 
-from .compiled import braking_layout, braking_rows, obstacle_rows, per_step_layout, sensed_rows
-from .constraints import Kind
+from .planes import braking_layout, braking_rows, obstacle_rows, per_step_layout, sensed_rows
+from ..coordination.constraints import Kind
 
 _AGENT, _OBSTACLE, _BRAKING = int(Kind.AGENT), int(Kind.OBSTACLE), int(Kind.BRAKING)
 #: columns of :func:`stacked_obstacles`' array: centre (3), velocity (3), radius, index
@@ -34,7 +34,7 @@ def stacked_obstacles(sensed) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jit
 def _append(rows, step, normal, offset, kind, lead, source):
     """``rows`` followed by the given rows (as ``HalfSpaces.concat`` joins row sets)."""
     m, k = rows[0].shape[0], step.shape[0]
@@ -48,7 +48,7 @@ def _append(rows, step, normal, offset, kind, lead, source):
     return out
 
 
-@njit(cache=True)
+@jit
 def obstacle_columns(obstacles):
     """:func:`stacked_obstacles`' array as centres (M, 3), velocities (M, 3), radii (M,) and the
     indices they are tracked by (M,), each an array of its own."""
@@ -59,7 +59,7 @@ def obstacle_columns(obstacles):
             np.ascontiguousarray(obstacles[:, RADIUS]), index)
 
 
-@njit(cache=True)
+@jit
 def safe_rows(planes, unplanned, sensed_ids, sensed_p, sensed_v, sensed_radius, obstacles, around, tail, consts):
     """The step's rows after the separating planes ``planes``: the obstacles' (``obstacles``:
     :func:`stacked_obstacles`), the sensed vehicles' marked ``unplanned`` (ids, positions,

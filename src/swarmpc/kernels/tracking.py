@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from . import jit
 
 
 def tracking_terms(
@@ -30,7 +30,7 @@ def tracking_terms(
     return hess, lin
 
 
-@njit(cache=True)
+@jit
 def axis_terms_into(beta, sp, sv, gram, r, err_p, err_v, q1, q2, hess, lin, offset):
     """:func:`tracking_terms` for gains beta * sp, beta * sv (one axis of a condensed model, see
     :class:`~swarmpc.dynamics.prediction.CondensedAxis`), added into the block of ``hess`` and

@@ -14,7 +14,7 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
-from numba import njit
+from . import jit
 
 #: columns of the layout table: which buffer (0 float, 1 int), offset, rows, columns (0: 1-D)
 _BUF, _OFF, _ROWS, _COLS = 0, 1, 2, 3
@@ -44,20 +44,20 @@ class Packed:
         self.args = (self.floats, self.ints, self.layout)
 
 
-@njit(cache=True, inline="always")
+@jit(inline="always")
 def item(buf, layout, i):
     """Item i as a scalar of ``buf`` (``floats`` or ``ints``, as packed)."""
     return buf[layout[i, _OFF]]
 
 
-@njit(cache=True, inline="always")
+@jit(inline="always")
 def vec(buf, layout, i):
     """Item i as an array (rows,) of ``buf``."""
     o = layout[i, _OFF]
     return buf[o:o + layout[i, _ROWS]]
 
 
-@njit(cache=True, inline="always")
+@jit(inline="always")
 def mat(buf, layout, i):
     """Item i as an array (rows, columns) of ``buf``."""
     o, r, c = layout[i, _OFF], layout[i, _ROWS], layout[i, _COLS]

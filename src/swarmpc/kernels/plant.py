@@ -12,12 +12,12 @@ inertia (3,); wind (N, 3) (read only when ``has_wind`` and drag > 0).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from . import jit
 
-from .vehicle import Vehicle
+from ..dynamics.vehicle import Vehicle
 
 
-@njit(cache=True, fastmath=False)
+@jit(fastmath=False)
 def derivative_into(states, thrust, torque, mass, gravity, inertia, drag, wind, has_wind, out):
     """Write the (N, 12) time derivative of N rigid bodies into ``out`` (see swarm_derivative)."""
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
@@ -60,7 +60,7 @@ def derivative_into(states, thrust, torque, mass, gravity, inertia, drag, wind, 
         out[n, 11] = (torque[n, 2] - (p * ly - q * lx)) / iz
 
 
-@njit(cache=True)
+@jit
 def rk4_inplace(states, thrust, torque, dt, mass, gravity, inertia, drag, wind, has_wind, k1, k2, k3, k4, tmp):
     """One classical RK4 step of ``states`` (N, 12) over dt, inputs held, in place.
 
@@ -85,7 +85,7 @@ def rk4_inplace(states, thrust, torque, dt, mass, gravity, inertia, drag, wind, 
             states[i, j] = states[i, j] + h6 * (k1[i, j] + 2.0 * k2[i, j] + 2.0 * k3[i, j] + k4[i, j])
 
 
-@njit(cache=True)
+@jit
 def euler_rates_into(states, out):
     """[phi' theta' psi'] = T(phi, theta) omega_B (eq. 1b) for (N, 12) states, into out (N, 3)."""
     for n in range(states.shape[0]):
