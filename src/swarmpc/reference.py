@@ -8,7 +8,6 @@ points at given times, holding the first point before and the last point after).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
@@ -47,18 +46,10 @@ def waypoint_spline(times: np.ndarray, points: np.ndarray) -> CubicHermiteSpline
     return CubicHermiteSpline(times, points, slopes, axis=0)
 
 
-#: The last evaluations of each reference configuration (the agents following it ask for the same
-#: times at each step): id(config) -> (config, {(what, bytes of t): read-only array}).
-_SHARED: dict[int, tuple[object, dict]] = {}
-#: The control-step grid of each configuration, a block of steps at a time (the agents following it
-#: ask for the same steps): id(config) -> (config, (dt, n, first step), positions, velocities), each
-#: (GRID_BLOCK, n, 3), read-only.
-_GRID: dict[int, tuple] = {}
 #: Control steps tabulated at once by :meth:`Reference.on_grid`.
 GRID_BLOCK = 64
 
 
-@dataclass(frozen=True)
 class Reference:
     """A reference p_d(t) with its velocity; both vectorised over t.
 
@@ -67,17 +58,21 @@ class Reference:
     ``[[agents]] offset``); velocities are unchanged.
     """
 
-    config: ReferenceSpec
-    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    _spline: CubicHermiteSpline | None = field(init=False, repr=False, compare=False, default=None)
-    _offset: np.ndarray | None = field(init=False, repr=False, compare=False, default=None)
-    _block: tuple | None = field(init=False, repr=False, compare=False, default=None)  # on_grid's table
+    def __init__(self, config: ReferenceSpec, offset=(0.0, 0.0, 0.0)) -> None:
+        self.config = config
+        self.offset = tuple(float(v) for v in offset)
+        self._offset = np.asarray(self.offset)  # read-only use: added to positions
+        self._spline = (waypoint_spline(config.times, config.points) if isinstance(config, WaypointsReference)
+                        else None)
+        self._block: tuple | None = None  # on_grid's table: ((dt, n), first step, positions, velocities)
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "offset", tuple(float(v) for v in self.offset))
-        object.__setattr__(self, "_offset", np.asarray(self.offset))  # read-only use: added to positions
-        if isinstance(self.config, WaypointsReference):
-            object.__setattr__(self, "_spline", waypoint_spline(self.config.times, self.config.points))
+    def __repr__(self) -> str:
+        return f"Reference({self.config!r}, offset={self.offset})"
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Reference) and (self.config, self.offset) == (other.config, other.offset)
+
+    __hash__ = None  # type: ignore[assignment]  (equal by value, mutable cache)
 
     def with_offset(self, offset) -> "Reference":
         """The same reference shifted by ``offset`` (3,) m."""
@@ -85,51 +80,31 @@ class Reference:
 
     def position(self, t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return self._shared("p", t, lambda: self._position(t)) + self._offset
+        return self._position(t) + self._offset
 
     def position_velocity(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``position(t), velocity(t)`` in one call (a spiral's cosines and sines computed once).
-        The velocity is read-only (shared with the other agents following the same reference)."""
+        """``position(t), velocity(t)`` in one call (a spiral's cosines and sines computed once)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-
-        def both() -> np.ndarray:
-            c = self.config
-            trig = _spiral_trig(c, t) if isinstance(c, SpiralReference) else None
-            return np.stack((self._position(t, trig), self._velocity(t, trig)))
-
-        pos, vel = self._shared("pv", t, both)
-        return pos + self._offset, vel
+        c = self.config
+        trig = _spiral_trig(c, t) if isinstance(c, SpiralReference) else None
+        return self._position(t, trig) + self._offset, self._velocity(t, trig)
 
     def on_grid(self, t0: float, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``position_velocity(t0 + dt * arange(n))`` (row 0 at t0 exactly), read-only: the
         controllers ask for their reference on the control-step grid t0 = k dt, so it is
         tabulated for :data:`GRID_BLOCK` steps at a time (each step's times t0 + dt j as
-        :meth:`_grid` evaluates them), shared by every agent following the same configuration, and
-        the agent's offset is added once per block."""
+        :meth:`_grid` evaluates them)."""
         k = round(t0 / dt)
         if k * dt != t0 or k < 0:  # off the grid: evaluated alone
             pos, vel = self._grid(np.array([float(t0)]), dt, n)
-            return _read_only(pos[0] + self._offset), vel[0]
+            return _read_only(pos[0] + self._offset), _read_only(vel[0])
         block = self._block
         if block is None or block[0] != (dt, n) or not 0 <= k - block[1] < GRID_BLOCK:
             first = k - k % GRID_BLOCK
-            pos, vel = self._shared_block(dt, n, first)
-            block = (dt, n), first, _read_only(pos + self._offset), vel
-            object.__setattr__(self, "_block", block)
+            t_first = np.arange(first, first + GRID_BLOCK) * float(dt)  # k dt, as float(k) * dt
+            pos, vel = self._grid(t_first, float(dt), int(n))
+            block = self._block = (dt, n), first, _read_only(pos + self._offset), _read_only(vel)
         return block[2][k - block[1]], block[3][k - block[1]]
-
-    def _shared_block(self, dt: float, n: int, first: int) -> tuple[np.ndarray, np.ndarray]:
-        """The grid (without offset) of steps first .. first + GRID_BLOCK - 1, t0 = k dt,
-        evaluated once for all agents following this configuration (read-only)."""
-        c, key = self.config, (float(dt), int(n), int(first))
-        entry = _GRID.get(id(c))
-        if entry is None or entry[0] is not c or entry[1] != key:
-            t0 = np.arange(first, first + GRID_BLOCK) * float(dt)  # k dt, as float(k) * dt
-            pos, vel = self._grid(t0, float(dt), int(n))
-            if len(_GRID) >= 64:
-                _GRID.clear()
-            entry = _GRID[id(c)] = (c, key, _read_only(pos), _read_only(vel))
-        return entry[2], entry[3]
 
     def _grid(self, t0: np.ndarray, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (B, n, 3) at the times t0[b] + dt j, j = 0..n-1 (without offset)."""
@@ -139,24 +114,6 @@ class Reference:
                                 float(c.z0), float(c.climb_rate), float(c.omega), float(c.phase))
         t = (t0[:, None] + dt * _steps(n)).reshape(-1)  # t0[b] + (dt j): elementwise as for one step
         return self._position(t).reshape(t0.size, n, 3), self._velocity(t).reshape(t0.size, n, 3)
-
-    def _shared(self, kind: str, t: np.ndarray, compute) -> np.ndarray:
-        """``compute()`` (read-only), or the same from an earlier call for the same configuration and
-        times: all agents ask for their reference at the same times at each step."""
-        c = self.config
-        entry = _SHARED.get(id(c))
-        if entry is None or entry[0] is not c:
-            if len(_SHARED) >= 64:
-                _SHARED.clear()
-            entry = _SHARED[id(c)] = (c, {})
-        table, key = entry[1], (kind, t.tobytes())
-        hit = table.get(key)
-        if hit is None:
-            if len(table) >= 8:
-                table.clear()
-            hit = table[key] = compute()
-            hit.setflags(write=False)
-        return hit
 
     def _position(self, t: np.ndarray, trig: tuple | None = None) -> np.ndarray:
         c = self.config

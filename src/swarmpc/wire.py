@@ -49,21 +49,10 @@ def columns(objects: list, empty: frozenset = frozenset()) -> tuple:
 
 
 def rows(packed: tuple) -> list:
-    """The objects of :func:`columns`, made again (in order): a NamedTuple from its fields; a
-    dataclass' fields set as its ``__init__`` sets them (through the instance dict, as a frozen
-    dataclass' does), then its ``__post_init__``, if any, run."""
+    """The objects of :func:`columns`, made again (in order) by their constructors."""
     cls, cols = packed
     names = [name for name, _, _ in cols]
     values = [rows(col) if how == NESTED else list(col) for _, how, col in cols]  # stacked: its rows (views)
     if _is_named_tuple(cls):
         return [cls._make(one) for one in zip(*values)]
-    post = getattr(cls, "__post_init__", None)
-    new = object.__new__
-    out = []
-    for one in zip(*values):
-        obj = new(cls)
-        obj.__dict__.update(zip(names, one))
-        if post is not None:
-            post(obj)
-        out.append(obj)
-    return out
+    return [cls(**dict(zip(names, one))) for one in zip(*values)]

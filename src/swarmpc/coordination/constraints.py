@@ -69,7 +69,7 @@ class KeepOuts(_Rows):
     kind: np.ndarray
 
 
-@dataclass(frozen=True, init=False)
+@dataclass(frozen=True)
 class HalfSpaces(_Rows):
     """m rows normal^T (p(step) + lead v(step)) >= offset in 3D. step: (m,); normal: (m, 3) unit;
     offset: (m,) m; lead: (m,) s, a look-ahead along the planned velocity (0 for a plain
@@ -87,17 +87,15 @@ class HalfSpaces(_Rows):
     lead: np.ndarray | None = None
     source: np.ndarray | None = None
 
-    def __init__(self, step: np.ndarray, normal: np.ndarray, offset: np.ndarray, kind: np.ndarray,
-                 lead: np.ndarray | None = None, source: np.ndarray | None = None) -> None:
-        """The dataclass's fields, set through the instance dict (frozen; one update instead of a
-        call per field: row sets are made several times per agent-step)."""
-        if lead is None:
-            lead = np.zeros(step.size)
-        if source is None:
-            source = np.full(step.size, -1, dtype=np.int64)
-        for array in (step, normal, offset, kind, lead, source):  # read-only, as the row set is immutable;
-            array.setflags(write=False)  # and the x-y kernel then sees one array type only
-        self.__dict__.update(step=step, normal=normal, offset=offset, kind=kind, lead=lead, source=source)
+    def __post_init__(self) -> None:
+        """Missing leads are zero and missing sources -1; every array is made read-only, as the
+        row set is immutable (and the x-y kernel then sees one array type only)."""
+        if self.lead is None:
+            object.__setattr__(self, "lead", np.zeros(self.step.size))
+        if self.source is None:
+            object.__setattr__(self, "source", np.full(self.step.size, -1, dtype=np.int64))
+        for array in (self.step, self.normal, self.offset, self.kind, self.lead, self.source):
+            array.setflags(write=False)
 
 
 def row_norms(vectors: np.ndarray) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -10,7 +10,7 @@ import numpy as np
 from ..kernels.messages import _write_header
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PlanMessage:
     """An agent's predicted trajectory, broadcast once per control step.
 
@@ -22,9 +22,9 @@ class PlanMessage:
             row h the prediction for t_{k+h}.
         velocity: (3,) measured inertial velocity at t_k, m/s.
         radius: sender's safe radius r_ag, m.
-
-    ``packed`` (set at creation, read-only): the plan with a header, as the compiled separating
-    planes read stacked plans: row 0 (L, step, sender), row 1 (radius, 0, 0), rows 2..L+1 positions.
+        packed: the plan with a header, as the compiled separating planes read stacked plans:
+            row 0 (L, step, sender), row 1 (radius, 0, 0), rows 2..L+1 positions (read-only; made
+            from the fields when not given).
     """
 
     sender: int
@@ -33,10 +33,12 @@ class PlanMessage:
     positions: np.ndarray
     velocity: np.ndarray
     radius: float
+    packed: np.ndarray | None = field(default=None, repr=False)
+    _at: dict = field(default_factory=dict, init=False, repr=False)  # positions_at's answers
 
     def __post_init__(self) -> None:
-        if "packed" not in self.__dict__:  # (set before by in_buffer)
-            self.__dict__["packed"] = _packed(self)
+        if self.packed is None:
+            object.__setattr__(self, "packed", _packed(self))
 
     @classmethod
     def in_buffer(cls, sender: int, step: int, time: float, buffer: np.ndarray, velocity: np.ndarray,
@@ -45,10 +47,7 @@ class PlanMessage:
         is written into rows 0-1 and the buffer becomes ``packed`` (read-only), without a copy."""
         _write_header(buffer, step, sender, radius)
         buffer.setflags(write=False)
-        msg = cls.__new__(cls)  # the fields as __init__ sets them (frozen: through the instance dict)
-        msg.__dict__.update(sender=sender, step=step, time=time, positions=buffer[2:], velocity=velocity,
-                            radius=radius, packed=buffer)
-        return msg
+        return cls(sender, step, time, buffer[2:], velocity, radius, buffer)
 
     def positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         """Predicted positions for steps ``step+1 .. step+horizon`` as (horizon, 3), and a mask
@@ -59,25 +58,15 @@ class PlanMessage:
         A message does not change once sent, and every receiver (and its sender, for its own
         planes) asks for the same (step, horizon): the answer is computed once per message and
         pair and returned read-only (copy it to modify it)."""
-        cache = self.__dict__.get("_at")
-        if cache is None:
-            cache = self.__dict__["_at"] = {}
         key = (step, horizon)
-        hit = cache.get(key)
+        hit = self._at.get(key)
         if hit is None:
-            hit = cache[key] = self._positions_at(step, horizon)
+            hit = self._at[key] = self._positions_at(step, horizon)
         return hit
 
-    def __getstate__(self) -> dict:
-        """Pickled (sent to a worker process) without the cache of :meth:`positions_at` and ``packed``."""
-        state = dict(self.__dict__)
-        state.pop("_at", None)
-        state.pop("packed", None)
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self.__dict__["packed"] = _packed(self)
+    def __reduce__(self):
+        """Pickled (sent to a worker process) as its fields, without ``packed`` and the answers."""
+        return PlanMessage, (self.sender, self.step, self.time, self.positions, self.velocity, self.radius)
 
     def _positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         last = self.positions.shape[0] - 1

@@ -22,7 +22,7 @@ class SensedAgent:
     radius: float
 
 
-@dataclass(frozen=True, init=False)
+@dataclass(frozen=True)
 class SensedAgents:
     """The other vehicles a range sensor reports, stacked: indices agents (n,), positions (n, 3) m,
     velocities (n, 3) m/s (arrays of its own), common radius r_ag m. Iterating gives one
@@ -32,11 +32,6 @@ class SensedAgents:
     positions: np.ndarray
     velocities: np.ndarray
     radius: float
-
-    def __init__(self, agents: np.ndarray, positions: np.ndarray, velocities: np.ndarray, radius: float) -> None:
-        """The dataclass's fields, set through the instance dict (frozen; one update instead of a
-        call per field: made for every agent every step)."""
-        self.__dict__.update(agents=agents, positions=positions, velocities=velocities, radius=radius)
 
     def __len__(self) -> int:
         return self.agents.shape[0]

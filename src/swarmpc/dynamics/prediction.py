@@ -125,13 +125,8 @@ class CondensedAxis:
     def weighted_gram(self, q_position: float, q_velocity: float) -> np.ndarray:
         """q_position sp^T sp + q_velocity sv^T sv (Hc, Hc), computed once per pair of weights
         (read-only; the cost's Hessian is this times 2 beta_k^2, plus 2 r on the diagonal)."""
-        cache = self.__dict__.setdefault("_gram_cache", {})
-        key = (q_position, q_velocity)
-        gram = cache.get(key)
-        if gram is None:
-            gram = q_position * self.gram_p + q_velocity * self.gram_v
-            gram.setflags(write=False)
-            cache[key] = gram
+        gram = q_position * self.gram_p + q_velocity * self.gram_v
+        gram.setflags(write=False)
         return gram
 
     def inputs(self, u_prev: float, moves: np.ndarray) -> np.ndarray:
