@@ -14,7 +14,8 @@ from ..scenario.schema import AltitudeMPCConfig
 from ..kernels import mpc_step as compiled_mpc
 from .qp import QPSolution, QPStatus, QuadraticProgram
 from ..kernels import packed
-from ..kernels.altitude_rows import adaptive_gain, altitude_constants, altitude_qp, clipped_thrust, soften_terminal
+from ..kernels.altitude_rows import (AltitudeConstants, adaptive_gain, altitude_constants, altitude_qp, clipped_thrust,
+                                     soften_terminal)
 from ..kernels.tracking import cumulative_rows
 
 
@@ -79,9 +80,10 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
         self._eq_rows = np.zeros(hc, dtype=bool)
         self._eq_terminal = np.concatenate((self._eq_rows, [True, True]))
         self._soft_w = 2.0 * config.terminal_soft_weight
-        consts = (self._gamma, *self._response, self.axis.sp, self.axis.sv, self._gram, config.q_position,
-                  config.q_velocity, config.r, self._cum, config.terminal_constraints, self._lb, self._ub,
-                  self._eq_terminal, self._eq_rows, self._soft_w)  # altitude_constants' order
+        consts = AltitudeConstants(
+            self._gamma, *self._response, sp=self.axis.sp, sv=self.axis.sv, gram=self._gram, q1=config.q_position,
+            q2=config.q_velocity, r=config.r, cum=self._cum, terminal=config.terminal_constraints, lb=self._lb,
+            ub=self._ub, eq_terminal=self._eq_terminal, eq_rows=self._eq_rows, soft_w=self._soft_w)
         self._consts = packed.pack_checked(consts, altitude_constants)  # altitude_qp's
         self.solver = solver  # last: also sets self._compiled (CompiledStepOwner)
 

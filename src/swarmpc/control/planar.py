@@ -36,7 +36,8 @@ from .altitude import Fallback, MPCOutcome
 from .qp import QPStatus, QuadraticProgram, SLSQPSolver, qp_constraints, slsqp_minimize
 from ..kernels import mpc_step as compiled_mpc
 from ..kernels import packed
-from ..kernels.planar_rows import planar_constants, planar_input, planar_plan, planar_qp, slack_tables
+from ..kernels.planar_rows import (PlanarConstants, planar_constants, planar_input, planar_plan, planar_qp,
+                                   slack_tables)
 from ..kernels.tracking import cumulative_rows
 
 SLACK_CAP = 1e3  # m: upper bound on each slack (keeps the QP bounded)
@@ -92,10 +93,12 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
         self._no_eq: dict[int, np.ndarray] = {}  # number of rows -> all-False eq flags (read-only)
         d, h, sv_h, v_bound = self._speed
         count, base = self._key_layout(sources, config.prediction_horizon)
-        consts = (*self._response, self.axis.sp, self.axis.sv, self._gram, self._gram_c, config.q_position,
-                  config.q_velocity, config.r, config.plan_consistency, self._slack_h, self._slack_f, self._cum,
-                  self._reach, self._slack_w, self._slack_c, d, h, sv_h, v_bound, 2 * hc + SPEED,
-                  self._lb, self._ub, count, base)  # in planar_constants' order
+        consts = PlanarConstants(
+            *self._response, sp=self.axis.sp, sv=self.axis.sv, gram=self._gram, gram_c=self._gram_c,
+            q1=config.q_position, q2=config.q_velocity, r=config.r, qc=config.plan_consistency, slack_h=self._slack_h,
+            slack_f=self._slack_f, cum=self._cum, reach=self._reach, slack_w=self._slack_w, slack_c=self._slack_c,
+            spd_d=d, spd_h=h, spd_sv=sv_h, spd_bound=v_bound, spd_col=2 * hc + SPEED, lb=self._lb, ub=self._ub,
+            src_count=count, src_base=base, move_bound=config.delta_bound)
         self._consts = packed.pack_checked(consts, planar_constants)  # planar_qp's
         self.n_keys_by_source = (2 * hc + int(count.sum()) * (config.prediction_horizon + 1) + h.size
                                  if count.size else 0)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+from collections import namedtuple
+
 import numpy as np
 from . import jit
 
@@ -13,8 +15,11 @@ from .packed import item, mat, vec
 from .tracking import axis_terms_into
 
 
-#: positions in :func:`altitude_constants`' tuple of what :func:`~.compiled_mpc.altitude_step` reads itself
-SP, SV, TERMINAL, LB, UB, EQ_TERMINAL, EQ_ROWS, SOFT_W = 8, 9, 15, 16, 17, 18, 19, 20
+AltitudeConstants = namedtuple("AltitudeConstants", (
+    "gamma", "fr_ts", "fr_steps", "fr_v_prev", "fr_v_meas", "fr_p_prev", "fr_p_meas", "fr_gamma_p",  # free response
+    "sp", "sv", "gram", "q1", "q2", "r", "cum", "terminal",  # prediction (7), cost (9), input rows, (10g-h) asked
+    "lb", "ub", "eq_terminal", "eq_rows", "soft_w"))  # what the solves take
+"""The altitude MPC's constants by name (:func:`altitude_constants` unpacks them from :mod:`.packed`)."""
 
 
 @jit
@@ -23,11 +28,11 @@ def altitude_constants(f, i, lay):
     gamma, the free response's constants, sp, sv, the Gram matrix, q1, q2, r, the input rows,
     whether the terminal rows are asked for; then what the solves take: the move bounds (10e),
     the equality flags with and without the terminal rows (as ints) and the soft terminal weight."""
-    return (item(f, lay, 0), item(f, lay, 1), vec(f, lay, 2), vec(f, lay, 3), vec(f, lay, 4),
-            vec(f, lay, 5), vec(f, lay, 6), vec(f, lay, 7), mat(f, lay, SP), mat(f, lay, SV),
-            mat(f, lay, 10), item(f, lay, 11), item(f, lay, 12), item(f, lay, 13), mat(f, lay, 14),
-            item(i, lay, TERMINAL) != 0, vec(f, lay, LB), vec(f, lay, UB), vec(i, lay, EQ_TERMINAL),
-            vec(i, lay, EQ_ROWS), item(f, lay, SOFT_W))
+    return AltitudeConstants(item(f, lay, 0), item(f, lay, 1), vec(f, lay, 2), vec(f, lay, 3), vec(f, lay, 4),
+                             vec(f, lay, 5), vec(f, lay, 6), vec(f, lay, 7), mat(f, lay, 8), mat(f, lay, 9),
+                             mat(f, lay, 10), item(f, lay, 11), item(f, lay, 12), item(f, lay, 13), mat(f, lay, 14),
+                             item(i, lay, 15) != 0, vec(f, lay, 16), vec(f, lay, 17), vec(i, lay, 18),
+                             vec(i, lay, 19), item(f, lay, 20))
 
 
 @jit
@@ -51,8 +56,10 @@ def altitude_qp(z, z_rate, thrust_prev, beta, z_ref, z_rate_ref, low, up, consts
     ė_z(Hp) = 0 (10g-h) into ``a``, ``lower``, ``upper``; the terminal errors of the free response
     into ``err_end`` (2,). ``consts``: the MPC's constants, :class:`~.packed.Packed` (its ``args``)
     in the order :func:`altitude_constants` unpacks them."""
+    c = altitude_constants(*consts)
     (gamma, fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p, sp, sv, gram, q1, q2, r, cum,
-     terminal) = altitude_constants(*consts)[:LB]
+     terminal) = (c.gamma, c.fr_ts, c.fr_steps, c.fr_v_prev, c.fr_v_meas, c.fr_p_prev, c.fr_p_meas, c.fr_gamma_p,
+                  c.sp, c.sv, c.gram, c.q1, c.q2, c.r, c.cum, c.terminal)
     hp, hc = sp.shape
     hess[:, :] = 0.0
     lin[:] = 0.0

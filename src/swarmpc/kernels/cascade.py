@@ -92,10 +92,10 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     # the altitude MPC (AltitudeMPC.gain, step_args and update), its moves zero and its plan the
     # held thrust's when it fails, and its thrust (AltitudeMPC.outcome)
     alt_c = altitude_rows.altitude_constants(*alt_consts)
-    hp_z, hc_z = alt_c[altitude_rows.SP].shape
+    hp_z, hc_z = alt_c.sp.shape
     pl_c = planar_rows.planar_constants(*pl_fixed[0])
-    sp_xy, sv_xy = pl_c[planar_rows.SP], pl_c[planar_rows.SV]
-    hc, n = sp_xy.shape[1], pl_c[planar_rows.LB].shape[0]
+    sp_xy, sv_xy = pl_c.sp, pl_c.sv
+    hc, n = sp_xy.shape[1], pl_c.lb.shape[0]
     o_moves, o_apos, o_avel, o_x, o_pvel, o_thrust, o_u, o_applied, o_set, o_used = out_layout(hc_z, hp_z, n, hp)
     moves, a_pos, a_vel = out[o_moves:o_apos], out[o_apos:o_avel], out[o_avel:o_x]
     phi, theta, psi = state[_PHI], state[_THETA], state[_PSI]

@@ -62,7 +62,7 @@ def planar_step(args, gain, z_plan, ws, x_out, pos, vel, consts, scratch, rows, 
     DAQP's C code, x finite, 0); when ``rows`` has room for too few rows, nothing is solved and
     the last entry is the number of rows it needs."""
     c = planar_constants(*consts)
-    sp, sv, lb, ub = c[planar_rows.SP], c[planar_rows.SV], c[planar_rows.LB], c[planar_rows.UB]
+    sp, sv, lb, ub = c.sp, c.sv, c.lb, c.ub
     n = lb.shape[0]
     hess, lin, free_p, free_v = planar_rows.scratch_views(scratch, n, sp.shape[0])
     a, lower, upper = planar_rows.row_views(rows, n)
@@ -137,10 +137,9 @@ def altitude_step(args, consts, beta, scratch, ws, moves, pos, vel):
     plan of ``moves`` to ``pos``/``vel`` (Hp,). Returns (exit flag, x finite) of the first and of
     the last solve, the number of solves, and the iterations and time in DAQP's C code over them."""
     c = altitude_constants(*consts)
-    sp, sv, terminal = c[altitude_rows.SP], c[altitude_rows.SV], c[altitude_rows.TERMINAL]
-    lb, ub, eq_terminal, eq_rows = c[altitude_rows.LB], c[altitude_rows.UB], c[altitude_rows.EQ_TERMINAL], \
-        c[altitude_rows.EQ_ROWS]
-    soft_w, no_keys = c[altitude_rows.SOFT_W], np.zeros(0, np.int64)
+    sp, sv, terminal = c.sp, c.sv, c.terminal
+    lb, ub, eq_terminal, eq_rows = c.lb, c.ub, c.eq_terminal, c.eq_rows
+    soft_w, no_keys = c.soft_w, np.zeros(0, np.int64)
     hp, hc = sp.shape
     hess, lin, a, lower, upper, p_free, v_free, err_end = altitude_rows.scratch_views(scratch, hc, hp)
     altitude_qp(*args, consts, hess, lin, a, lower, upper, p_free, v_free, err_end)

@@ -16,6 +16,8 @@ tests/test_planar_kernel.py keeps that NumPy code (and the cost's) as the refere
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 from . import jit
 
@@ -102,8 +104,14 @@ def speed_rows(gain, d, h, sv_h, bound, free_v, slack_col, rows, lower):
         lower[i] = bound + (dot + 0.0)
 
 
-#: positions in :func:`planar_constants`' tuple of what :func:`~.compiled_mpc.planar_step` reads itself
-SP, SV, LB, UB = 7, 8, 26, 27
+PlanarConstants = namedtuple("PlanarConstants", (
+    "fr_ts", "fr_steps", "fr_v_prev", "fr_v_meas", "fr_p_prev", "fr_p_meas", "fr_gamma_p",  # free response
+    "sp", "sv", "gram", "gram_c", "q1", "q2", "r", "qc",  # prediction (7) and cost (17)
+    "slack_h", "slack_f", "cum", "reach", "slack_w", "slack_c",  # slack penalties, input rows, slack tables
+    "spd_d", "spd_h", "spd_sv", "spd_bound", "spd_col",  # speed rows
+    "lb", "ub", "src_count", "src_base",  # bounds of x, the rows' key layout
+    "move_bound"))  # |Δu| bound of every move, delta (Table IV)
+"""The x-y MPC's constants by name (:func:`planar_constants` unpacks them from :mod:`.packed`)."""
 
 
 @jit
@@ -112,12 +120,13 @@ def planar_constants(f, i, lay):
     free response's constants (:meth:`~swarmpc.dynamics.prediction.CondensedAxis.response_constants`),
     sp, sv, the two Gram matrices, q1, q2, r, qc, the slack penalties (quadratic, linear), the
     input rows, the reach, the slack tables, the speed rows' constants, lb, ub, and the key layout."""
-    return (item(f, lay, 0), vec(f, lay, 1), vec(f, lay, 2), vec(f, lay, 3), vec(f, lay, 4),
-            vec(f, lay, 5), vec(f, lay, 6), mat(f, lay, SP), mat(f, lay, SV), mat(f, lay, 9),
-            mat(f, lay, 10), item(f, lay, 11), item(f, lay, 12), item(f, lay, 13), item(f, lay, 14),
-            vec(f, lay, 15), vec(f, lay, 16), mat(f, lay, 17), vec(f, lay, 18), mat(f, lay, 19),
-            mat(i, lay, 20), mat(f, lay, 21), vec(i, lay, 22), mat(f, lay, 23), item(f, lay, 24),
-            item(i, lay, 25), vec(f, lay, LB), vec(f, lay, UB), vec(i, lay, 28), vec(i, lay, 29))
+    return PlanarConstants(item(f, lay, 0), vec(f, lay, 1), vec(f, lay, 2), vec(f, lay, 3), vec(f, lay, 4),
+                           vec(f, lay, 5), vec(f, lay, 6), mat(f, lay, 7), mat(f, lay, 8), mat(f, lay, 9),
+                           mat(f, lay, 10), item(f, lay, 11), item(f, lay, 12), item(f, lay, 13), item(f, lay, 14),
+                           vec(f, lay, 15), vec(f, lay, 16), mat(f, lay, 17), vec(f, lay, 18), mat(f, lay, 19),
+                           mat(i, lay, 20), mat(f, lay, 21), vec(i, lay, 22), mat(f, lay, 23), item(f, lay, 24),
+                           item(i, lay, 25), vec(f, lay, 26), vec(f, lay, 27), vec(i, lay, 28), vec(i, lay, 29),
+                           item(f, lay, 30))
 
 
 @jit
@@ -138,7 +147,7 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
     - rows: cumulative moves within the input bound (or back towards it at the fastest rate when
       u(k-1) is outside it), the half-spaces (:func:`halfspace_rows`), the speed rows (:func:`speed_rows`);
       the half-space and speed rows that the bounds lb <= x <= ub already imply are left out
-      (:func:`halfspace_rows`, :func:`drop_implied_rows`; ``ub[0]`` is the move bound). Returns the
+      (:func:`halfspace_rows`, :func:`drop_implied_rows`). Returns the
       number of rows kept (the first ones of ``a``; when ``a`` has too few rows for them, minus
       the number it needs) and the size of the key space: ``keys`` gets what each kept row stands
       for (input rows, then half-space rows by (kind, source, step) when every row's source is in
@@ -147,7 +156,7 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
     """
     (fr_ts, fr_steps, fr_v_prev, fr_v_meas, fr_p_prev, fr_p_meas, fr_gamma_p, sp, sv, gram, gram_c, q1, q2, r, qc,
      slack_h, slack_f, cum, reach, slack_w, slack_c, spd_d, spd_h, spd_sv, spd_bound, spd_col, lb, ub, src_count,
-     src_base) = planar_constants(*consts)
+     src_base, move_bound) = planar_constants(*consts)
     hp, hc = sp.shape
     hess[:, :] = 0.0
     lin[:] = 0.0
@@ -193,7 +202,7 @@ def planar_qp(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previou
     hs_keys = (src_base[n_kinds - 1] + src_count[n_kinds - 1] * (hp + 1)) if by_source else n_hs
     m = n_in + halfspace_rows(hs_step, hs_normal, hs_offset, hs_kind, hs_lead, hs_source,
                               src_base if by_source else src_base[:0], gain, sp, sv, free_p, free_v, z_plan, slack_w,
-                              slack_c, ub[0], a[n_in:], lower[n_in:], keys[n_in:], n_in)
+                              slack_c, move_bound, a[n_in:], lower[n_in:], keys[n_in:], n_in)
     n_speed = spd_h.shape[0]
     if m + n_speed > a.shape[0]:  # not enough room for the rows: say how many (negative)
         return -(m + n_speed), n_in + hs_keys + n_speed
