@@ -33,13 +33,13 @@ def report(tmp_path_factory):
 def test_case1_end_to_end(report):
     c1 = report["case1"]
     assert c1["agents"] == 3 and c1["steps_full"] == 1885 and c1["extrapolated"]
-    for key in ("rk45", "rk4", "rk45_2_workers", "rk4_2_workers", "slsqp", "slsqp_default_blas_threads"):
+    for key in ("rk45", "rk4", "rk45_2_workers", "rk4_2_workers", "paper_method"):
         assert _positive(c1[key]["wall_s"]) and _positive(c1[key]["real_time_factor"]), key
         assert _stats_ok(c1[key]["step_ms"]), key
-    assert "extrapolated" in c1["slsqp"]["note"]
-    assert c1["slsqp"]["openblas_threads"] == "1"
-    for key in ("rk45_over_rk4", "rk45_1_over_2_workers", "rk4_1_over_2_workers", "slsqp_over_rk45", "slsqp_over_rk4", "slsqp_over_daqp_same_steps",
-                "slsqp_default_blas_over_rk4", "slsqp_over_rk4_paired_steps"):
+    assert "extrapolated" in c1["paper_method"]["note"]
+    assert _stats_ok(c1["paper_method"]["paired_default_step_ms"])
+    for key in ("rk45_over_rk4", "rk45_1_over_2_workers", "rk4_1_over_2_workers", "paper_method_over_default",
+                "paper_method_over_default_paired_steps"):
         assert _positive(c1["ratios"][key]), key
     assert c1["rk4_vs_rk45_max_relative_difference"] < 0.02
 
@@ -118,53 +118,3 @@ def test_a_timed_call_inside_another_does_not_add_its_wrappers_cost():
     assert wall > 0.015 and 0 < seen["outer"] < 0.002 and overhead.spent > 0.015
 
 
-def test_fifty_x_budget_in_the_report(report):
-    """The 50x budget (issue 4's out-of-reach target, its profile): the parts add up to the step."""
-    b = report["fifty_x_budget"]
-    parts = b["parts"]
-    assert all(math.isfinite(v) and v >= 0 for v in parts.values())
-    for key in ("compiled_inside_agent_steps", "of_which_daqp", "compiled_inner_loop", "calling_the_compiled_step",
-                "python_agent_update", "python_messaging", "python_sensing", "python_recording"):
-        assert parts[key] > 0, key
-    assert 0 < parts["of_which_daqp_setup_planar"] < parts["of_which_daqp"] < parts["compiled_inside_agent_steps"]
-    total = sum(v for k, v in parts.items() if not k.startswith("of_which_"))
-    assert b["measured_step"] == pytest.approx(total)
-    assert b["floor_compiled_only"] == pytest.approx(parts["compiled_inside_agent_steps"] + parts["compiled_inner_loop"])
-    c1 = report["case1"]
-    assert b["budget"] == pytest.approx(c1["slsqp"]["wall_s"] / 50 / (c1["steps_full"] + 1) * 1e6)
-    assert b["needed_fraction"] == pytest.approx(c1["slsqp"]["over_daqp_rk4_paired"] / 50)
-    assert _stats_ok(c1["slsqp"]["paired_daqp_rk4_step_ms"])
-
-
-def test_fifty_x_budget_arithmetic():
-    """Known answer: per agent-step means times the agents, the call less its inside, the update less the call."""
-    from swarmpc.bench.budget import fifty_x_budget, format_budget
-
-    def s(mean):
-        return {"median": mean, "p99": mean, "mean": mean}
-
-    split = {"controller_total": s(50.0), "qp_assembly": s(35.0), "solve": s(10.0), "messaging": s(5.0),
-             "of_which": {"avoidance_rows": s(2.0), "compiled_step_altitude": s(5.0), "compiled_step_planar": s(18.0),
-                          "solve_in_daqp": s(10.0), "daqp_setup_planar": s(7.0), "compiled_call": s(30.0), "inner_loop": s(1.0),
-                          "simulator": s(15.0), "sensing": s(4.0), "recording": s(6.0)}}
-    case1 = {"steps_full": 999, "slsqp": {"wall_s": 10.0}, "rk4": {"step_ms": {"mean": 0.2}}}
-    b = fifty_x_budget(case1, split, 2)
-    p = b["parts"]
-    assert b["budget"] == pytest.approx(200.0)  # 10 s / 50 / 1000 calls
-    assert p["compiled_inside_agent_steps"] == pytest.approx(50.0) and p["of_which_daqp"] == pytest.approx(20.0)
-    assert p["of_which_daqp_setup_planar"] == pytest.approx(14.0)  # a part of DAQP's, not added to the step
-    assert p["calling_the_compiled_step"] == pytest.approx(10.0)  # (30 - 25) x 2
-    assert p["python_agent_update"] == pytest.approx(30.0)  # (50 - 5 - 30) x 2
-    assert p["python_messaging"] == pytest.approx(10.0) and p["python_simulator_rest"] == pytest.approx(10.0)
-    assert b["measured_step"] == pytest.approx(50 + 2 + 10 + 30 + 10 + 8 + 12 + 10)
-    assert b["left_for_calls_and_python"] == pytest.approx(200.0 - 52.0)
-    # shares: the step (200 us now) may stay at 100 %; compiled 52/132 of it, so nothing must go
-    assert b["needed_fraction"] == pytest.approx(1.0) and b["compiled_share"] == pytest.approx(52 / 132)
-    assert b["calls_and_python_cut_needed"] == pytest.approx(0.0)
-    case1["slsqp"]["wall_s"] = 5.0  # budget 100 us: half the step, (0.5 - 52/132) / (80/132) of the rest stays
-    b = fifty_x_budget(case1, split, 2)
-    assert b["calls_and_python_cut_needed"] == pytest.approx(1 - (0.5 - 52 / 132) / (80 / 132))
-    case1["slsqp"]["over_daqp_rk4_paired"] = 25.0  # the paired ratio, when there is one: 25 / 50
-    b = fifty_x_budget(case1, split, 2)
-    assert b["needed_fraction"] == pytest.approx(0.5) and b["slsqp_over_rk4_paired"] == 25.0
-    assert any("floor" in line for line in format_budget(b))

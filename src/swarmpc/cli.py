@@ -115,8 +115,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     cfg = BenchConfig.quick_config() if args.quick else BenchConfig()
     if args.repeats is not None:
         cfg = replace(cfg, repeats=args.repeats)
-    if args.slsqp_steps is not None:
-        cfg = replace(cfg, slsqp_steps=args.slsqp_steps)
+    if args.paper_steps is not None:
+        cfg = replace(cfg, paper_steps=args.paper_steps)
     report = run_bench(cfg)
     print(format_report(report))
     if target is not None:
@@ -264,8 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="also write the full report as JSON")
     p.add_argument("--quick", action="store_true", help="a few seconds: short runs, N = 3 and 10 only")
     p.add_argument("--repeats", type=_positive_int, help="Case 1 runs per plant (default 3; 1 with --quick)")
-    p.add_argument("--slsqp-steps", type=_positive_int,
-                   help="stop the slsqp run after this many steps and extrapolate (default: the whole run)")
+    p.add_argument("--paper-steps", type=_positive_int,
+                   help="stop the run of the paper's method as published after this many steps and extrapolate (default: the whole run)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("animate", help="render a run folder as GIF or MP4")

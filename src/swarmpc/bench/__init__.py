@@ -4,14 +4,13 @@ Five parts, one after the other (never in parallel, so that the runs do not comp
 cores); all but the last in this process:
 
 1. **Case 1 end to end** (3 agents, 1885 steps): wall time of construct + step to the end +
-   metrics, with the RK45 plant (the faithful default) and the compiled RK4 plant, repeated and
-   interleaved, medians reported; the ``slsqp`` mode (SciPy SLSQP, the paper's SQP family) on the
-   same scenario with the RK45 plant, whole run, with OpenBLAS limited to one thread
-   (:func:`blas_threads`), and over its first steps with OpenBLAS's default threads (extrapolated,
-   labelled so). Ratios are against baselines measured in the same run; the one-thread run is
-   stepped in windows of 50 steps, each followed by the same steps of a DAQP + RK4 run, so the
-   ratio of the two over the same steps (``slsqp_over_rk4_paired_steps``) does not depend on
-   which phase of a shared machine each met.
+   metrics, with the RK45 plant (the faithful default) and the compiled RK4 plant, with one and
+   two worker processes, repeated and interleaved, medians reported; and **the paper's method as
+   published** (``--preset paper --solver slsqp``: the keep-out rows with true distances, SciPy's
+   SLSQP for fmincon's SQP, the RK45 plant for ode45) against the default (DAQP, RK4), stepped in
+   windows of 50 steps each followed by the same steps of the default, so the ratio over the same
+   steps (``paper_method_over_default_paired_steps``) does not depend on which phase of a shared
+   machine each met.
 2. **Controller time per agent-step** (median, p99), split into QP assembly (everything in the
    agent's MPC update that is not the solver, of which: avoidance rows), solve (the solver call,
    of which: inside DAQP's C code, by its own timers), PID and messaging. Measured by wrapping the controllers'
@@ -27,14 +26,11 @@ cores); all but the last in this process:
    starts them: the interpreter, importing swarmpc, configuring Case 1 (numba loads the kernels
    from its cache), the first step, the rest; and ``swarmpc run`` itself.
 
-With parts 1 and 2, **the 50x budget** (:mod:`.budget`): what Case 1 at 50 times the ``slsqp``
-mode's speed would allow per step, against the parts of a step now (compiled, calling the
-compiled code, Python), from the same run.
-
 Nothing here asserts a time; the tests only check that the report is complete and positive.
 
 Modules: :mod:`.scenarios` (grid swarm, truncation), :mod:`.probe` (timing wrappers, controller
-split), :mod:`.case1` (parts 1-2), :mod:`.budget` (the 50x budget), :mod:`.kernels` (parts 3-4), :mod:`.startup` (part 5), :mod:`.report` (machine, text),
+split), :mod:`.case1` (parts 1-2), :mod:`.kernels` (parts 3-4), :mod:`.startup` (part 5),
+:mod:`.report` (machine, text),
 :mod:`.harness` (configuration, :func:`run_bench`).
 """
 

@@ -1,4 +1,4 @@
-"""Case 1 end to end (rk45, rk4, slsqp) and the controller split on Case 1."""
+"""Case 1 end to end (rk45, rk4, the paper's method as published) and the controller split on Case 1."""
 
 from __future__ import annotations
 
@@ -51,41 +51,52 @@ def timed_run(scenario: Scenario, *, integrator: str | None = None, solver: str 
     return RunTiming(perf() - t0, step_times, t1 - t0, metrics)
 
 
-def paired_slsqp_run(scenario: Scenario, steps: int, window: int = 50) -> tuple[RunTiming, np.ndarray]:
-    """The ``slsqp`` mode (RK45 plant) on ``scenario``'s first ``steps`` step() calls, each
-    ``window`` of them followed by the same steps of a DAQP run with the RK4 plant: the slsqp
-    run's timing (its construction, steps and result, the DAQP run's time left out) and the DAQP
-    run's step times. Steps k..k+window of both runs are measured within about a second of each
-    other, so their ratio does not depend on which phase of a shared machine each run met."""
+def paired_run(slow: Scenario, slow_kw: dict, fast: Scenario, fast_kw: dict, steps: int,
+               window: int = 50) -> tuple[RunTiming, np.ndarray]:
+    """Two runs stepped in turns: ``window`` step() calls of the slow one (``slow`` with
+    ``slow_kw`` for Simulation), then the same steps of the fast one, and so on for ``steps``
+    calls. Returns the slow run's timing (its construction, steps and result; the fast run's time
+    left out) and the fast run's step times. Steps k..k+window of both are measured within about
+    a second of each other, so their ratio does not depend on which phase of a shared machine each
+    run met."""
     t0 = perf()
-    sim = Simulation(scenario, integrator="rk45", solver="slsqp")
+    sim = Simulation(slow, **slow_kw)
     construct = perf() - t0
-    daqp = Simulation(scenario, integrator="rk4")
-    slsqp_steps, daqp_steps = np.zeros(steps), np.zeros(steps)
+    other = Simulation(fast, **fast_kw)
+    slow_steps, fast_steps = np.zeros(steps), np.zeros(steps)
     for start in range(0, steps, window):
-        for run, times in ((sim, slsqp_steps), (daqp, daqp_steps)):
+        for run, times in ((sim, slow_steps), (other, fast_steps)):
             for k in range(start, min(start + window, steps)):
                 s0 = perf()
                 run.step()
                 times[k] = perf() - s0
-    sim.fleet.close()
-    daqp.fleet.close()
-    metrics = {}
     r0 = perf()
-    if steps == scenario.steps + 1:
-        res = sim.result(float(np.sum(slsqp_steps)))
-        metrics = table_v(res)
-    wall = construct + float(np.sum(slsqp_steps)) + perf() - r0
-    return RunTiming(wall, slsqp_steps, construct, metrics), daqp_steps
+    metrics = {}
+    if steps == slow.steps + 1:
+        metrics = table_v(sim.result(float(np.sum(slow_steps))))
+    wall = construct + float(np.sum(slow_steps)) + perf() - r0
+    return RunTiming(wall, slow_steps, construct, metrics), fast_steps
+
+
+def paper_method(scenario: Scenario) -> Scenario:
+    """The paper's method as published: ``--preset paper --solver slsqp`` (the keep-out rows with
+    true distances, SciPy's SLSQP for the SQP of fmincon) and the RK45 plant (ode45)."""
+    from ..scenario import parse_scenario
+    from ..scenario.presets import change_preset
+
+    data = change_preset(scenario.model_dump(mode="json"), "paper")
+    data["simulation"]["solver"], data["simulation"]["integrator"] = "slsqp", "rk45"
+    return parse_scenario(data, "bench")
 
 
 def _median(values) -> float:
     return float(statistics.median(values))
 
 
-def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_default_steps: int, log) -> dict:
-    """Case 1 with rk45, rk4 (interleaved, ``repeats`` each) and slsqp: whole (or ``slsqp_steps``
-    step() calls) with OpenBLAS at 1 thread, and ``slsqp_default_steps`` with its default threads."""
+def bench_case1(repeats: int, steps: int | None, paper_steps: int | None, log) -> dict:
+    """Case 1 with rk45 and rk4 (interleaved, ``repeats`` each, with 1 and 2 workers), and the
+    paper's method as published against the default (DAQP, RK4), paired (:func:`paired_run`):
+    the whole run, or its first ``paper_steps`` step() calls."""
     sc = load_scenario("case1")
     full = sc.steps + 1  # step() calls: k = 0..K, the plant advanced K times
     if steps is not None and steps < full:
@@ -113,52 +124,28 @@ def bench_case1(repeats: int, steps: int | None, slsqp_steps: int | None, slsqp_
             "step_ms": _stats(steps_med[1:], 1e3) if steps_med.size > 1 else _stats(steps_med, 1e3),
             "real_time_factor": sim_time / wall, "metrics": rts[0].metrics,
         }
-    # slsqp: the paper's SQP family, RK45 plant. Headline: OpenBLAS at 1 thread (what the slsqp
-    # mode does by itself, qp.SLSQP_BLAS_THREADS), the whole run unless slsqp_steps is given; then
-    # a window with OpenBLAS's default threads (the limit switched off).
-    def slsqp(window: int, threads: int | None, paired: bool = False) -> dict:
-        window = min(window, run_steps)
-        saved = qp_module.SLSQP_BLAS_THREADS
-        qp_module.SLSQP_BLAS_THREADS = threads
-        daqp_steps = None
-        try:
-            with blas_threads(threads):
-                if paired:
-                    rt, daqp_steps = paired_slsqp_run(sc, window)
-                else:
-                    rt = timed_run(sc, integrator="rk45", solver="slsqp", steps=window, with_result=window == run_steps)
-        finally:
-            qp_module.SLSQP_BLAS_THREADS = saved
-        label = "default" if threads is None else str(threads)
-        log(f"case1 slsqp (OpenBLAS threads: {label}), {window} steps: {rt.wall_s:.2f} s")
-        wall = rt.wall_s * scale if window == run_steps else rt.construct_s + float(np.mean(rt.step_times)) * full
-        daqp = _median([r.construct_s + float(np.sum(r.step_times[:window])) for r in runs["rk45"]])
-        entry = {
-            "integrator": "rk45", "openblas_threads": label, "steps_run": window - 1, "steps_full": full - 1,
-            "extrapolated": window < full, "wall_s": wall, "wall_run_s": rt.wall_s,
-            "step_ms": _stats(rt.step_times, 1e3), "real_time_factor": sim_time / wall,
-            "over_daqp_rk45_same_steps": (rt.construct_s + float(np.sum(rt.step_times))) / daqp,
-            "note": (f"first {window} of {full} steps run, wall extrapolated linearly to all {full}"
-                     if window < full else "whole run"),
-            "metrics": rt.metrics,
-        }
-        if daqp_steps is not None:  # the same steps of DAQP + RK4, window by window (paired_slsqp_run)
-            entry["paired_daqp_rk4_step_ms"] = _stats(daqp_steps, 1e3)
-            entry["over_daqp_rk4_paired"] = float(np.sum(rt.step_times) / np.sum(daqp_steps))
-        return entry
-
-    out["slsqp"] = slsqp(run_steps if slsqp_steps is None else slsqp_steps, 1, paired=True)
-    out["slsqp_default_blas_threads"] = slsqp(slsqp_default_steps, None)
-    slsqp_full = out["slsqp"]["wall_s"]
+    # the paper's method as published (paper preset, SLSQP, RK45) against the default (DAQP, RK4),
+    # stepped window by window in one process: the whole run unless paper_steps is given
+    window = min(run_steps if paper_steps is None else paper_steps, run_steps)
+    with blas_threads(qp_module.SLSQP_BLAS_THREADS):
+        rt, fast_steps = paired_run(paper_method(sc), {}, sc, {"integrator": "rk4"}, window)
+    log(f"case1 as published (paper preset, SLSQP, RK45), {window} steps: {rt.wall_s:.2f} s")
+    wall = rt.wall_s * scale if window == run_steps else rt.construct_s + float(np.mean(rt.step_times)) * full
+    out["paper_method"] = {
+        "what": "preset paper, solver slsqp, integrator rk45", "steps_run": window - 1, "steps_full": full - 1,
+        "extrapolated": window < full, "wall_s": wall, "wall_run_s": rt.wall_s,
+        "step_ms": _stats(rt.step_times, 1e3), "real_time_factor": sim_time / wall,
+        "paired_default_step_ms": _stats(fast_steps, 1e3),
+        "note": (f"first {window} of {full} steps run, wall extrapolated linearly to all {full}"
+                 if window < full else "whole run"),
+        "metrics": rt.metrics,
+    }
     out["ratios"] = {
         "rk45_over_rk4": out["rk45"]["wall_s"] / out["rk4"]["wall_s"],
         "rk45_1_over_2_workers": out["rk45"]["wall_s"] / out["rk45_2_workers"]["wall_s"],
         "rk4_1_over_2_workers": out["rk4"]["wall_s"] / out["rk4_2_workers"]["wall_s"],
-        "slsqp_over_rk45": slsqp_full / out["rk45"]["wall_s"],
-        "slsqp_over_rk4": slsqp_full / out["rk4"]["wall_s"],
-        "slsqp_over_daqp_same_steps": out["slsqp"]["over_daqp_rk45_same_steps"],
-        "slsqp_over_rk4_paired_steps": out["slsqp"]["over_daqp_rk4_paired"],
-        "slsqp_default_blas_over_rk4": out["slsqp_default_blas_threads"]["wall_s"] / out["rk4"]["wall_s"],
+        "paper_method_over_default": wall / out["rk4"]["wall_s"],
+        "paper_method_over_default_paired_steps": float(np.sum(rt.step_times) / np.sum(fast_steps)),
     }
     m45, m4 = out["rk45"]["metrics"], out["rk4"]["metrics"]
     if m45 and m4:

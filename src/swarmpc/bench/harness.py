@@ -9,7 +9,6 @@ from dataclasses import dataclass
 from typing import Callable
 
 from ..scenario import load_scenario, parse_scenario
-from .budget import fifty_x_budget
 from .case1 import bench_case1, bench_controller, timed_run
 from .kernels import bench_plant, bench_scaling
 from .probe import perf
@@ -23,8 +22,7 @@ class BenchConfig:
     quick: bool = False
     repeats: int = 3
     case1_steps: int | None = None  #: None: the whole run
-    slsqp_steps: int | None = None  #: None: the whole run
-    slsqp_default_steps: int = 250
+    paper_steps: int | None = None  #: the paper's method as published: None, the whole run
     controller_steps: int | None = None
     plant_ns: tuple[int, ...] = (3, 100)
     plant_repeats: int = 200
@@ -37,7 +35,7 @@ class BenchConfig:
 
     @classmethod
     def quick_config(cls) -> "BenchConfig":
-        return cls(quick=True, repeats=1, case1_steps=40, slsqp_steps=4, slsqp_default_steps=4, controller_steps=30, plant_ns=(3,),
+        return cls(quick=True, repeats=1, case1_steps=40, paper_steps=4, controller_steps=30, plant_ns=(3,),
                    plant_repeats=20, scaling_ns=(3, 10), scaling_steps=12, trace_steps=3,
                    startup_repeats=1, startup_steps=40)
 
@@ -67,9 +65,8 @@ def run_bench(config: BenchConfig | None = None, log: Callable[[str], None] | No
     report: dict = {"machine": machine_info(), "quick": cfg.quick}
     report["warm_up_s"] = warm_up()
     log(f"warm-up (imports, numba kernels): {report['warm_up_s']:.2f} s")
-    report["case1"] = bench_case1(cfg.repeats, cfg.case1_steps, cfg.slsqp_steps, cfg.slsqp_default_steps, log)
+    report["case1"] = bench_case1(cfg.repeats, cfg.case1_steps, cfg.paper_steps, log)
     report["controller"] = bench_controller(cfg.controller_steps, log)
-    report["fifty_x_budget"] = fifty_x_budget(report["case1"], report["controller"]["rk4"], report["case1"]["agents"])
     report["plant"] = bench_plant(cfg.plant_ns, cfg.plant_repeats)
     report["scaling"] = bench_scaling(cfg.scaling_ns, cfg.scaling_steps, cfg.comm_range, cfg.trace_steps, log)
     log("process start-up (fresh interpreters) ...")

@@ -9,7 +9,6 @@ import time
 
 import numpy as np
 
-from .budget import format_budget
 from .probe import CONTROLLER_PARTS
 from .startup import format_startup
 
@@ -64,17 +63,15 @@ def format_report(rep: dict) -> str:
                  f"median of {c1['repeats']}:")
     for key, label in (("rk45", "DAQP + RK45 plant (default)"), ("rk4", "DAQP + compiled RK4 plant"),
                        ("rk45_2_workers", "DAQP + RK45, 2 workers"), ("rk4_2_workers", "DAQP + RK4, 2 workers"),
-                       ("slsqp", "SLSQP + RK45, 1 BLAS thread"),
-                       ("slsqp_default_blas_threads", "SLSQP + RK45, default threads")):
+                       ("paper_method", "as published: paper, SLSQP, RK45")):
         r = c1[key]
-        note = f"  [{r['note']}]" if key.startswith("slsqp") else ""
+        note = f"  [{r['note']}]" if key == "paper_method" else ""
         lines.append(f"  {label:<30} {r['wall_s']:8.2f} s   real-time x{r['real_time_factor']:7.1f}{note}")
     rt = c1["ratios"]
     lines.append(f"  ratios: rk45/rk4 {rt['rk45_over_rk4']:.2f}, 1 worker/2 workers {rt['rk45_1_over_2_workers']:.2f} "
-                 f"(rk45) {rt['rk4_1_over_2_workers']:.2f} (rk4), slsqp/rk45 {rt['slsqp_over_rk45']:.1f}, "
-                 f"slsqp/rk4 {rt['slsqp_over_rk4']:.1f} (paired, the same steps window by window: "
-                 f"{rt['slsqp_over_rk4_paired_steps']:.1f}), slsqp/daqp over the same steps {rt['slsqp_over_daqp_same_steps']:.1f}, "
-                 f"slsqp (default BLAS threads)/rk4 {rt['slsqp_default_blas_over_rk4']:.1f}")
+                 f"(rk45) {rt['rk4_1_over_2_workers']:.2f} (rk4); the paper's method as published / the default "
+                 f"(DAQP, RK4) {rt['paper_method_over_default']:.1f} (paired, the same steps window by window: "
+                 f"{rt['paper_method_over_default_paired_steps']:.1f})")
     if "rk4_vs_rk45_max_relative_difference" in c1:
         lines.append(f"  rk4 vs rk45 Table V figures: max relative difference "
                      f"{c1['rk4_vs_rk45_max_relative_difference']:.1e}")
@@ -88,8 +85,6 @@ def format_report(rep: dict) -> str:
             lines.append(f"  {part:<24} {s[part]['median']:8.1f} / {s[part]['p99']:8.1f}")
         for part, v in s["of_which"].items():
             lines.append(f"    {part:<22} {v['median']:8.1f} / {v['p99']:8.1f}")
-    if "fifty_x_budget" in rep:
-        lines += format_budget(rep["fifty_x_budget"])
     lines.append(f"\nPlant inner loop, {rep['plant']['unit']}:")
     for key, r in rep["plant"].items():
         if key.startswith("N="):
