@@ -329,15 +329,15 @@ def test_round_trip_of_a_customised_scenario():
 
 def test_formulation_override_moves_default_tightening():
     """--formulation paper must run the published rows: no tightening left over from "safe"."""
-    from swarmpc.cli import _override
+    from swarmpc.commands.run import override
     from swarmpc.scenario.loader import builtin_text
 
-    paper = _override(load_scenario("case1"), None, None, "paper")
+    paper = override(load_scenario("case1"), formulation="paper")
     assert (paper.avoidance.margin, paper.avoidance.margin_growth) == (0.0, 0.0)
-    back = _override(paper, None, None, "safe")
+    back = override(paper, formulation="safe")
     assert back.avoidance.margin > 0 and back.avoidance.margin_growth > 0
     custom = loads_scenario(builtin_text("case1") + "\n[avoidance]\nmargin = 0.05\nmargin_growth = 0.001\n")
-    kept = _override(custom, None, None, "paper")
+    kept = override(custom, formulation="paper")
     assert (kept.avoidance.margin, kept.avoidance.margin_growth) == (0.05, 0.001)
 
 

@@ -1,7 +1,10 @@
-"""Command line: ``swarmpc run | list | animate | view | campaign | bench``.
+"""Command line: ``swarmpc run | validate | init | list | animate | view | campaign | bench``.
 
 Bad input (a malformed scenario, an unknown key, a value out of range, agents starting inside
-each other, a missing run folder) exits with code 2 and one line naming what was expected.
+each other, a missing run folder, an output path that cannot be used, a run too big for this
+machine) exits with code 2 and one line naming what was expected, before any long work and
+without writing anything. The commands live in :mod:`swarmpc.commands`; this module builds the
+parser and dispatches.
 """
 
 from __future__ import annotations
@@ -9,91 +12,20 @@ from __future__ import annotations
 import argparse
 import atexit
 import gc
-import shutil
 import sys
-import tempfile
-import time
 from dataclasses import replace
 from pathlib import Path
 
+from . import __version__
+from .commands.common import EXIT_USAGE, int_list as _int_list, number as _number, override_item as _override_item
+from .commands.common import positive_int as _positive_int
+from .commands.init import cmd_init
+from .commands.run import cmd_run, cmd_validate
+from .commands.viewing import cmd_animate, cmd_view
+from .outputs import UsageError, default_dir, prepare_output_dir
 from .scenario import ScenarioError, builtin_names, load_scenario
 
-EXIT_USAGE = 2
-
-
-class UsageError(Exception):
-    """Bad input from the user: exit code 2, message only."""
-
-
-def _override(
-    scenario, solver: str | None, integrator: str | None, formulation: str | None, preset: str | None = None
-):
-    """The scenario with command-line overrides applied (validated like the file)."""
-    from .scenario import parse_scenario
-    from .scenario.presets import change_preset
-
-    data = scenario.model_dump(mode="json")
-    if preset:
-        data = change_preset(data, preset)
-        scenario = parse_scenario(data, "command line")
-    if solver:
-        data["simulation"]["solver"] = solver
-    if integrator:
-        data["simulation"]["integrator"] = integrator
-    if formulation:
-        data["avoidance"] = scenario.avoidance.with_formulation(formulation)
-    return parse_scenario(data, "command line")
-
-
-def _default_out(name: str) -> Path:
-    return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-
-
-def _write_atomically(out: Path, write) -> None:
-    """Write a run folder via a temporary sibling so that a failure leaves nothing half-written."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
-    try:
-        write(tmp)
-        out.mkdir(parents=True, exist_ok=True)
-        for item in tmp.iterdir():
-            target = out / item.name
-            if target.exists():
-                target.unlink()
-            item.replace(target)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-def cmd_run(args: argparse.Namespace) -> int:
-    scenario = _override(
-        load_scenario(args.scenario), args.solver, args.integrator, args.formulation, args.preset
-    )
-    out = Path(args.out) if args.out else _default_out(scenario.name)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: exists and is not a folder; expected a folder path")
-    from .report import format_report  # (after the checks: bad input is told without loading the simulator)
-    from .simulation import Simulation
-
-    sim = Simulation(scenario, workers=args.workers)
-    try:
-        result = sim.run(progress=not args.quiet)
-    finally:
-        sim.fleet.close()
-
-    def write(folder: Path) -> None:
-        result.save(folder)
-        if not args.no_plots:
-            result.plot(folder)
-        if args.animate:
-            from .viz.animation import animate_run
-
-            animate_run(folder, fmt="gif", progress=not args.quiet)
-
-    _write_atomically(out, write)
-    print(format_report(result))
-    print(f"\noutputs: {out}")
-    return 0
+__all__ = ["EXIT_USAGE", "UsageError", "build_parser", "main"]
 
 
 def cmd_list(_args: argparse.Namespace) -> int:
@@ -109,9 +41,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     from .bench import BenchConfig, format_report, run_bench
 
-    target = Path(args.json) if args.json else None
-    if target is not None and target.is_dir():
-        raise UsageError(f"--json {target}: is a folder; expected a file path")
+    from .outputs import check_output_file
+
+    target = check_output_file(args.json, "--json") if args.json else None
     cfg = BenchConfig.quick_config() if args.quick else BenchConfig()
     if args.repeats is not None:
         cfg = replace(cfg, repeats=args.repeats)
@@ -124,77 +56,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
         target.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         print(f"\njson: {target}")
     return 0
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
-    return value
-
-
-def _run_dir(path: str) -> Path:
-    run = Path(path)
-    if not (run / "trajectory.csv").is_file() or not (run / "scenario.toml").is_file():
-        raise UsageError(f"{run}: not a run folder; expected trajectory.csv and scenario.toml from 'swarmpc run'")
-    return run
-
-
-def cmd_animate(args: argparse.Namespace) -> int:
-    from .viz.animation import animate_run
-
-    path = animate_run(_run_dir(args.run_dir), fmt=args.format, out=args.out, progress=not args.quiet)
-    print(f"animation: {path}")
-    return 0
-
-
-def cmd_view(args: argparse.Namespace) -> int:
-    from .viz.viewer import write_viewer
-
-    path = write_viewer(_run_dir(args.run_dir), out=args.out)
-    print(f"viewer: {path}")
-    return 0
-
-
-def _int_list(text: str, option: str, low: int, high: int) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        values = []
-    if not values or any(not low <= v <= high for v in values):
-        raise UsageError(f"{option} {text!r}: expected comma-separated integers in [{low}, {high}], e.g. 3,5,10,20")
-    return list(dict.fromkeys(values))
-
-
-def _number(text: str | None, option: str, kind, low, default):
-    """A number option parsed here (not by argparse) so that a bad value is one UsageError line."""
-    if text is None:
-        return default
-    try:
-        value = kind(text)
-    except ValueError:
-        value = None
-    if value is None or not value >= low or value != value:
-        raise UsageError(f"{option} {text!r}: expected {'an integer' if kind is int else 'a number'} >= {low}")
-    return value
-
-
-def _override_item(item: str) -> tuple[str, str, object]:
-    """'table.key=value' (value in TOML syntax) -> (table, key, value)."""
-    import tomllib
-
-    head, sep, value = item.partition("=")
-    table, dot, key = head.strip().partition(".")
-    try:
-        parsed = tomllib.loads(f"v = {value.strip()}")["v"] if sep and dot and key else None
-    except tomllib.TOMLDecodeError:
-        parsed = None
-    if parsed is None:
-        raise UsageError(f"--set {item!r}: expected TABLE.KEY=VALUE with a TOML value, e.g. planar_mpc.r=1.0")
-    return table, key, parsed
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
@@ -213,9 +74,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if not 0.0 < duration <= 3600.0:
         raise UsageError(f"--duration {args.duration}: expected seconds in (0, 3600]")
     workers = _number(args.workers, "--workers", int, 1, os.cpu_count() or 1)
-    out = Path(args.out) if args.out else _default_out("campaign")
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: exists and is not a folder; expected a folder path")
+    out = Path(args.out) if args.out else default_dir("campaign")
     levels = ("none", "light", "moderate", "severe")
     if args.turbulence not in levels:
         raise UsageError(f"--turbulence {args.turbulence!r}: expected one of {', '.join(levels)}")
@@ -228,6 +87,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if not conditions.loss < 1.0 or conditions.wind_speed > 30.0:
         raise UsageError("--loss must be in [0, 1) and --wind-speed in [0, 30] m/s")
     overrides = tuple(_override_item(item) for item in args.set)
+    out = prepare_output_dir(out, args.force)  # (last check: with --force it empties the folder)
     summary = run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
                            progress=not args.quiet, conditions=conditions, overrides=overrides)
     print(format_table(summary))
@@ -238,47 +98,95 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swarmpc", description="Distributed MPC for quadcopter swarms")
-    sub = parser.add_subparsers(dest="command", required=True)
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit 2) like every other bad input."""
 
-    p = sub.add_parser("run", help="run a scenario (built-in name or TOML path)")
-    p.add_argument("scenario")
-    p.add_argument("--out", help="output folder (default: a new folder under runs/)")
-    p.add_argument("--solver", choices=["daqp", "slsqp"])
-    p.add_argument("--integrator", choices=["rk45", "rk4"])
-    p.add_argument("--formulation", choices=["paper", "safe"], help="avoidance constraints only")
+    def error(self, message: str):  # noqa: D102
+        self.exit(EXIT_USAGE, f"swarmpc: error: {message} (see '{self.prog} --help')\n")
+
+
+def _scenario_options(p: argparse.ArgumentParser) -> None:
+    """The options that change the scenario before it runs (run, validate)."""
+    names = ", ".join(builtin_names())
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help=f"a built-in scenario ({names}) or a path to a scenario .toml file (swarmpc init makes one)")
     p.add_argument("--preset", choices=["paper", "safe"],
-                   help="paper: the paper as published; safe: swarmpc's defaults (see README)")
+                   help="paper: the paper as published; safe: swarmpc's defaults (docs/design.md)")
+    p.add_argument("--formulation", choices=["paper", "safe"],
+                   help="the avoidance constraints only: the paper's eqs. 20-21, or swarmpc's separating planes")
+    p.add_argument("--solver", choices=["daqp", "slsqp"], help="QP solver (default: [simulation] solver, daqp)")
+    p.add_argument("--integrator", choices=["rk45", "rk4"],
+                   help="plant integration: rk45 (faithful, default) or rk4 (fast)")
+    p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                   help="set a scenario key (repeatable; VALUE in TOML syntax), e.g. --set planar_mpc.r=0.02 "
+                   "--set wind.mean=[2.0,0.0,0.0]")
+    p.add_argument("--duration", metavar="SECONDS", help="simulated time, s (a multiple of dt)")
+    p.add_argument("--no-plans", action="store_true",
+                   help="record less: each plan's first 3 rows only and no plan pairs (long or large runs; "
+                   "the viewer and animation then draw no predicted horizons)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="swarmpc", description="Distributed MPC for quadcopter swarms: run scenarios, "
+                     "check them, draw the runs, fly campaigns of random trials.")
+    parser.add_argument("--version", action="version", version=f"swarmpc {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("run", help="run a scenario and write its run folder",
+                       description="Run a scenario to the end, print its figures and write a run folder "
+                       "(scenario.toml, trajectory.csv, metrics.json, extras.npz, PNG figures; docs/outputs.md).",
+                       epilog=f"built-in scenarios: {', '.join(builtin_names())} (swarmpc list describes them)")
+    _scenario_options(p)
+    p.add_argument("--out", metavar="FOLDER", help="output folder (default: runs/NAME-DATE-TIME); it must be new "
+                   "or empty unless --force")
+    p.add_argument("--force", action="store_true", help="replace --out if it exists (once the run has finished)")
+    p.add_argument("--dry-run", action="store_true", help="check everything and print the estimate (as "
+                   "swarmpc validate), run nothing")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--workers", type=_positive_int,
+    p.add_argument("--workers", type=_positive_int, metavar="N",
                    help="processes for the agents' controllers (default: [simulation] workers, 1); same results")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("validate", help="check a scenario without running it: steps, memory, wall time",
+                       description="Check a scenario (with the same changes run would make) and print its "
+                       "steps, the estimated memory of the recording and a rough wall time. Exit 2 if it "
+                       "cannot run.")
+    _scenario_options(p)
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("init", help="write a commented scenario file to start from",
+                       description="Write a scenario file to edit: a built-in's tables, renamed after FILE, "
+                       "followed by the optional tables commented out.")
+    p.add_argument("file", metavar="FILE", help="the scenario file to write (.toml)")
+    p.add_argument("--from", dest="source", metavar="BUILTIN",
+                   help=f"the built-in to start from (default case2): {', '.join(builtin_names())}")
+    p.add_argument("--force", action="store_true", help="replace FILE if it exists")
+    p.set_defaults(func=cmd_init)
 
     p = sub.add_parser("list", help="list the built-in scenarios")
     p.set_defaults(func=cmd_list)
 
-    p = sub.add_parser("bench", help="measure speed here: Case 1 end to end, controller split, plant, scaling")
-    p.add_argument("--json", metavar="FILE", help="also write the full report as JSON")
-    p.add_argument("--quick", action="store_true", help="a few seconds: short runs, N = 3 and 10 only")
-    p.add_argument("--repeats", type=_positive_int, help="Case 1 runs per plant (default 3; 1 with --quick)")
-    p.add_argument("--slsqp-steps", type=_positive_int,
-                   help="stop the slsqp run after this many steps and extrapolate (default: the whole run)")
-    p.set_defaults(func=cmd_bench)
-
     p = sub.add_parser("animate", help="render a run folder as GIF or MP4")
-    p.add_argument("run_dir")
-    p.add_argument("--format", choices=["gif", "mp4"], default="gif")
-    p.add_argument("--out", help="output file (default: RUN_DIR/animation.FORMAT)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a folder written by swarmpc run")
+    p.add_argument("--format", choices=["gif", "mp4"], default="gif", help="gif (default) or mp4")
+    p.add_argument("--out", metavar="FILE", help="output file (default: RUN_DIR/animation.FORMAT); overwritten")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_animate)
 
     p = sub.add_parser("view", help="write a self-contained interactive viewer.html for a run folder")
-    p.add_argument("run_dir")
-    p.add_argument("--out", help="output file (default: RUN_DIR/viewer.html)")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a folder written by swarmpc run")
+    p.add_argument("--out", metavar="FILE", help="output file (default: RUN_DIR/viewer.html); overwritten")
     p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser("bench", help="measure speed here: Case 1 end to end, controller split, plant, scaling")
+    p.add_argument("--json", metavar="FILE", help="also write the full report as JSON")
+    p.add_argument("--quick", action="store_true", help="a few seconds: short runs, N = 3 and 10 only")
+    p.add_argument("--repeats", type=_positive_int, metavar="N", help="Case 1 runs per plant (default 3; 1 with --quick)")
+    p.add_argument("--slsqp-steps", type=_positive_int, metavar="N",
+                   help="stop the slsqp run after this many steps and extrapolate (default: the whole run)")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser(
         "campaign", help="fly many random reproducible scenarios per formulation and N; trials.csv, summary",
@@ -295,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", default=None, help="simulated seconds per trial (default 12)")
     p.add_argument("--workers", default=None, help="worker processes (default: os.cpu_count())")
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
+    p.add_argument("--force", action="store_true", help="empty --out first if it exists and is not empty")
     p.add_argument("--turbulence", default="none", help="Dryden turbulence in every trial: none (default), "
                    "light, moderate, severe")
     p.add_argument("--wind-speed", default=None, help="mean horizontal wind, m/s, direction drawn per trial")

@@ -7,7 +7,7 @@ Run folder layout:
     scenario.toml    the scenario as run, every default filled in
     trajectory.csv   one row per agent per control step k = 0..K (columns in TRAJECTORY_COLUMNS)
     metrics.json     figures of merit (see swarmpc.metrics)
-    extras.npz       plans, obstacles and per-solve solver records
+    extras.npz       plans, obstacles, plan pairs (sparse) and per-solve solver records
 """
 
 from __future__ import annotations
@@ -25,6 +25,93 @@ TRAJECTORY_COLUMNS: tuple[str, ...] = (
     ("k", "t", "agent") + STATE_NAMES
     + ("x_ref", "y_ref", "z_ref", "thrust", "ux", "uy", "phi_cmd", "theta_cmd", "psi_cmd")
 )
+
+
+class PlanPairs:
+    """Which plan pair each agent's separating planes used, per step, stored sparsely.
+
+    Dense, it would be a (K+1, N, N) table ([k, i, j] = step s of the plan pair agent i's planes
+    with j used at step k, -1 if none), which grows with N^2; here only the pairs that exist are
+    kept: per (k, i) the neighbours j (int16) and the age k - s (int16), in CSR form (``offsets``
+    into ``neighbours`` / ``ages`` for row k * N + i). Rows are added in order with :meth:`add`.
+    """
+
+    def __init__(self, steps: int, n: int) -> None:
+        self.steps, self.n = steps, n
+        self.offsets = np.zeros(steps * n + 1, dtype=np.int64)
+        self._j: list[np.ndarray] = []
+        self._age: list[np.ndarray] = []
+        self._count = 0
+        self._rows = 0
+
+    def add(self, k: int, pairs_per_agent: list[dict[int, int]]) -> None:
+        """Step k's {neighbour: plan step} of agents 0..N-1 (steps in order, each once)."""
+        base = k * self.n
+        js: list[int] = []
+        ages: list[int] = []
+        offsets = self.offsets
+        for i, pairs in enumerate(pairs_per_agent):
+            if pairs:
+                js.extend(pairs)
+                ages.extend([k - s for s in pairs.values()])
+            offsets[base + i + 1] = self._count + len(js)
+        if js:
+            self._j.append(np.array(js, dtype=np.int16))
+            self._age.append(np.clip(ages, -32768, 32767).astype(np.int16))
+            self._count += len(js)
+        self._rows = base + self.n
+
+    @property
+    def neighbours(self) -> np.ndarray:
+        return np.concatenate(self._j) if self._j else np.zeros(0, dtype=np.int16)
+
+    @property
+    def ages(self) -> np.ndarray:
+        return np.concatenate(self._age) if self._age else np.zeros(0, dtype=np.int16)
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.offsets.nbytes + 4 * self._count)
+
+    def truncated(self, steps: int) -> "PlanPairs":
+        """The first ``steps`` steps."""
+        out = PlanPairs(steps, self.n)
+        out.offsets[:] = self.offsets[: steps * self.n + 1]
+        count = int(out.offsets[-1])
+        out._j, out._age, out._count, out._rows = [self.neighbours[:count]], [self.ages[:count]], count, steps * self.n
+        return out
+
+    def dense(self) -> np.ndarray:
+        """The (K+1, N, N) int32 table (-1: no plane)."""
+        steps, n = self.steps, self.n
+        table = np.full((steps, n, n), -1, dtype=np.int32)
+        counts = np.diff(self.offsets)
+        rows = np.repeat(np.arange(steps * n), counts)
+        k, i = np.divmod(rows, n)
+        table[k, i, self.neighbours.astype(np.intp)] = k - self.ages.astype(np.int64)
+        return table
+
+    @staticmethod
+    def from_dense(table: np.ndarray) -> "PlanPairs":
+        steps, n, _ = table.shape
+        out = PlanPairs(steps, n)
+        for k in range(steps):
+            out.add(k, [{int(j): int(table[k, i, j]) for j in np.flatnonzero(table[k, i] >= 0)} for i in range(n)])
+        return out
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """For extras.npz."""
+        return {"plan_pairs_offsets": self.offsets, "plan_pairs_neighbours": self.neighbours,
+                "plan_pairs_ages": self.ages, "plan_pairs_shape": np.array([self.steps, self.n])}
+
+    @staticmethod
+    def from_arrays(extras) -> "PlanPairs":
+        steps, n = (int(v) for v in extras["plan_pairs_shape"])
+        out = PlanPairs(steps, n)
+        out.offsets[:] = extras["plan_pairs_offsets"]
+        out._j, out._age = [extras["plan_pairs_neighbours"]], [extras["plan_pairs_ages"]]
+        out._count, out._rows = int(out.offsets[-1]), steps * n
+        return out
 
 
 @dataclass(frozen=True)
@@ -68,8 +155,9 @@ class SimulationResult:
     t: (K+1,) s. states: (K+1, N, 12). reference: (K+1, N, 3) m. thrust: (K+1, N) N.
     virtual: (K+1, N, 2) [u_x, u_y]. setpoint: (K+1, N, 3) [phi_d, theta_d, psi_d] rad.
     plans: (K+1, N, Hp+1, 3) m, each agent's plan made at step k (row 0 = its position).
-    plan_steps: (K+1, N, N) int, [k, i, j] = step of the plan pair agent i's separating planes with
-    j used at step k, -1 if none (paper formulation, not heard, too old).
+    plan_pairs: :class:`PlanPairs` (sparse); ``plan_steps`` is its dense (K+1, N, N) int table,
+    [k, i, j] = step of the plan pair agent i's separating planes with j used at step k, -1 if none
+    (paper formulation, not heard, too old). None when not recorded (``--no-plans``).
     obstacle_centers: (K+1, M, 3) m. obstacle_radii: (M,) m. sensed: (K+1, N, M) bool.
     """
 
@@ -87,7 +175,12 @@ class SimulationResult:
     solver: SolverLog
     wall_time_s: float = float("nan")
     metrics: dict = field(default_factory=dict)
-    plan_steps: np.ndarray | None = None  # (K+1, N, N) int: step of j's plan that i's planes used, -1 none
+    plan_pairs: PlanPairs | None = None  # which plan pair each agent's planes used (sparse)
+
+    @property
+    def plan_steps(self) -> np.ndarray | None:
+        """(K+1, N, N) int32: step of j's plan that i's planes used at step k, -1 none (made on demand)."""
+        return None if self.plan_pairs is None else self.plan_pairs.dense()
 
     @property
     def n_agents(self) -> int:
@@ -110,29 +203,33 @@ class SimulationResult:
         np.savez(  # not compressed: 1.5x the size (float plans barely compress) in 1/20 of the time
             out / "extras.npz", plans=self.plans.astype(np.float32), obstacle_centers=self.obstacle_centers,
             obstacle_radii=self.obstacle_radii, sensed=self.sensed, wall_time_s=self.wall_time_s,
-            **({} if self.plan_steps is None else {"plan_steps": self.plan_steps}), **solver,
+            **({} if self.plan_pairs is None else self.plan_pairs.arrays()), **solver,
         )
         return out
 
     def _write_csv(self, path: Path) -> None:
         steps, n = self.t.size, self.n_agents
-        cols = [
-            np.repeat(np.arange(steps), n)[:, None],
-            np.repeat(self.t, n)[:, None],
-            np.tile(np.arange(n), steps)[:, None],
-            self.states.reshape(-1, 12),
-            self.reference.reshape(-1, 3),
-            self.thrust.reshape(-1, 1),
-            self.virtual.reshape(-1, 2),
-            self.setpoint.reshape(-1, 3),
-        ]
-        table = np.hstack(cols)
         # step, t, agent, then 9 significant digits; rows as csv.writer ends them (\r\n). One format
-        # per row: ~2.5x faster than a csv.writer row of formatted cells, and the same bytes
-        line = "%d,%.4f,%d," + ",".join(["%.9g"] * (table.shape[1] - 3)) + "\r\n"
+        # per row: ~2.5x faster than a csv.writer row of formatted cells, and the same bytes.
+        # Written in blocks of steps, so that the text never needs more than a few MB at once
+        line = "%d,%.4f,%d," + ",".join(["%.9g"] * (len(TRAJECTORY_COLUMNS) - 3)) + "\r\n"
+        block = max(1, 20000 // n)
         with path.open("w", newline="", encoding="utf-8") as fh:
             fh.write(",".join(TRAJECTORY_COLUMNS) + "\r\n")
-            fh.write("".join([line % row for row in map(tuple, table.tolist())]))
+            for start in range(0, steps, block):
+                ks = slice(start, min(steps, start + block))
+                rows = self.t[ks].size
+                table = np.hstack([
+                    np.repeat(np.arange(start, start + rows), n)[:, None],
+                    np.repeat(self.t[ks], n)[:, None],
+                    np.tile(np.arange(n), rows)[:, None],
+                    self.states[ks].reshape(-1, 12),
+                    self.reference[ks].reshape(-1, 3),
+                    self.thrust[ks].reshape(-1, 1),
+                    self.virtual[ks].reshape(-1, 2),
+                    self.setpoint[ks].reshape(-1, 3),
+                ])
+                fh.write("".join([line % row for row in map(tuple, table.tolist())]))
 
     # -- reading ---------------------------------------------------------------------------
     @staticmethod
@@ -168,7 +265,7 @@ class SimulationResult:
             solver=solver,
             wall_time_s=float(extras["wall_time_s"]),
             metrics=metrics,
-            plan_steps=extras["plan_steps"] if "plan_steps" in extras.files else None,
+            plan_pairs=_plan_pairs(extras),
         )
 
     # -- drawing -----------------------------------------------------------------------------
@@ -177,3 +274,11 @@ class SimulationResult:
         from .viz.figures import plot_result
 
         return plot_result(self, out_dir)
+
+
+def _plan_pairs(extras) -> PlanPairs | None:
+    if "plan_pairs_offsets" in extras.files:
+        return PlanPairs.from_arrays(extras)
+    if "plan_steps" in extras.files:  # a dense table
+        return PlanPairs.from_dense(extras["plan_steps"])
+    return None

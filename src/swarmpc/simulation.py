@@ -29,7 +29,7 @@ from .dynamics.state import POS, STATE_DIM
 from .dynamics.vehicle import Vehicle
 from .inner_loop import pid_rk4_substeps, pid_step
 from .metrics import compute_metrics
-from .result import SimulationResult, SolverLog
+from .result import PlanPairs, SimulationResult, SolverLog
 from .scenario import Scenario
 from .hosts import AgentInput, Fleet, Snapshot
 from .world import World
@@ -52,7 +52,7 @@ class _Recording:
     setpoint: np.ndarray
     plans: np.ndarray
     sensed: np.ndarray
-    plan_steps: np.ndarray
+    plan_pairs: PlanPairs | None  # None: not recorded
 
 
 def vehicle_of(scenario: Scenario) -> Vehicle:
@@ -68,7 +68,9 @@ class Simulation:
 
     ``workers``: processes the agents' controllers run in (default ``[simulation] workers``, 1);
     any number gives the same run (:mod:`.hosts`). :meth:`run` stops them at the end; after
-    stepping by hand, call ``fleet.close()`` (or let the simulation be garbage-collected)."""
+    stepping by hand, call ``fleet.close()`` (or let the simulation be garbage-collected).
+    ``plans=False`` records less: each plan's rows 0..2 only (what the safety audit reads) and no
+    plan pairs (see :mod:`.resources`)."""
 
     def __init__(
         self,
@@ -78,8 +80,10 @@ class Simulation:
         integrator: str | None = None,
         transport: Transport | None = None,
         workers: int | None = None,
+        plans: bool = True,
     ) -> None:
         self.scenario = scenario
+        self._record_plans = plans
         self.vehicle = vehicle_of(scenario)
         self.integrator = Integrator(integrator or scenario.simulation.integrator.value)
         self.solver = solver or scenario.simulation.solver.value
@@ -111,15 +115,17 @@ class Simulation:
     def _allocate(self) -> None:
         steps, n, m = self.scenario.steps + 1, self.n, self.world.radii.size
         hp = self.scenario.planar_mpc.prediction_horizon
+        rows = hp + 1 if self._record_plans else 3  # (resources.SHORT_PLAN_ROWS)
+        self._plan_rows = None if rows == hp + 1 else rows
         self._rec = _Recording(
             states=np.zeros((steps, n, STATE_DIM)),
             reference=np.zeros((steps, n, 3)),
             thrust=np.zeros((steps, n)),
             virtual=np.zeros((steps, n, 2)),
             setpoint=np.zeros((steps, n, 3)),
-            plans=np.zeros((steps, n, hp + 1, 3)),
+            plans=np.zeros((steps, n, rows, 3)),
             sensed=np.zeros((steps, n, m), dtype=bool),
-            plan_steps=np.full((steps, n, n), -1, dtype=np.int32),
+            plan_pairs=PlanPairs(steps, n) if self._record_plans else None,
         )
         self._log = SolverLog.allocate(steps, n)
         self._log_columns = tuple(getattr(self._log, name) for name in _LOG_FIELDS)  # what _record writes, per step
@@ -171,18 +177,15 @@ class Simulation:
         """Step k's commands (agent order) into the recording, and the thrust and set-points the
         inner loop holds."""
         rec = self._rec
-        thrust, setpoint, reference, virtual, plans, plan_steps = (rec.thrust[k], rec.setpoint[k], rec.reference[k],
-                                                                   rec.virtual[k], rec.plans[k], rec.plan_steps[k])
+        thrust, setpoint, reference, virtual, plans = (rec.thrust[k], rec.setpoint[k], rec.reference[k],
+                                                       rec.virtual[k], rec.plans[k])
+        rows = self._plan_rows
         a_status, a_fallback, a_time, p_status, p_fallback, p_time, slack, near, n_agent, n_obstacle = (
             column[k] for column in self._log_columns)
         for i, cmd in enumerate(cmds):
             thrust[i], setpoint[i] = cmd.thrust, cmd.setpoint
             reference[i] = cmd.reference  # offsets; a failed agent's hold
-            virtual[i], plans[i] = cmd.virtual, cmd.plan
-            if cmd.plan_steps:  # per item: cheaper than a fancy assignment up to many dozens
-                row = plan_steps[i]
-                for j, s in cmd.plan_steps.items():
-                    row[j] = s
+            virtual[i], plans[i] = cmd.virtual, cmd.plan if rows is None else cmd.plan[:rows]
             alt, pl = cmd.altitude, cmd.planar
             a_status[i], a_fallback[i], a_time[i] = _STATUS[alt.status], _FALLBACK[alt.fallback], alt.solve_time
             p_status[i], p_fallback[i], p_time[i] = _STATUS[pl.status], _FALLBACK[pl.fallback], pl.solve_time
@@ -192,6 +195,8 @@ class Simulation:
         self._setpoint[:] = setpoint
         if masks.size:
             rec.sensed[k] = masks
+        if rec.plan_pairs is not None:
+            rec.plan_pairs.add(k, [cmd.plan_steps for cmd in cmds])
 
     def _advance_plant(self, wind: np.ndarray | None = None) -> None:
         """The inner loop (see :mod:`.inner_loop`): every agent's PID and the plant, ``rate_multiple``
@@ -246,7 +251,9 @@ class Simulation:
 
     def result(self, wall_time_s: float = float("nan")) -> SimulationResult:
         steps = self.k
-        rec = {f.name: getattr(self._rec, f.name)[:steps] for f in fields(_Recording)}
+        rec = {f.name: getattr(self._rec, f.name)[:steps] for f in fields(_Recording) if f.name != "plan_pairs"}
+        pairs = self._rec.plan_pairs
+        rec["plan_pairs"] = None if pairs is None else pairs if steps == pairs.steps else pairs.truncated(steps)
         t = np.arange(steps) * self.scenario.dt
         log = SolverLog(*(getattr(self._log, f)[:steps] for f in self._log.__dataclass_fields__))
         res = SimulationResult(
@@ -255,6 +262,9 @@ class Simulation:
             obstacle_radii=self.world.radii, solver=log, wall_time_s=wall_time_s,
         )
         res.metrics.update(compute_metrics(res))
+        from .checks import run_warnings
+
+        res.metrics["warnings"] = run_warnings(res)
         return res
 
 

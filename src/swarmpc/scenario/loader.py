@@ -96,6 +96,8 @@ def parse_scenario(data: dict, origin: str = "scenario") -> Scenario:
 
 def loads_scenario(text: str, origin: str = "scenario") -> Scenario:
     """Parse TOML text into a validated scenario."""
+    if text.startswith("\ufeff"):
+        text = text[1:]
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -103,22 +105,49 @@ def loads_scenario(text: str, origin: str = "scenario") -> Scenario:
     return parse_scenario(data, origin)
 
 
-def load_scenario(source: str | Path) -> Scenario:
-    """A built-in scenario by name (``"case1"``) or a TOML file by path."""
+#: Scenario files larger than this are refused before they are read (a scenario is a few kB).
+MAX_FILE_BYTES = 10 * 1024 * 1024
+
+
+def _decode(raw: bytes, origin: str) -> str:
+    """UTF-8 text (a leading byte-order mark is dropped); a bad byte is named with its line."""
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ScenarioError(f"{origin}: line {line}: byte 0x{raw[exc.start]:02x} is not UTF-8; "
+                            "expected a UTF-8 text file") from None
+
+
+def read_scenario_text(source: str | Path) -> tuple[str, str]:
+    """(TOML text, origin) of a built-in name or a file path, checked: a file, at most
+    MAX_FILE_BYTES, UTF-8."""
     text_source = str(source)
     if text_source in builtin_names():
-        return loads_scenario(builtin_text(text_source), f"built-in {text_source}")
+        return builtin_text(text_source), f"built-in {text_source}"
     path = Path(source)
+    if path.is_dir():
+        raise ScenarioError(f"{text_source}: is a folder; expected a scenario .toml file or a built-in name "
+                            f"({', '.join(builtin_names())})")
     if not path.is_file():
         raise ScenarioError(
             f"{text_source}: no such file, and not a built-in scenario "
             f"(expected one of: {', '.join(builtin_names())}, or a path to a .toml file)"
         )
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc}") from None
-    return loads_scenario(text, str(path))
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(f"{path}: {size / 1e6:.1f} MB; expected a scenario file of at most "
+                                f"{MAX_FILE_BYTES // (1024 * 1024)} MB")
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    return _decode(raw, str(path)), str(path)
+
+
+def load_scenario(source: str | Path) -> Scenario:
+    """A built-in scenario by name (``"case1"``) or a TOML file by path."""
+    return loads_scenario(*read_scenario_text(source))
 
 
 def scenario_to_toml(scenario: Scenario) -> str:

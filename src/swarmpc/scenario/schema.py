@@ -7,10 +7,11 @@ the few keys that the top-level ``preset`` sets (see presets.py).
 
 from __future__ import annotations
 
+import re
 from enum import Enum
 from typing import Annotated, Optional
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from .base import NonNeg, PosFloat, Strict, Vec3
 from .presets import Preset
@@ -254,6 +255,12 @@ class SimulationConfig(Strict):
     workers: Annotated[int, Field(ge=1, le=64)] = 1
 
 
+#: A scenario name: it names the run folder (runs/NAME-time), so it is a safe file name.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+#: How close duration / dt must be to a whole number of steps (relative).
+STEP_TOLERANCE = 1e-9
+
+
 class Scenario(Strict):
     """A complete scenario: what to fly, and how the controllers are tuned."""
 
@@ -274,6 +281,27 @@ class Scenario(Strict):
     wind: WindConfig | None = None  # None: still air
     communication: CommunicationConfig | None = None  # None: ideal links (InProcessTransport)
     failures: list[FailureConfig] = []
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, name: str) -> str:
+        if not NAME_PATTERN.fullmatch(name):
+            shown = name if len(name) <= 40 else name[:40] + "..."
+            raise ValueError(f"{shown!r} is not a usable name (it names the run folder); expected 1-64 "
+                             "letters, digits, '_', '.' or '-', starting with a letter or digit")
+        return name
+
+    @model_validator(mode="after")
+    def _steps(self) -> "Scenario":
+        if self.dt > self.duration:
+            raise ValueError(f"dt = {self.dt} s is longer than duration = {self.duration} s; "
+                             "expected dt <= duration")
+        ratio = self.duration / self.dt
+        if abs(ratio - round(ratio)) > STEP_TOLERANCE * max(1.0, ratio):
+            below = int(ratio) * self.dt
+            raise ValueError(f"duration = {self.duration} s is not a whole number of steps of dt = {self.dt} s; "
+                             f"expected a multiple of dt, e.g. {below:.10g} or {below + self.dt:.10g}")
+        return self
 
     @model_validator(mode="after")
     def _failures(self) -> "Scenario":
