@@ -106,6 +106,14 @@ BAD = {
                               ["agents[0].start", "obstacles[0]", "1.300"]),
     "agent-touching-obstacle-shell": (BASE + "[[obstacles]]\ncenter = [1.2, 0.0, 0.0]\nradius = 1.0\n",
                                       ["agents[0].start", "obstacles[0]", "1.300"]),
+    "dt-longer-than-duration": (BASE.replace("duration = 0.1", "duration = 0.5\ndt = 1.0"),
+                                ["dt = 1.0 s is longer than duration = 0.5 s"]),
+    "duration-not-a-multiple-of-dt": (BASE.replace("duration = 0.1", "duration = 0.13"),
+                                      ["duration = 0.13 s is not a whole number of steps", "0.12", "0.14"]),
+    "name-escaping-runs": (BASE.replace('name = "t"', 'name = "../../escaped"'), ["name", "../../escaped", "letters"]),
+    "name-with-slash": (BASE.replace('name = "t"', 'name = "a/b"'), ["name", "a/b"]),
+    "name-too-long": (BASE.replace('name = "t"', f'name = "{"x" * 300}"'), ["name", "1-64"]),
+    "name-empty": (BASE.replace('name = "t"', 'name = ""'), ["name", "1-64"]),
 }
 
 
@@ -147,12 +155,37 @@ def test_folder_instead_of_file(tmp_path, capsys):
     folder = tmp_path / "somewhere"
     folder.mkdir()
     rc, out_text, err, out_dir = run_cli(tmp_path, None, capsys, source=str(folder))
-    assert_one_line_error(rc, out_text, err, out_dir, "somewhere", "expected")
+    assert_one_line_error(rc, out_text, err, out_dir, "somewhere", "is a folder", "expected")
 
 
-def test_file_that_is_not_utf8(tmp_path, capsys):
-    rc, out_text, err, out_dir = run_cli(tmp_path, None, capsys, raw=b"name = \"\xff\xfe\"\n")
-    assert_one_line_error(rc, out_text, err, out_dir, "bad.toml")
+def test_file_that_is_not_utf8_names_the_line(tmp_path, capsys):
+    raw = BASE.encode() + b"description = \"\xff\xfe\"\n"
+    rc, out_text, err, out_dir = run_cli(tmp_path, None, capsys, raw=raw)
+    assert_one_line_error(rc, out_text, err, out_dir, "bad.toml", f"line {BASE.count(chr(10)) + 1}", "0xff", "UTF-8")
+
+
+def test_a_utf8_byte_order_mark_is_accepted():
+    assert loads_scenario("\ufeff" + BASE) == loads_scenario(BASE)
+
+
+def test_byte_order_mark_in_a_file_is_accepted(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + BASE.encode())
+    assert load_scenario(path) == loads_scenario(BASE)
+
+
+def test_a_scenario_file_over_the_size_limit_is_refused_unread(tmp_path, capsys):
+    from swarmpc.scenario.loader import MAX_FILE_BYTES
+
+    text = BASE + "#" * (MAX_FILE_BYTES + 1) + "\n"
+    rc, out_text, err, out_dir = run_cli(tmp_path, text, capsys)
+    assert_one_line_error(rc, out_text, err, out_dir, "bad.toml", "MB", "at most 10 MB")
+
+
+def test_durations_that_are_multiples_of_dt_within_rounding_load():
+    sc = loads_scenario(BASE.replace("duration = 0.1", "duration = 37.7"))
+    assert sc.steps == 1885
+    assert loads_scenario(BASE.replace("duration = 0.1", "duration = 0.02")).steps == 1  # dt == duration
 
 
 def test_out_path_that_is_a_file(tmp_path, capsys):

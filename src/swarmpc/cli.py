@@ -222,7 +222,10 @@ def main(argv: list[str] | None = None) -> int:
     atexit.unregister(gc.freeze)  # (once per process, however often main runs)
     atexit.register(gc.freeze)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error already printed
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     try:
         return args.func(args)
     except (ScenarioError, UsageError) as exc:
