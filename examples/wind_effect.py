@@ -2,12 +2,13 @@
 (so that the formation does not mask the effect) with and without the [wind] table; one figure
 of the distance to the reference over time, and the metrics side by side.
 
-    .venv/bin/python examples/wind_effect.py [--out docs/wind_effect.png]
+    .venv/bin/python examples/wind_effect.py [--out runs/wind_effect.png]
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -19,8 +20,11 @@ from swarmpc.scenario import parse_scenario
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="docs/wind_effect.png")
+    parser.add_argument("--out", default="runs/wind_effect.png", help="the figure, PNG (default: runs/wind_effect.png)")
     args = parser.parse_args()
+    out = Path(args.out)
+    if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
+        parser.error(f"--out {out}: expected a file path in a folder")
     windy_sc = load_scenario("wind")
     data = windy_sc.model_dump(mode="json")
     data["agents"] = data["agents"][:1]
@@ -44,8 +48,9 @@ def main() -> None:
     ax.grid(True, alpha=0.4)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
-    print(f"figure: {args.out}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    print(f"figure: {out}")
 
 
 if __name__ == "__main__":

@@ -20,6 +20,9 @@ def plot_summary(summary: list[dict], path: Path, diameter: float) -> Path:
         n = [s["agents"] for s in g]
         ax_s.plot(n, [100 * s["success_rate"] for s in g], "o-", label=form)
         ax_d.plot(n, [np.nan if s["min_separation"] is None else s["min_separation"] for s in g], "o-", label=form)
+    sizes = sorted({s["agents"] for s in summary})
+    for ax in (ax_s, ax_d):
+        ax.set_xticks(sizes)  # swarm sizes are whole numbers: ticks at the sizes flown
     ax_d.axhline(diameter, color="tab:red", ls=":", lw=1.2, label=f"2 r_ag = {diameter:.2f} m")
     ax_s.set(xlabel="agents N", ylabel="success rate, %", ylim=(-5, 105), title="success rate")
     ax_d.set(xlabel="agents N", ylabel="m", title="worst min separation over trials")

@@ -65,11 +65,11 @@ def _key(fig: Figure, axes: Sequence[Axes], colors: list, extra: Sequence[Line2D
     n = len(colors)
     handles = list(extra)
     if n <= LEGEND_MAX_AGENTS:
-        handles = [Line2D([], [], color=c, lw=2, label=f"agent {i + 1}") for i, c in enumerate(colors)] + handles
+        handles = [Line2D([], [], color=c, lw=2, label=f"agent {i}") for i, c in enumerate(colors)] + handles
     else:
-        mappable = ScalarMappable(BoundaryNorm(np.arange(n + 1) + 0.5, n), ListedColormap(colors))
+        mappable = ScalarMappable(BoundaryNorm(np.arange(n + 1) - 0.5, n), ListedColormap(colors))
         bar = fig.colorbar(mappable, ax=list(axes), label="agent", aspect=40)
-        bar.set_ticks(np.arange(1, n + 1, max(1, n // 10)))
+        bar.set_ticks(np.arange(0, n, max(1, n // 10)))
     if handles:
         fig.legend(handles=handles, loc="outside right upper", fontsize=8)
 
@@ -93,17 +93,20 @@ def _references(result: SimulationResult, colors: list) -> list[tuple[np.ndarray
     return [(ref[:, i], c) for i, c in enumerate(colors)]
 
 
-def _bounds(ax: Axes, data: np.ndarray, bound: float, unit: str) -> Line2D:
-    """Draw ±bound; keep the view on the data, widened only to bounds that lie near it."""
+def _bounds(ax: Axes, data: np.ndarray, bound: float, unit: str, lower: float | None = None) -> Line2D:
+    """Draw the bounds [lower, bound] (default lower = -bound); keep the view on the data,
+    widened only to bounds that lie near it."""
+    lower = -bound if lower is None else lower
     lo, hi = float(np.nanmin(data)), float(np.nanmax(data))
     span = max(hi - lo, 1e-6)
-    for b in (-bound, bound):
+    for b in (lower, bound):
         ax.axhline(b, **BOUND_STYLE)
         if lo - span <= b <= hi + span:
             lo, hi = min(lo, b), max(hi, b)
     pad = 0.05 * (hi - lo)
     ax.set_ylim(lo - pad, hi + pad)
-    return _style(f"bound ±{bound:g} {unit}".rstrip(), **BOUND_STYLE)
+    text = f"±{bound:g}" if lower == -bound else f"[{lower:.3g}, {bound:g}]"
+    return _style(f"bounds {text} {unit}".rstrip(), **BOUND_STYLE)
 
 
 def _pairwise(positions: np.ndarray) -> np.ndarray:
@@ -239,8 +242,16 @@ def fig_separation(result: SimulationResult, colors: list) -> Figure:
         clear = _clearance(result)
         _series(axes[1], t, clear, colors, lw=1.2)
         axes[1].axhline(0.0, **BOUND_STYLE)
+        k, i = np.unravel_index(int(np.argmin(clear)), clear.shape)
+        closest = float(clear[k, i])
+        axes[1].plot([t[k]], [closest], "kv", ms=6)
+        axes[1].annotate(f"closest {closest:.3f} m (agent {i}, t = {t[k]:.2f} s)", (t[k], closest),
+                         textcoords="offset points", xytext=(8, 8), fontsize=8)
+        # the approach is what matters: the view ends 1 m above the closest clearance
+        axes[1].set_ylim(min(closest, 0.0) - 0.1, max(closest, 0.0) + 1.0)
         axes[1].set_ylabel("clearance [m]")
-        axes[1].set_title("obstacle clearance |p - c| - r_obs - r_ag (nearest obstacle)", fontsize=9)
+        axes[1].set_title("obstacle clearance |p - c| - r_obs - r_ag (nearest obstacle; view: the closest 1 m)",
+                          fontsize=9)
     _key(fig, axes, colors, extra)
     return fig
 
@@ -262,13 +273,13 @@ def fig_inputs(result: SimulationResult, colors: list) -> Figure:
     fig = _figure(_title(result, "MPC inputs"), (10, 8))
     axes = _panels(fig, 3)
     sc = result.scenario
-    series = (("thrust f_t [N]", result.thrust, sc.altitude_mpc.thrust_bound, "N"),
-              ("u_x [-]", result.virtual[:, :, 0], sc.planar_mpc.input_bound, ""),
-              ("u_y [-]", result.virtual[:, :, 1], sc.planar_mpc.input_bound, ""))
+    series = (("thrust f_t [N]", result.thrust, sc.altitude_mpc.thrust_bound, "N", sc.altitude_mpc.thrust_lower),
+              ("u_x [-]", result.virtual[:, :, 0], sc.planar_mpc.input_bound, "", None),
+              ("u_y [-]", result.virtual[:, :, 1], sc.planar_mpc.input_bound, "", None))
     bound_keys = []
-    for ax, (label, data, bound, unit) in zip(axes, series):
+    for ax, (label, data, bound, unit, lower) in zip(axes, series):
         _series(ax, result.t, data, colors, lw=1.2)
-        bound_keys.append(_bounds(ax, data, bound, unit))
+        bound_keys.append(_bounds(ax, data, bound, unit, lower))
         ax.set_ylabel(label)
     _key(fig, axes, colors, bound_keys[:2])
     return fig
