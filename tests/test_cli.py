@@ -289,6 +289,13 @@ def test_campaign_refuses_a_non_empty_out(tmp_path, capsys):
     assert_usage_error(*cli(capsys, "campaign", "--out", tmp_path / "blocker" / "c"), "not a folder")
 
 
+def test_campaign_tells_an_invalid_trial_before_writing(tmp_path, capsys):
+    out_dir = tmp_path / "c"
+    rc, out, err = cli(capsys, "campaign", "--agents", "3", "--trials", "1", "--duration", "12.01", "--out", out_dir)
+    assert_usage_error(rc, out, err, "12.01", "not a whole number of steps")
+    assert not out_dir.exists()
+
+
 def test_bench_json_below_a_file_is_refused(tmp_path, capsys):
     (tmp_path / "blocker").write_text("", encoding="utf-8")
     assert_usage_error(*cli(capsys, "bench", "--json", tmp_path / "blocker" / "b.json"), "not a folder")

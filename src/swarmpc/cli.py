@@ -87,6 +87,11 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if not conditions.loss < 1.0 or conditions.wind_speed > 30.0:
         raise UsageError("--loss must be in [0, 1) and --wind-speed in [0, 30] m/s")
     overrides = tuple(_override_item(item) for item in args.set)
+    from .campaign.generator import make_scenario
+    from .campaign.runner import campaign_specs
+
+    for spec in campaign_specs(agents, 1, seed, forms, duration, conditions, overrides):
+        make_scenario(spec)  # a trial the options make invalid is told now, not after the first trials
     out = prepare_output_dir(out, args.force)  # (last check: with --force it empties the folder)
     summary = run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
                            progress=not args.quiet, conditions=conditions, overrides=overrides)
