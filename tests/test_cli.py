@@ -128,6 +128,11 @@ def test_set_and_duration_change_the_scenario(capsys):
     assert sc.planar_mpc.r == 0.02 and sc.wind.mean == (1.0, 0.0, 0.0) and sc.steps == 100
 
 
+def test_set_reads_a_bare_word_as_a_string(capsys):
+    rc, out, _ = cli(capsys, "validate", "case2", "--set", "simulation.integrator=rk4")
+    assert rc == 0 and "plant rk4" in out
+
+
 def test_set_formulation_moves_the_default_tightening():
     from swarmpc.commands.run import override
 
@@ -138,7 +143,8 @@ def test_set_formulation_moves_the_default_tightening():
 @pytest.mark.parametrize("argv,needles", [
     (["--set", "planar_mpc.r"], ["--set", "TABLE.KEY=VALUE"]),
     (["--set", "r=1.0"], ["--set", "TABLE.KEY=VALUE"]),
-    (["--set", "planar_mpc.r=abc"], ["--set", "TOML value"]),
+    (["--set", "planar_mpc.r=abc"], ["planar_mpc.r", "valid number", "'abc'"]),
+    (["--set", "planar_mpc.r=[1,"], ["--set", "TOML value"]),
     (["--set", "planar_mpc.colour=1"], ["planar_mpc.colour", "unknown key"]),
     (["--set", "nosuch.key=1"], ["no table [nosuch]", "planar_mpc"]),
     (["--set", "agents.start=[0.0, 0.0, 0.0]"], ["[[agents]]", "list of tables"]),

@@ -239,6 +239,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("swarmpc: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the output went to a pipe that closed (| head)
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

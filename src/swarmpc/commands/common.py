@@ -43,7 +43,8 @@ def number(text: str | None, option: str, kind, low, default):
 
 
 def override_item(item: str) -> tuple[str, str, object]:
-    """'table.key=value' (value in TOML syntax) -> (table, key, value)."""
+    """'table.key=value' (value in TOML syntax; a bare word is a string) -> (table, key, value)."""
+    import re
     import tomllib
 
     head, sep, value = item.partition("=")
@@ -51,7 +52,7 @@ def override_item(item: str) -> tuple[str, str, object]:
     try:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"] if sep and dot and key and table else None
     except tomllib.TOMLDecodeError:
-        parsed = None
+        parsed = value.strip() if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*", value.strip()) else None
     if parsed is None:
         raise UsageError(f"--set {item!r}: expected TABLE.KEY=VALUE with a TOML value, e.g. planar_mpc.r=1.0")
     return table, key.strip(), parsed

@@ -78,6 +78,10 @@ def check_resources(scenario: Scenario, plans: bool):
                      f"{human_bytes(limit)} (half of this machine's memory); {hint}")
 
 
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}" + ("" if n == 1 else "s")
+
+
 def describe(scenario: Scenario, est, origin: str) -> str:
     """What ``swarmpc validate`` prints."""
     from ..checks import scenario_warnings
@@ -86,7 +90,7 @@ def describe(scenario: Scenario, est, origin: str) -> str:
     sc = scenario
     lines = [
         f"{origin}: valid scenario {sc.name!r}",
-        f"  {len(sc.agents)} agents, {len(sc.obstacles)} obstacles; {sc.steps} steps of {sc.dt:g} s "
+        f"  {_count(len(sc.agents), 'agent')}, {_count(len(sc.obstacles), 'obstacle')}; {sc.steps} steps of {sc.dt:g} s "
         f"({sc.duration:g} s); preset {sc.preset.value}, formulation {sc.avoidance.formulation.value}, "
         f"solver {sc.simulation.solver.value}, plant {sc.simulation.integrator.value}",
         f"  memory: recording ~{human_bytes(est.recording_bytes)}, metrics at the end ~"
