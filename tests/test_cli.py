@@ -417,8 +417,12 @@ def test_solver_failures_above_a_few_percent_are_a_warning():
 
     sc = loads_scenario(BASE)
     status = np.zeros((100, 3), dtype=np.int8)
-    log = SimpleNamespace(planar_status=status.copy(), altitude_status=status.copy())
+    log = SimpleNamespace(planar_status=status.copy(), altitude_status=status.copy(),
+                          altitude_fallback=status.copy())
+    log.altitude_status[:50, 0] = 1  # infeasible first attempts solved softly: by design, not a warning
     assert run_warnings(SimpleNamespace(scenario=sc, solver=log)) == []
     log.planar_status[:20, 0] = 2  # 20 of 300: 6.7 %
     (warning,) = run_warnings(SimpleNamespace(scenario=sc, solver=log))
     assert "20 of 300 planar" in warning and "6.7 %" in warning
+    log.altitude_fallback[:10, 0] = 2  # held: 10 of 300 = 3.3 %
+    assert "10 of 300 altitude" in run_warnings(SimpleNamespace(scenario=sc, solver=log))[1]

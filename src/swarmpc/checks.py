@@ -61,11 +61,13 @@ def run_warnings(result: "SimulationResult") -> list[str]:
 
     out = scenario_warnings(result.scenario)
     log = result.solver
-    for name, status in (("planar", log.planar_status), ("altitude", log.altitude_status)):
-        solves = int(status.size)
-        failed = int(np.count_nonzero(status))
+    # planar: any first attempt that failed; altitude: failed or held (an infeasible first attempt
+    # with terminal constraints is solved softly by design, and is not counted)
+    altitude_bad = (log.altitude_status == 2) | (log.altitude_fallback == 2)
+    for name, bad in (("planar", log.planar_status != 0), ("altitude", altitude_bad)):
+        solves = int(bad.size)
+        failed = int(np.count_nonzero(bad))
         if solves and failed > SOLVER_FAILURE_SHARE * solves:
             out.append(f"solver: {failed} of {solves} {name} MPC solves ({100.0 * failed / solves:.1f} %) failed "
-                       f"at the first attempt (more than {100 * SOLVER_FAILURE_SHARE:.0f} %); the agents flew "
-                       "fallback inputs then")
+                       f"(more than {100 * SOLVER_FAILURE_SHARE:.0f} %); the agents flew fallback inputs then")
     return out
