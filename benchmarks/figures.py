@@ -1,4 +1,4 @@
-"""One line of JSON with the speed figures used in docs/speed_notes.md, for the swarmpc on sys.path.
+"""One line of JSON with the speed figures used in docs/performance.md, for the swarmpc on sys.path.
 
     .venv/bin/python benchmarks/figures.py [--warm] [--skip-case1] [--steps 800] [--n100-steps 30]
 

@@ -74,7 +74,8 @@ def check_resources(scenario: Scenario, plans: bool):
         if less.peak_bytes <= limit:
             hint = f"add --no-plans (then ~{human_bytes(less.peak_bytes)}), or " + hint
     raise UsageError(f"{scenario.name}: the run would need ~{human_bytes(est.peak_bytes)} of memory "
-                     f"({est.agents} agents x {est.steps + 1} steps), more than the limit of "
+                     f"({est.agents} agents x {est.steps + 1} steps: recording ~{human_bytes(est.recording_bytes)}, "
+                     f"metrics at the end ~{human_bytes(est.metrics_bytes)}), more than the limit of "
                      f"{human_bytes(limit)} (half of this machine's memory); {hint}")
 
 

@@ -23,7 +23,7 @@ class Preset(str, Enum):
 SAFE_THRUST_FLOOR = 0.5
 
 #: Horizontal speed bound of the safe preset, m/s: bounds the braking distance, so an obstacle
-#: sensed at d_thres >= r_obs + r_ag + v^2 / (2 a_b) + v t_r can always be avoided (README).
+#: sensed at d_thres >= r_obs + r_ag + v^2 / (2 a_b) + v t_r can always be avoided (docs/safety.md).
 SAFE_MAX_SPEED = 3.5
 
 #: (table, key) -> default per preset. ``thrust_min`` of "safe" is filled from the vehicle.

@@ -1,6 +1,6 @@
 """The scenario file schema (TOML), validated with pydantic.
 
-This schema is a public contract: it is documented in the README. Every table rejects
+This schema is a public contract: it is documented in docs/scenarios.md. Every table rejects
 unknown keys; every number has a range. Defaults are the paper's values (Tables I-IV), except
 the few keys that the top-level ``preset`` sets (see presets.py).
 """
