@@ -1,7 +1,7 @@
-"""The fast paths give the same numbers as the straightforward NumPy code they replace.
+"""The compiled MPC kernels give the same numbers as the straightforward NumPy code.
 
-Each reference below is the code as it was before the speed work (kept here, verbatim where it
-matters), run on random inputs. The free response is the same to the bit; the compiled cost and
+Each reference below is that NumPy code (kept here, verbatim where it matters), run on random
+inputs. The free response is the same to the bit; the compiled cost and
 altitude QP sum in another order than BLAS, so they agree to rounding (rtol 1e-12).
 """
 

@@ -1,5 +1,5 @@
-"""The controller's glue fast paths (the one-attitude rotation) equal, to the bit, the NumPy code
-they replace (kept here as references). The planar MPC's compiled QP: tests/test_planar_kernel.py."""
+"""The one-attitude rotation equals, to the bit, the NumPy code it replaces (kept here as the
+reference). The planar MPC's compiled QP: tests/test_planar_kernel.py."""
 
 from __future__ import annotations
 

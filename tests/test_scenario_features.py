@@ -1,4 +1,4 @@
-"""The scenario keys of issue 5: references, offsets, moving obstacles, wind, communication,
+"""The scenario's feature keys: references, offsets, moving obstacles, wind, communication,
 failures. Bad values exit 2 with one line naming the key; good ones load, round-trip, and the
 built-in examples load (and the reference examples run)."""
 
@@ -113,7 +113,7 @@ def run_cli(tmp_path, text: str, capsys):
 
 
 @pytest.mark.parametrize("text,needles", list(BAD.values()), ids=list(BAD))
-def test_bad_new_key_exits_2_with_one_line_naming_it(tmp_path, capsys, text, needles):
+def test_bad_feature_key_exits_2_with_one_line_naming_it(tmp_path, capsys, text, needles):
     rc, out_text, err, out_dir = run_cli(tmp_path, text, capsys)
     assert rc == 2
     assert "Traceback" not in err
@@ -125,7 +125,7 @@ def test_bad_new_key_exits_2_with_one_line_naming_it(tmp_path, capsys, text, nee
 
 
 @pytest.mark.parametrize("text,needles", list(BAD.values()), ids=list(BAD))
-def test_bad_new_key_raises_scenario_error(text, needles):
+def test_bad_feature_key_raises_scenario_error(text, needles):
     with pytest.raises(ScenarioError) as info:
         loads_scenario(text, "mine.toml")
     assert all(needle in str(info.value) for needle in needles), str(info.value)
@@ -139,7 +139,7 @@ FULL = (
 )
 
 
-def test_good_new_keys_load_and_round_trip():
+def test_good_feature_keys_load_and_round_trip():
     sc = loads_scenario(FULL)
     assert sc.agents[0].offset == (0.5, -0.5, 0.0) and sc.agents[1].offset == (0.0, 0.0, 0.0)
     assert sc.obstacles[0].velocity == (0.0, -1.0, 0.0)
@@ -150,7 +150,7 @@ def test_good_new_keys_load_and_round_trip():
     assert again == sc and scenario_to_toml(again) == scenario_to_toml(sc)
 
 
-def test_defaults_of_new_keys():
+def test_defaults_of_feature_keys():
     sc = loads_scenario(BASE + OBSTACLE + "[wind]\n[communication]\n")
     assert sc.agents[0].offset == (0.0, 0.0, 0.0) and sc.obstacles[0].velocity == (0.0, 0.0, 0.0)
     assert sc.wind == WindConfig(mean=(0.0, 0.0, 0.0), turbulence=Turbulence.NONE, drag=0.1, seed=0)
@@ -174,7 +174,7 @@ def test_every_builtin_loads_with_a_one_line_description():
         assert loads_scenario(scenario_to_toml(sc)) == sc
 
 
-def test_builtins_exercise_the_new_keys():
+def test_builtins_exercise_the_feature_keys():
     assert load_scenario("hover").reference.type == "hover"
     assert load_scenario("lemniscate").reference.type == "lemniscate"
     assert load_scenario("waypoints").reference.type == "waypoints"
