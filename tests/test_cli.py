@@ -229,7 +229,21 @@ def test_force_replaces_the_old_folder(tmp_path, capsys):
     (out_dir / "old.txt").write_text("old run", encoding="utf-8")
     assert cli(capsys, "run", path, "--out", out_dir, "--force", "--no-plots", "--quiet")[0] == 0
     assert not (out_dir / "old.txt").exists() and (out_dir / "trajectory.csv").is_file()
-    assert not list(tmp_path.glob(".out-*"))
+    assert not list(out_dir.glob(".partial-*"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "s.toml"]  # nothing written beside it
+
+
+def test_a_run_that_fails_leaves_no_folder(tmp_path, capsys, monkeypatch):
+    from swarmpc.result import SimulationResult
+
+    def broken(self, folder):
+        (folder / "half.csv").write_text("x", encoding="utf-8")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(SimulationResult, "save", broken)
+    rc, _, err = cli(capsys, "run", scenario_file(tmp_path), "--out", tmp_path / "out", "--no-plots", "--quiet")
+    assert rc == 1 and err.count("\n") == 1 and "disk full" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
 
 
 def test_an_empty_existing_folder_is_used(tmp_path, capsys):

@@ -212,7 +212,7 @@ def test_good_scenario_runs_and_writes_the_run_folder(tmp_path, capsys):
     for name in ("scenario.toml", "trajectory.csv", "metrics.json"):
         assert (out / name).is_file()
     assert load_scenario(out / "scenario.toml") == loads_scenario(BASE)
-    assert not list(tmp_path.glob(".out-*"))  # no temporary folder left behind
+    assert not list(out.glob(".partial-*")) and not list(tmp_path.glob(".*"))  # no temporary folder left
 
 
 # -- problems the schema does not catch yet -------------------------------------------------

@@ -22,7 +22,7 @@ from .commands.common import positive_int as _positive_int
 from .commands.init import cmd_init
 from .commands.run import cmd_run, cmd_validate
 from .commands.viewing import cmd_animate, cmd_view
-from .outputs import UsageError, default_dir, prepare_output_dir
+from .outputs import UsageError, WriteError, default_dir, prepare_output_dir
 from .scenario import ScenarioError, builtin_names, load_scenario
 
 __all__ = ["EXIT_USAGE", "UsageError", "build_parser", "main"]
@@ -236,6 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, UsageError) as exc:
         print(f"swarmpc: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except WriteError as exc:
+        print(f"swarmpc: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("swarmpc: interrupted", file=sys.stderr)
         return 130

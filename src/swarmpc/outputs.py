@@ -29,6 +29,10 @@ class UsageError(Exception):
     """Bad input from the user: exit code 2, message only."""
 
 
+class WriteError(Exception):
+    """Writing the outputs failed (disk full, removed folder): exit code 1, message only."""
+
+
 def _writable_ancestor(path: Path, option: str) -> None:
     """The nearest existing ancestor of ``path`` must be a folder we may create entries in."""
     parent = path.parent
@@ -103,15 +107,30 @@ def default_dir(name: str) -> Path:
 
 
 def write_dir_atomically(out: Path, write: Callable[[Path], None]) -> None:
-    """Write a folder via a temporary sibling, then put it in place of ``out`` (which is empty,
-    missing, or replaced: the caller checked it with :func:`check_output_dir`). A failure leaves
-    ``out`` as it was."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    """Write a folder so that a failure leaves ``out`` as it was: ``write`` fills a hidden
+    folder inside ``out`` (nothing is written outside the chosen folder); once it has
+    succeeded, the old contents of ``out`` (if any: the caller checked it with
+    :func:`check_output_dir`, so they are there only with ``--force``) are replaced by it."""
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=out))
     try:
-        write(tmp)
-        if out.is_dir():
-            shutil.rmtree(out)
-        tmp.replace(out)
-    finally:
+        try:
+            write(tmp)
+        except OSError as exc:
+            raise WriteError(f"writing {out}: {exc.strerror or exc}; nothing was kept") from None
+        for item in list(out.iterdir()):
+            if item == tmp:
+                continue
+            if item.is_dir() and not item.is_symlink():
+                shutil.rmtree(item)
+            else:
+                item.unlink()
+        for item in list(tmp.iterdir()):
+            item.replace(out / item.name)
+    except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    shutil.rmtree(tmp, ignore_errors=True)

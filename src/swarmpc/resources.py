@@ -28,7 +28,7 @@ MAX_SCENARIO_BYTES = 10 * 1024 * 1024
 _PER_AGENT_STEP = 8 * (12 + 3 + 1 + 2 + 3) + 44  # states, reference, thrust, virtual, set-point; solver log
 _PAIRWISE_PER_STEP = 56  # bytes per agent pair and step in the metrics' temporaries
 # rough wall time per agent-step, s (DAQP, RK4 plant, 2-core Xeon): base + per neighbour heard
-_STEP_BASE, _STEP_PER_NEIGHBOUR, _RK45_EXTRA, _SLSQP_FACTOR, _START = 90e-6, 2e-6, 70e-6, 25.0, 1.5
+_STEP_BASE, _STEP_PER_NEIGHBOUR, _RK45_EXTRA, _SLSQP_FACTOR, _START = 90e-6, 2e-6, 70e-6, 12.0, 1.5
 
 
 @dataclass(frozen=True)
