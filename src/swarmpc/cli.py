@@ -119,7 +119,8 @@ def _scenario_options(p: argparse.ArgumentParser) -> None:
                    help="paper: the paper as published; safe: swarmpc's defaults (docs/design.md)")
     p.add_argument("--formulation", choices=["paper", "safe"],
                    help="the avoidance constraints only: the paper's eqs. 20-21, or swarmpc's separating planes")
-    p.add_argument("--solver", choices=["daqp", "slsqp"], help="QP solver (default: [simulation] solver, daqp)")
+    p.add_argument("--solver", choices=["daqp", "slsqp"],
+                   help="daqp: convex QPs (default); slsqp: SciPy SLSQP, the paper's SQP family (slow)")
     p.add_argument("--integrator", choices=["rk45", "rk4"],
                    help="plant integration: rk45 (faithful, default) or rk4 (fast)")
     p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
