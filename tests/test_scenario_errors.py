@@ -375,7 +375,7 @@ def test_formulation_override_moves_default_tightening():
 
 
 def test_the_command_line_tells_bad_input_without_loading_the_simulator(tmp_path):
-    """``swarmpc list``, ``--help`` and a bad scenario import neither SciPy nor numba (the package's
+    """``swarmpc list``, ``validate``, ``--help`` and a bad scenario import neither SciPy nor numba (the package's
     names are imported at first use); the names are the real objects once used."""
     import subprocess
     import sys
@@ -386,6 +386,7 @@ def test_the_command_line_tells_bad_input_without_loading_the_simulator(tmp_path
         "import sys, swarmpc\n"
         "from swarmpc.cli import main\n"
         "assert main(['list']) == 0\n"
+        "assert main(['validate', 'case2']) == 0\n"
         f"assert main(['run', {str(bad)!r}, '--out', {str(tmp_path / 'out')!r}]) == 2\n"
         "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'numba', 'matplotlib'))\n"
         "assert not heavy, heavy[:5]\n"
