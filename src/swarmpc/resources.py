@@ -8,7 +8,7 @@ machine's memory) and ``swarmpc validate`` prints the estimate.
 The byte counts follow the recording's layout (``simulation._Recording``, ``result.SolverLog``):
 per agent and step, the 12 states, reference, thrust, virtual inputs and set-points (float64),
 the plan (Hp + 1 rows of 3 float64; 3 rows with ``--no-plans``), one sensing flag per obstacle,
-the solver records (44 bytes), and the plan pairs (8 bytes, and 4 per neighbour heard, at most N - 1;
+the solver records (44 bytes), and the plan pairs (2 bytes, and 6 per neighbour heard, at most N - 1;
 none with ``--no-plans``). The metrics compare every pair of agents at every step (float64
 temporaries of ~56 N^2 bytes per step).
 """
@@ -53,7 +53,7 @@ def estimate(scenario: Scenario, *, plans: bool = True) -> Estimate:
     records = scenario.steps + 1
     rows = scenario.planar_mpc.prediction_horizon + 1 if plans else SHORT_PLAN_ROWS
     neighbours = n - 1
-    per_agent = _PER_AGENT_STEP + rows * 3 * 8 + m + (4 * neighbours + 8 if plans else 0)
+    per_agent = _PER_AGENT_STEP + rows * 3 * 8 + m + (6 * neighbours + 2 if plans else 0)
     recording = records * n * per_agent + 1024
     metrics = records * n * n * _PAIRWISE_PER_STEP
     heard = neighbours

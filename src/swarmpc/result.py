@@ -13,6 +13,7 @@ Run folder layout:
 from __future__ import annotations
 
 import json
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,63 +33,73 @@ class PlanPairs:
 
     Dense, it would be a (K+1, N, N) table ([k, i, j] = step s of the plan pair agent i's planes
     with j used at step k, -1 if none), which grows with N^2; here only the pairs that exist are
-    kept: per (k, i) the neighbours j (int16) and the age k - s (int16), in CSR form (``offsets``
-    into ``neighbours`` / ``ages`` for row k * N + i). Rows are added in order with :meth:`add`.
+    kept: per (k, i) how many (``counts``, int16), then the neighbours j (int16) and the plan
+    steps s (int32) of every row k * N + i in turn (``offsets`` = the counts' running sum). Rows
+    are added step by step with :meth:`add`, into compact ``array`` buffers (as fast as the dense
+    table's item writes; 2 bytes per agent-step and 6 per pair).
     """
 
     def __init__(self, steps: int, n: int) -> None:
         self.steps, self.n = steps, n
-        self.offsets = np.zeros(steps * n + 1, dtype=np.int64)
-        self._j: list[np.ndarray] = []
-        self._age: list[np.ndarray] = []
-        self._count = 0
-        self._rows = 0
+        self._counts = array("h")
+        self._j = array("h")
+        self._s = array("i")
 
     def add(self, k: int, pairs_per_agent: list[dict[int, int]]) -> None:
         """Step k's {neighbour: plan step} of agents 0..N-1 (steps in order, each once)."""
-        base = k * self.n
-        js: list[int] = []
-        ages: list[int] = []
-        offsets = self.offsets
-        for i, pairs in enumerate(pairs_per_agent):
-            if pairs:
-                js.extend(pairs)
-                ages.extend([k - s for s in pairs.values()])
-            offsets[base + i + 1] = self._count + len(js)
-        if js:
-            self._j.append(np.array(js, dtype=np.int16))
-            self._age.append(np.clip(ages, -32768, 32767).astype(np.int16))
-            self._count += len(js)
-        self._rows = base + self.n
+        js, ss, counts = self._j, self._s, self._counts
+        if self.n <= 16:  # per agent: fewer temporaries
+            for pairs in pairs_per_agent:
+                if pairs:
+                    js.extend(pairs)
+                    ss.extend(pairs.values())
+                counts.append(len(pairs))
+        else:  # per step: one list per buffer
+            js.fromlist([j for pairs in pairs_per_agent for j in pairs])
+            ss.fromlist([s for pairs in pairs_per_agent for s in pairs.values()])
+            counts.fromlist(list(map(len, pairs_per_agent)))
+
+    @property
+    def counts(self) -> np.ndarray:
+        return np.frombuffer(self._counts, dtype=np.int16).copy() if self._counts else np.zeros(0, dtype=np.int16)
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """Row r's pairs are entries offsets[r]:offsets[r + 1]."""
+        return np.concatenate([[0], np.cumsum(self.counts, dtype=np.int64)])
 
     @property
     def neighbours(self) -> np.ndarray:
-        return np.concatenate(self._j) if self._j else np.zeros(0, dtype=np.int16)
+        return np.frombuffer(self._j, dtype=np.int16).copy() if self._j else np.zeros(0, dtype=np.int16)
 
     @property
-    def ages(self) -> np.ndarray:
-        return np.concatenate(self._age) if self._age else np.zeros(0, dtype=np.int16)
+    def plan_steps(self) -> np.ndarray:
+        return np.frombuffer(self._s, dtype=np.int32).copy() if self._s else np.zeros(0, dtype=np.int32)
 
     @property
     def nbytes(self) -> int:
-        return int(self.offsets.nbytes + 4 * self._count)
+        return 2 * len(self._counts) + 2 * len(self._j) + 4 * len(self._s)
 
     def truncated(self, steps: int) -> "PlanPairs":
         """The first ``steps`` steps."""
-        out = PlanPairs(steps, self.n)
-        out.offsets[:] = self.offsets[: steps * self.n + 1]
-        count = int(out.offsets[-1])
-        out._j, out._age, out._count, out._rows = [self.neighbours[:count]], [self.ages[:count]], count, steps * self.n
+        rows = steps * self.n
+        count = int(self.offsets[rows])
+        return PlanPairs._of(steps, self.n, self._counts[:rows], self._j[:count], self._s[:count])
+
+    @staticmethod
+    def _of(steps: int, n: int, counts, js, ss) -> "PlanPairs":
+        out = PlanPairs(steps, n)
+        out._counts, out._j, out._s = array("h", counts), array("h", js), array("i", ss)
         return out
 
     def dense(self) -> np.ndarray:
         """The (K+1, N, N) int32 table (-1: no plane)."""
         steps, n = self.steps, self.n
         table = np.full((steps, n, n), -1, dtype=np.int32)
-        counts = np.diff(self.offsets)
-        rows = np.repeat(np.arange(steps * n), counts)
+        counts = self.counts[: steps * n]
+        rows = np.repeat(np.arange(counts.size), counts)
         k, i = np.divmod(rows, n)
-        table[k, i, self.neighbours.astype(np.intp)] = k - self.ages.astype(np.int64)
+        table[k, i, self.neighbours[: rows.size].astype(np.intp)] = self.plan_steps[: rows.size]
         return table
 
     @staticmethod
@@ -101,17 +112,15 @@ class PlanPairs:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """For extras.npz."""
-        return {"plan_pairs_offsets": self.offsets, "plan_pairs_neighbours": self.neighbours,
-                "plan_pairs_ages": self.ages, "plan_pairs_shape": np.array([self.steps, self.n])}
+        return {"plan_pairs_counts": self.counts, "plan_pairs_neighbours": self.neighbours,
+                "plan_pairs_steps": self.plan_steps, "plan_pairs_shape": np.array([self.steps, self.n])}
 
     @staticmethod
     def from_arrays(extras) -> "PlanPairs":
         steps, n = (int(v) for v in extras["plan_pairs_shape"])
-        out = PlanPairs(steps, n)
-        out.offsets[:] = extras["plan_pairs_offsets"]
-        out._j, out._age = [extras["plan_pairs_neighbours"]], [extras["plan_pairs_ages"]]
-        out._count, out._rows = int(out.offsets[-1]), steps * n
-        return out
+        return PlanPairs._of(steps, n, extras["plan_pairs_counts"].astype(np.int16).tolist(),
+                             extras["plan_pairs_neighbours"].astype(np.int16).tolist(),
+                             extras["plan_pairs_steps"].astype(np.int32).tolist())
 
 
 @dataclass(frozen=True)
@@ -277,7 +286,7 @@ class SimulationResult:
 
 
 def _plan_pairs(extras) -> PlanPairs | None:
-    if "plan_pairs_offsets" in extras.files:
+    if "plan_pairs_counts" in extras.files:
         return PlanPairs.from_arrays(extras)
     if "plan_steps" in extras.files:  # a dense table
         return PlanPairs.from_dense(extras["plan_steps"])
