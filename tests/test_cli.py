@@ -309,6 +309,19 @@ def test_campaign_refuses_a_non_empty_out(tmp_path, capsys):
     assert_usage_error(*cli(capsys, "campaign", "--out", tmp_path / "blocker" / "c"), "not a folder")
 
 
+def test_prepare_output_dir_empties_only_with_force(tmp_path):
+    from swarmpc.outputs import UsageError, prepare_output_dir
+
+    out = tmp_path / "c"
+    (out / "failures").mkdir(parents=True)
+    (out / "trials.csv").write_text("old", encoding="utf-8")
+    with pytest.raises(UsageError, match="not empty"):
+        prepare_output_dir(out)
+    assert (out / "trials.csv").exists()
+    assert prepare_output_dir(out, force=True) == out and list(out.iterdir()) == []
+    assert prepare_output_dir(tmp_path / "new") == tmp_path / "new" and not (tmp_path / "new").exists()
+
+
 def test_campaign_tells_an_invalid_trial_before_writing(tmp_path, capsys):
     out_dir = tmp_path / "c"
     rc, out, err = cli(capsys, "campaign", "--agents", "3", "--trials", "1", "--duration", "12.01", "--out", out_dir)
