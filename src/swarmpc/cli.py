@@ -129,7 +129,7 @@ def _scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", metavar="SECONDS", help="simulated time, s (a multiple of dt)")
     p.add_argument("--no-plans", action="store_true",
                    help="record less: each plan's first 3 rows only and no plan pairs (long or large runs; "
-                   "the viewer and animation then draw no predicted horizons)")
+                   "the viewer and animation then draw only 2 steps of each predicted horizon)")
 
 
 def build_parser() -> argparse.ArgumentParser:
