@@ -17,7 +17,7 @@ from .control.altitude import Fallback
 from .control.qp import QPStatus
 from .dynamics.state import POS, STATE_DIM
 from .metrics import compute_metrics
-from .result import SimulationResult, SolverLog
+from .result import PlanPairs, SimulationResult, SolverLog
 from .scenario import Scenario
 from .world import World
 
@@ -39,28 +39,31 @@ class _Recording:
     setpoint: np.ndarray
     plans: np.ndarray
     sensed: np.ndarray
-    plan_steps: np.ndarray
+    plan_pairs: PlanPairs | None  # None: not recorded
 
 
 class Recorder:
     """Records steps k = 0..K of ``scenario`` (K = ``scenario.steps``): call :meth:`record`
-    once per control step, in order, then :meth:`result`."""
+    once per control step, in order, then :meth:`result`. ``plans=False`` records less: each
+    plan's rows 0..2 only (what the safety audit reads) and no plan pairs (see :mod:`.resources`)."""
 
-    def __init__(self, scenario: Scenario, world: World | None = None) -> None:
+    def __init__(self, scenario: Scenario, world: World | None = None, plans: bool = True) -> None:
         self.scenario = scenario
         self.world = world or World(scenario)
         steps, n, m = scenario.steps + 1, len(scenario.agents), self.world.radii.size
         self.n = n
         hp = scenario.planar_mpc.prediction_horizon
+        rows = hp + 1 if plans else 3  # (resources.SHORT_PLAN_ROWS)
+        self._plan_rows = None if rows == hp + 1 else rows
         self.recording = _Recording(
             states=np.zeros((steps, n, STATE_DIM)),
             reference=np.zeros((steps, n, 3)),
             thrust=np.zeros((steps, n)),
             virtual=np.zeros((steps, n, 2)),
             setpoint=np.zeros((steps, n, 3)),
-            plans=np.zeros((steps, n, hp + 1, 3)),
+            plans=np.zeros((steps, n, rows, 3)),
             sensed=np.zeros((steps, n, m), dtype=bool),
-            plan_steps=np.full((steps, n, n), -1, dtype=np.int32),
+            plan_pairs=PlanPairs(steps, n) if plans else None,
         )
         self._log = SolverLog.allocate(steps, n)
         self._log_columns = tuple(getattr(self._log, name) for name in _LOG_FIELDS)
@@ -81,18 +84,15 @@ class Recorder:
             raise ValueError(f"one command per agent: expected {self.n}, got {len(commands)}")
         rec = self.recording
         rec.states[k] = states
-        thrust, setpoint, reference, virtual, plans, plan_steps = (rec.thrust[k], rec.setpoint[k], rec.reference[k],
-                                                                   rec.virtual[k], rec.plans[k], rec.plan_steps[k])
+        thrust, setpoint, reference, virtual, plans = (rec.thrust[k], rec.setpoint[k], rec.reference[k],
+                                                       rec.virtual[k], rec.plans[k])
+        rows = self._plan_rows
         a_status, a_fallback, a_time, p_status, p_fallback, p_time, slack, near, n_agent, n_obstacle = (
             column[k] for column in self._log_columns)
         for i, cmd in enumerate(commands):
             thrust[i], setpoint[i] = cmd.thrust, cmd.setpoint
             reference[i] = cmd.reference  # offsets; a failed agent's hold
-            virtual[i], plans[i] = cmd.virtual, cmd.plan
-            if cmd.plan_steps:
-                row = plan_steps[i]
-                for j, s in cmd.plan_steps.items():
-                    row[j] = s
+            virtual[i], plans[i] = cmd.virtual, cmd.plan if rows is None else cmd.plan[:rows]
             alt, pl = cmd.altitude, cmd.planar
             a_status[i], a_fallback[i], a_time[i] = STATUS_CODE[alt.status], FALLBACK_CODE[alt.fallback], alt.solve_time
             p_status[i], p_fallback[i], p_time[i] = STATUS_CODE[pl.status], FALLBACK_CODE[pl.fallback], pl.solve_time
@@ -103,12 +103,16 @@ class Recorder:
                 sensed = self.world.sense_all_obstacles(states[:, POS], k * self.scenario.dt,
                                                         self.scenario.avoidance.detection_range)[1]
             rec.sensed[k] = sensed
+        if rec.plan_pairs is not None:
+            rec.plan_pairs.add(k, [cmd.plan_steps for cmd in commands])
         self.steps = k + 1
 
     def result(self, wall_time_s: float = float("nan")) -> SimulationResult:
         """The steps recorded so far, with the metrics and the guarantee audit."""
         steps = self.steps
-        rec = {f.name: getattr(self.recording, f.name)[:steps] for f in fields(_Recording)}
+        rec = {f.name: getattr(self.recording, f.name)[:steps] for f in fields(_Recording) if f.name != "plan_pairs"}
+        pairs = self.recording.plan_pairs
+        rec["plan_pairs"] = None if pairs is None else pairs if steps == pairs.steps else pairs.truncated(steps)
         t = np.arange(steps) * self.scenario.dt
         log = SolverLog(*(getattr(self._log, f.name)[:steps] for f in fields(SolverLog)))
         res = SimulationResult(
@@ -117,4 +121,7 @@ class Recorder:
             obstacle_radii=self.world.radii, solver=log, wall_time_s=wall_time_s,
         )
         res.metrics.update(compute_metrics(res))
+        from .checks import run_warnings
+
+        res.metrics["warnings"] = run_warnings(res)
         return res

@@ -7,12 +7,13 @@ Run folder layout:
     scenario.toml    the scenario as run, every default filled in
     trajectory.csv   one row per agent per control step k = 0..K (columns in TRAJECTORY_COLUMNS)
     metrics.json     figures of merit (see swarmpc.metrics)
-    extras.npz       plans, obstacles and per-solve solver records
+    extras.npz       plans, obstacles, plan pairs (sparse) and per-solve solver records
 """
 
 from __future__ import annotations
 
 import json
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +26,101 @@ TRAJECTORY_COLUMNS: tuple[str, ...] = (
     ("k", "t", "agent") + STATE_NAMES
     + ("x_ref", "y_ref", "z_ref", "thrust", "ux", "uy", "phi_cmd", "theta_cmd", "psi_cmd")
 )
+
+
+class PlanPairs:
+    """Which plan pair each agent's separating planes used, per step, stored sparsely.
+
+    Dense, it would be a (K+1, N, N) table ([k, i, j] = step s of the plan pair agent i's planes
+    with j used at step k, -1 if none), which grows with N^2; here only the pairs that exist are
+    kept: per (k, i) how many (``counts``, int16), then the neighbours j (int16) and the plan
+    steps s (int32) of every row k * N + i in turn (``offsets`` = the counts' running sum). Rows
+    are added step by step with :meth:`add`, into compact ``array`` buffers (as fast as the dense
+    table's item writes; 2 bytes per agent-step and 6 per pair).
+    """
+
+    def __init__(self, steps: int, n: int) -> None:
+        self.steps, self.n = steps, n
+        self._counts = array("h")
+        self._j = array("h")
+        self._s = array("i")
+
+    def add(self, k: int, pairs_per_agent: list[dict[int, int]]) -> None:
+        """Step k's {neighbour: plan step} of agents 0..N-1 (steps in order, each once)."""
+        js, ss, counts = self._j, self._s, self._counts
+        if self.n <= 16:  # per agent: fewer temporaries
+            for pairs in pairs_per_agent:
+                if pairs:
+                    js.extend(pairs)
+                    ss.extend(pairs.values())
+                counts.append(len(pairs))
+        else:  # per step: one list per buffer
+            js.fromlist([j for pairs in pairs_per_agent for j in pairs])
+            ss.fromlist([s for pairs in pairs_per_agent for s in pairs.values()])
+            counts.fromlist(list(map(len, pairs_per_agent)))
+
+    @property
+    def counts(self) -> np.ndarray:
+        return np.frombuffer(self._counts, dtype=np.int16).copy() if self._counts else np.zeros(0, dtype=np.int16)
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """Row r's pairs are entries offsets[r]:offsets[r + 1]."""
+        return np.concatenate([[0], np.cumsum(self.counts, dtype=np.int64)])
+
+    @property
+    def neighbours(self) -> np.ndarray:
+        return np.frombuffer(self._j, dtype=np.int16).copy() if self._j else np.zeros(0, dtype=np.int16)
+
+    @property
+    def plan_steps(self) -> np.ndarray:
+        return np.frombuffer(self._s, dtype=np.int32).copy() if self._s else np.zeros(0, dtype=np.int32)
+
+    @property
+    def nbytes(self) -> int:
+        return 2 * len(self._counts) + 2 * len(self._j) + 4 * len(self._s)
+
+    def truncated(self, steps: int) -> "PlanPairs":
+        """The first ``steps`` steps."""
+        rows = steps * self.n
+        count = int(self.offsets[rows])
+        return PlanPairs._of(steps, self.n, self._counts[:rows], self._j[:count], self._s[:count])
+
+    @staticmethod
+    def _of(steps: int, n: int, counts, js, ss) -> "PlanPairs":
+        out = PlanPairs(steps, n)
+        out._counts, out._j, out._s = array("h", counts), array("h", js), array("i", ss)
+        return out
+
+    def dense(self) -> np.ndarray:
+        """The (K+1, N, N) int32 table (-1: no plane)."""
+        steps, n = self.steps, self.n
+        table = np.full((steps, n, n), -1, dtype=np.int32)
+        counts = self.counts[: steps * n]
+        rows = np.repeat(np.arange(counts.size), counts)
+        k, i = np.divmod(rows, n)
+        table[k, i, self.neighbours[: rows.size].astype(np.intp)] = self.plan_steps[: rows.size]
+        return table
+
+    @staticmethod
+    def from_dense(table: np.ndarray) -> "PlanPairs":
+        steps, n, _ = table.shape
+        out = PlanPairs(steps, n)
+        for k in range(steps):
+            out.add(k, [{int(j): int(table[k, i, j]) for j in np.flatnonzero(table[k, i] >= 0)} for i in range(n)])
+        return out
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """For extras.npz."""
+        return {"plan_pairs_counts": self.counts, "plan_pairs_neighbours": self.neighbours,
+                "plan_pairs_steps": self.plan_steps, "plan_pairs_shape": np.array([self.steps, self.n])}
+
+    @staticmethod
+    def from_arrays(extras) -> "PlanPairs":
+        steps, n = (int(v) for v in extras["plan_pairs_shape"])
+        return PlanPairs._of(steps, n, extras["plan_pairs_counts"].astype(np.int16).tolist(),
+                             extras["plan_pairs_neighbours"].astype(np.int16).tolist(),
+                             extras["plan_pairs_steps"].astype(np.int32).tolist())
 
 
 @dataclass(frozen=True)
@@ -68,8 +164,9 @@ class SimulationResult:
     t: (K+1,) s. states: (K+1, N, 12). reference: (K+1, N, 3) m. thrust: (K+1, N) N.
     virtual: (K+1, N, 2) [u_x, u_y]. setpoint: (K+1, N, 3) [phi_d, theta_d, psi_d] rad.
     plans: (K+1, N, Hp+1, 3) m, each agent's plan made at step k (row 0 = its position).
-    plan_steps: (K+1, N, N) int, [k, i, j] = step of the plan pair agent i's separating planes with
-    j used at step k, -1 if none (paper formulation, not heard, too old).
+    plan_pairs: :class:`PlanPairs` (sparse); ``plan_steps`` is its dense (K+1, N, N) int table,
+    [k, i, j] = step of the plan pair agent i's separating planes with j used at step k, -1 if none
+    (paper formulation, not heard, too old). None when not recorded (``--no-plans``).
     obstacle_centers: (K+1, M, 3) m. obstacle_radii: (M,) m. sensed: (K+1, N, M) bool.
     """
 
@@ -87,7 +184,12 @@ class SimulationResult:
     solver: SolverLog
     wall_time_s: float = float("nan")
     metrics: dict = field(default_factory=dict)
-    plan_steps: np.ndarray | None = None  # (K+1, N, N) int: step of j's plan that i's planes used, -1 none
+    plan_pairs: PlanPairs | None = None  # which plan pair each agent's planes used (sparse)
+
+    @property
+    def plan_steps(self) -> np.ndarray | None:
+        """(K+1, N, N) int32: step of j's plan that i's planes used at step k, -1 none (made on demand)."""
+        return None if self.plan_pairs is None else self.plan_pairs.dense()
 
     @property
     def n_agents(self) -> int:
@@ -110,29 +212,33 @@ class SimulationResult:
         np.savez(  # not compressed: 1.5x the size (float plans barely compress) in 1/20 of the time
             out / "extras.npz", plans=self.plans.astype(np.float32), obstacle_centers=self.obstacle_centers,
             obstacle_radii=self.obstacle_radii, sensed=self.sensed, wall_time_s=self.wall_time_s,
-            **({} if self.plan_steps is None else {"plan_steps": self.plan_steps}), **solver,
+            **({} if self.plan_pairs is None else self.plan_pairs.arrays()), **solver,
         )
         return out
 
     def _write_csv(self, path: Path) -> None:
         steps, n = self.t.size, self.n_agents
-        cols = [
-            np.repeat(np.arange(steps), n)[:, None],
-            np.repeat(self.t, n)[:, None],
-            np.tile(np.arange(n), steps)[:, None],
-            self.states.reshape(-1, 12),
-            self.reference.reshape(-1, 3),
-            self.thrust.reshape(-1, 1),
-            self.virtual.reshape(-1, 2),
-            self.setpoint.reshape(-1, 3),
-        ]
-        table = np.hstack(cols)
         # step, t, agent, then 9 significant digits; rows as csv.writer ends them (\r\n). One format
-        # per row: ~2.5x faster than a csv.writer row of formatted cells, and the same bytes
-        line = "%d,%.4f,%d," + ",".join(["%.9g"] * (table.shape[1] - 3)) + "\r\n"
+        # per row: ~2.5x faster than a csv.writer row of formatted cells, and the same bytes.
+        # Written in blocks of steps, so that the text never needs more than a few MB at once
+        line = "%d,%.4f,%d," + ",".join(["%.9g"] * (len(TRAJECTORY_COLUMNS) - 3)) + "\r\n"
+        block = max(1, 20000 // n)
         with path.open("w", newline="", encoding="utf-8") as fh:
             fh.write(",".join(TRAJECTORY_COLUMNS) + "\r\n")
-            fh.write("".join([line % row for row in map(tuple, table.tolist())]))
+            for start in range(0, steps, block):
+                ks = slice(start, min(steps, start + block))
+                rows = self.t[ks].size
+                table = np.hstack([
+                    np.repeat(np.arange(start, start + rows), n)[:, None],
+                    np.repeat(self.t[ks], n)[:, None],
+                    np.tile(np.arange(n), rows)[:, None],
+                    self.states[ks].reshape(-1, 12),
+                    self.reference[ks].reshape(-1, 3),
+                    self.thrust[ks].reshape(-1, 1),
+                    self.virtual[ks].reshape(-1, 2),
+                    self.setpoint[ks].reshape(-1, 3),
+                ])
+                fh.write("".join([line % row for row in map(tuple, table.tolist())]))
 
     # -- reading ---------------------------------------------------------------------------
     @staticmethod
@@ -168,7 +274,7 @@ class SimulationResult:
             solver=solver,
             wall_time_s=float(extras["wall_time_s"]),
             metrics=metrics,
-            plan_steps=extras["plan_steps"] if "plan_steps" in extras.files else None,
+            plan_pairs=_plan_pairs(extras),
         )
 
     # -- drawing -----------------------------------------------------------------------------
@@ -177,3 +283,11 @@ class SimulationResult:
         from .viz.figures import plot_result
 
         return plot_result(self, out_dir)
+
+
+def _plan_pairs(extras) -> PlanPairs | None:
+    if "plan_pairs_counts" in extras.files:
+        return PlanPairs.from_arrays(extras)
+    if "plan_steps" in extras.files:  # a dense table
+        return PlanPairs.from_dense(extras["plan_steps"])
+    return None
