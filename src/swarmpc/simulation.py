@@ -112,7 +112,7 @@ class Simulation:
         transport, receive = self.transport, self.transport.receive
         failing = self._failing(t)
         inputs = [AgentInput(i, obs, receive(i), i in failing) for i, obs in enumerate(observations)]
-        delay = getattr(transport, "delay_steps", None)  # plans older than this can no longer arrive
+        delay = getattr(transport, "max_delay_steps", None)  # plans older than this can no longer arrive
         outputs = self.fleet.step(inputs, self._published, None if delay is None else k - 2 - delay,
                                   Snapshot(k, t, states, velocities))
         published = self._published = [msg for _, msg in outputs if msg is not None]  # a failed agent is silent

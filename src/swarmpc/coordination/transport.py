@@ -15,7 +15,6 @@ plan published at control step k is received at control step k+1+d.
 from __future__ import annotations
 
 import math
-from collections import deque
 from typing import Protocol
 
 import numpy as np
@@ -38,9 +37,14 @@ class Transport(Protocol):
 class LinkModelTransport:
     """All agents in one process, over imperfect links.
 
-    A message published at step k by agent j reaches agent i != j at step k+1+delay_steps,
-    unless it is lost (probability ``loss``, independently per (message, receiver)) or i was
-    farther than ``range`` from j when it was sent. Distances use what the messages say, never
+    A message published at step k by agent j reaches agent i != j at step k+1+delay_steps (plus,
+    with ``delay_jitter_steps`` J > 0, an extra delay drawn uniformly from 0..J per message and
+    receiver, each link delivering in step order), unless it is lost or i was farther than
+    ``range`` from j when it was sent. Losses are independent per (message, receiver) with
+    probability ``loss`` when ``burst_length`` is 1; with ``burst_length`` b > 1 each link
+    (j, i) is a Gilbert-Elliott chain: after a loss the next message is lost too with
+    probability 1 - 1/b (bursts of b messages on average), after a delivery with probability
+    q = loss / (b (1 - loss)), so that a fraction ``loss`` of the messages is lost in the long run. Distances use what the messages say, never
     the agents' internals: the sender's ``positions[0]`` against the receiver's latest published
     ``positions[0]`` at the end of the publish round (its message of the same round if it sent
     one, else an older one; a receiver that has never published is taken to be in range). So in
@@ -51,7 +55,7 @@ class LinkModelTransport:
 
     Loss draws come from ``numpy.random.default_rng((seed, round, sender))``: one uniform number
     per receiver, independent of publish order, range and delay, so a seed gives the same
-    losses whatever else changes.
+    losses whatever else changes; the extra delays from ``default_rng((seed, round, sender, 1))``.
 
     Args:
         n_agents: N.
@@ -66,9 +70,16 @@ class LinkModelTransport:
         self.delay_steps = 0 if config is None else int(config.delay_steps)
         self.loss = 0.0 if config is None else float(config.loss)
         self.seed = 0 if config is None else int(config.seed)
+        self.burst_length = 1.0 if config is None else float(config.burst_length)
+        self.jitter = 0 if config is None else int(config.delay_jitter_steps)
         self.round = 0  # publish round: number of end_step calls so far
         self._pending: list[PlanMessage] = []
-        self._in_flight: deque[tuple[int, list[tuple[int, PlanMessage]]]] = deque()  # (due round, [(receiver, msg)])
+        self._in_flight: dict[int, list[tuple[PlanMessage, list[int]]]] = {}  # due round -> [(msg, receivers)]
+        bursty = self.burst_length > 1.0 and self.loss > 0.0
+        self._bad = np.zeros((n_agents, n_agents), dtype=bool) if bursty else None  # links in a loss burst
+        self._stay_bad = 1.0 - 1.0 / self.burst_length  # P(lost | the link's last message was lost)
+        self._go_bad = self.loss / (self.burst_length * (1.0 - self.loss)) if bursty else self.loss
+        self._last_due = np.zeros((n_agents, n_agents), dtype=np.int64) if self.jitter else None
         self._inbox: list[dict[int, PlanMessage]] = [{} for _ in range(n_agents)]
         self._last_position: list[np.ndarray | None] = [None] * n_agents  # (kept only with a finite range)
         self._ranged = math.isfinite(self.range)  # links limited by range (else every message reaches all)
@@ -89,10 +100,11 @@ class LinkModelTransport:
         if self._ranged:
             for msg in pending:  # positions at the end of this publish round
                 self._last_position[msg.sender] = np.asarray(msg.positions[0], dtype=float)
-        self._in_flight.append((self.round + self.delay_steps, self._deliveries(pending)))
+        for due, batch in self._scheduled(self._deliveries(pending)):
+            self._in_flight.setdefault(due, []).extend(batch)
         inboxes = self._inbox
-        while self._in_flight and self._in_flight[0][0] <= self.round:
-            batch = self._in_flight.popleft()[1]
+        for due in sorted(d for d in self._in_flight if d <= self.round):
+            batch = self._in_flight.pop(due)
             if not batch:
                 continue
             steps = [msg.step for msg, _ in batch]
@@ -112,6 +124,44 @@ class LinkModelTransport:
             self._newest = max(self._newest, max(steps))
         self.round += 1
 
+    @property
+    def max_delay_steps(self) -> int:
+        """The most control steps a plan can arrive late (older plans can no longer arrive)."""
+        return self.delay_steps + self.jitter
+
+    def _lost(self, sender: int) -> np.ndarray:
+        """Which receivers (n,) lose ``sender``'s message of this round (the sender's own entry is
+        drawn but not used); advances the links' loss chains."""
+        draws = np.random.default_rng((self.seed, self.round, sender)).random(self.n_agents)
+        if self._bad is None:
+            return draws < self.loss
+        bad = self._bad[sender]
+        lost = np.where(bad, draws < self._stay_bad, draws < self._go_bad)
+        bad[:] = lost
+        return lost
+
+    def _scheduled(self, deliveries: list[tuple[PlanMessage, list[int]]]):
+        """(due round, [(msg, receivers)]) of this round's deliveries: all due after delay_steps
+        rounds, or each receiver after its own extra delay, in step order per link."""
+        base = self.round + self.delay_steps
+        if not self.jitter:
+            return [(base, deliveries)]
+        out: dict[int, list] = {}
+        last = self._last_due
+        for msg, receivers in deliveries:
+            if not receivers:
+                continue
+            j = msg.sender
+            extra = np.random.default_rng((self.seed, self.round, j, 1)).integers(0, self.jitter + 1, self.n_agents)
+            by_due: dict[int, list[int]] = {}
+            for i in receivers:
+                due = max(base + int(extra[i]), int(last[j, i]))  # never before the link's previous message
+                last[j, i] = due
+                by_due.setdefault(due, []).append(i)
+            for due, who in by_due.items():
+                out.setdefault(due, []).append((msg, who))
+        return sorted(out.items())
+
     def _deliveries(self, pending: list[PlanMessage]) -> list[tuple[PlanMessage, list[int]]]:
         """Each pending message with the agents that will get it (ascending): all others, minus
         those lost, minus those out of range, decided for all messages of the round at once (one
@@ -127,8 +177,7 @@ class LinkModelTransport:
         keep[np.arange(count), senders] = False
         self.sent += count * (n - 1)
         if self.loss > 0.0:
-            draws = np.array([np.random.default_rng((self.seed, self.round, j)).random(n) for j in senders.tolist()])
-            lost = keep & (draws < self.loss)
+            lost = keep & np.array([self._lost(j) for j in senders.tolist()])
             self.dropped_loss += int(lost.sum())
             keep &= ~lost
         if self._ranged:
@@ -157,8 +206,8 @@ class LinkModelTransport:
         others = self._everyone[j]  # (not modified: filtered into new lists)
         self.sent += len(others)
         if self.loss > 0.0:
-            draws = np.random.default_rng((self.seed, self.round, j)).random(self.n_agents)
-            kept = [i for i in others if draws[i] >= self.loss]
+            lost = self._lost(j)
+            kept = [i for i in others if not lost[i]]
             self.dropped_loss += len(others) - len(kept)
             others = kept
         if self._ranged:

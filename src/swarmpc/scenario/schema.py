@@ -106,14 +106,29 @@ class CommunicationConfig(Strict):
 
     range: m, agents farther apart than this (at publish time) do not hear each other.
     delay_steps: a plan published at step k arrives at step k + 1 + delay_steps.
-    loss: probability that a message is lost, independently per (message, receiver).
-    seed: seeds the losses (same seed, same losses).
+    loss: fraction of the messages lost (per message and receiver).
+    burst_length: mean length of a loss burst, in messages: 1 (the default) loses each message
+        independently with probability ``loss``; b > 1 makes each link a Gilbert-Elliott chain
+        whose bursts last b messages on average, losing the same fraction ``loss`` in the long run.
+    delay_jitter_steps: each message arrives up to this many control steps later still (drawn
+        uniformly from 0..J per message and receiver); each link delivers in step order.
+    seed: seeds the losses and the jitter (same seed, same draws).
     """
 
     range: PosFloat = 1e9
     delay_steps: Annotated[int, Field(ge=0, le=1000)] = 0
     loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    burst_length: Annotated[float, Field(ge=1, le=1000)] = 1.0
+    delay_jitter_steps: Annotated[int, Field(ge=0, le=1000)] = 0
     seed: Annotated[int, Field(ge=0)] = 0
+
+    @model_validator(mode="after")
+    def _bursts_possible(self) -> "CommunicationConfig":
+        """With bursts, a delivered message must be followed by a loss with a probability <= 1."""
+        if self.burst_length > 1 and self.loss > 0 and self.loss / (self.burst_length * (1 - self.loss)) > 1:
+            raise ValueError(f"loss {self.loss} cannot be reached with burst_length {self.burst_length}: "
+                             f"use burst_length >= loss / (1 - loss) = {self.loss / (1 - self.loss):.3g}")
+        return self
 
 
 class FailureConfig(Strict):
