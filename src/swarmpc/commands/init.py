@@ -33,6 +33,8 @@ OPTIONAL_TABLES = '''
 # range = 6.0                # m
 # delay_steps = 1            # plans arrive this many control steps late
 # loss = 0.2                 # probability a message is lost
+# burst_length = 1.0         # mean loss burst, messages (1: independent losses)
+# delay_jitter_steps = 0     # extra delay, up to this many steps, per message
 
 # [[failures]]               # an agent goes silent and holds its position
 # agent = 1                  # 0-based index into [[agents]]
