@@ -132,7 +132,7 @@ def test_rotation_matrix_orthonormal_and_zyx():
     for i in range(200):
         expected = rz(psi[i]) @ ry(theta[i]) @ rx(phi[i])
         np.testing.assert_allclose(rots[i], expected, atol=1e-12)
-        # NOTES.md: element (3,3) is c_phi c_theta, not the paper's printed c_phi t_theta
+        # element (3,3) is c_phi c_theta, not the paper's printed c_phi t_theta
         assert rots[i, 2, 2] == pytest.approx(np.cos(phi[i]) * np.cos(theta[i]), abs=1e-12)
 
 

@@ -610,7 +610,7 @@ def test_attitude_setpoint_at_zero_yaw_is_12_and_corrected_13():
     for _ in range(100):
         u_x, u_y = rng.uniform(-0.2, 0.2, 2)
         phi, theta = attitude_setpoint(u_x, u_y, 0.0)
-        assert phi == pytest.approx(-np.arcsin(u_y), abs=1e-14)  # NOTES.md: minus sign
+        assert phi == pytest.approx(-np.arcsin(u_y), abs=1e-14)  # the printed (13) has the wrong sign: +y must move +y
         assert theta == pytest.approx(np.arcsin(u_x / np.cos(phi)), abs=1e-14)  # (12)
     assert attitude_setpoint(0.0, 0.0, 1.0) == pytest.approx((0.0, 0.0), abs=1e-15)
 

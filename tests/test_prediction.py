@@ -83,7 +83,7 @@ def test_inputs_are_held_after_the_control_horizon(ts, hp, hc):
 def test_structure_of_the_sensitivities():
     ts, hp, hc = 0.02, 40, 6
     axis = CondensedAxis(ts, hp, hc)
-    # forward Euler: p(1) does not depend on the moves (NOTES.md); v(1) depends only on the first one
+    # forward Euler: p(1) does not depend on the moves; v(1) depends only on the first one
     np.testing.assert_allclose(axis.sp[0], 0.0, atol=0)
     np.testing.assert_allclose(axis.sv[0], np.eye(hc)[0], atol=0)
     np.testing.assert_allclose(axis.sp[1], ts * np.eye(hc)[0], atol=1e-15)

@@ -65,7 +65,7 @@ AGENT_RADIUS = VehicleConfig().radius
 
 @dataclass(frozen=True)
 class Conditions:
-    """Optional disturbances added to every trial (issue 5): Dryden turbulence with a mean wind of
+    """Optional disturbances added to every trial: Dryden turbulence with a mean wind of
     ``wind_speed`` m/s in a direction drawn per trial, and imperfect links. Drawn from a random
     stream separate from the geometry, so a trial's geometry does not depend on them."""
 
@@ -252,7 +252,7 @@ def sensing_range(reference: dict, radius: float = AGENT_RADIUS) -> float:
     """d_thres for a trial: far enough to stop before the largest obstacle at the fastest approach,
     r_obs,max + r_ag + v^2 / (2 a) + v t_r with v = CATCH_UP_FACTOR x the reference speed.
 
-    No controller can avoid an obstacle it senses later than that (README, "Where the guarantee
+    No controller can avoid an obstacle it senses later than that (docs/safety.md, "Where the guarantee
     ends"); with the paper's 3 m the campaign measured obstacle violations that were exactly
     such cases (agents at 3.4 m/s sensing a sphere 1.9 m from contact).
     """

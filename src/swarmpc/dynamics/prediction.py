@@ -112,7 +112,7 @@ class CondensedAxis:
             v = v0 + beta (u_prev v_prev + u_meas v_meas) + gamma h
             p = p0 + Ts v0 h + beta (u_prev p_prev + u_meas p_meas) + Ts gamma h(h-1)/2
 
-        evaluate, so the results are the same to the bit (tests/test_speed_kernels.py)."""
+        evaluate, so the results are the same to the bit (tests/test_mpc_kernels.py)."""
         u_meas = u_prev if u_measured is None else u_measured
         return _free_response(float(p0), float(v0), float(u_prev), float(u_meas), float(beta), float(gamma),
                               *self.response_constants())

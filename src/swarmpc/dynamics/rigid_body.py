@@ -18,7 +18,7 @@ def rotation_matrices(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np
     """Body-to-inertial rotations R (eq. 2a), ZYX Euler angles, shape (..., 3, 3).
 
     The paper prints element (3,3) as c_phi t_theta; the ZYX rotation has c_phi c_theta,
-    which is what is used here (see NOTES.md).
+    which is what is used here (docs/design.md).
     """
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 # The installed daqp wheel (a Cython extension) exports the C library's symbols. Calling
 # daqp_quadprog directly skips the binding's per-call work (argument parsing, memoryviews,
 # result dict) and ours (concatenating bounds, building sense); the data and settings passed are
-# exactly those daqp.solve passes, so the results are identical (tests/test_speed_daqp.py).
+# exactly those daqp.solve passes, so the results are identical (tests/test_daqp_c_api.py).
 # Struct layouts: DAQP 0.11's include/types.h (DAQPProblem, DAQPSettings) and api.h (DAQPResult);
 # ctypes lays them out as the C compiler does, and _check_daqp_c() verifies the settings layout
 # against daqp_default_settings and one solve against daqp.solve before the C path is used.

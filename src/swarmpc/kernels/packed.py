@@ -1,7 +1,7 @@
 """An MPC's constants packed into three arrays, for compiled calls.
 
 numba converts every array argument of a compiled function on every call (~0.1 µs each, see
-``docs/speed_notes.md``); the x-y MPC's constants alone are 23 arrays. :class:`Packed` copies a
+``benchmarks/call_cost.py``); the x-y MPC's constants alone are 23 arrays. :class:`Packed` copies a
 sequence of constants (floats, ints, bools and float or int arrays of one or two dimensions) end
 to end into one float64 and one int64 buffer, with a layout table; compiled code reads item i
 back from the buffer it went to with :func:`item`, :func:`vec` or :func:`mat` (views, no copy).

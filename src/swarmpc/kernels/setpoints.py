@@ -31,7 +31,7 @@ def attitude_setpoint(u_x: float, u_y: float, psi: float) -> tuple[float, float]
         phi_d = asin(s_psi u_x - c_psi u_y),   theta_d = asin((c_psi u_x + s_psi u_y) / c_phi_d).
 
     At psi = 0 this is theta_d = asin(u_x / c_phi_d) (eq. 12 as printed) and phi_d = -asin(u_y);
-    the paper's (13) prints +asin(u_y), which drives a +y reference to -y (NOTES.md).
+    the paper's (13) prints +asin(u_y), which drives a +y reference to -y (docs/design.md).
     """
     cp, sp = math.cos(psi), math.sin(psi)
     phi = math.asin(_clip1(sp * u_x - cp * u_y))
