@@ -206,9 +206,15 @@ def test_bad_folders_exit_2_and_write_nothing(through, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert _campaign(blocker / "out") == 2
-    _one_line_error(capsys, "cannot be created")
+    _one_line_error(capsys, "not a folder")
     assert main(["campaign", "merge", str(through), "--out", str(blocker / "out")]) == 2
-    _one_line_error(capsys, "cannot be created")
+    _one_line_error(capsys, "not a folder")
+    (empty / "notes.txt").write_text("keep")
+    for argv, needle in [(["merge", str(through), "--out", str(empty)], "not empty"),
+                         ([*GRID, "--out", str(empty)], "not empty")]:
+        assert main(["campaign", *argv]) == 2
+        _one_line_error(capsys, needle)
+    assert [p.name for p in empty.iterdir()] == ["notes.txt"]
 
 
 def test_merge_refuses_other_parameters_code_or_missing_trials(through, tmp_path, capsys):

@@ -12,57 +12,19 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
-import tomllib
 from pathlib import Path
 
+from ..commands.common import int_list as _int_list
+from ..commands.common import number as _number
+from ..commands.common import override_item as _override_item
+from ..outputs import UsageError, default_dir
 from .backends import BACKENDS, BackendError
 
 EXIT_USAGE = 2
 DEFAULT_AGENTS = "3,5,10,20"
 DEFAULT_TRIALS = 50
 GRID_OPTIONS = ("agents", "trials", "seed", "formulation", "duration", "turbulence", "wind_speed", "delay", "loss",
-                "set", "shard")
-
-
-class UsageError(Exception):
-    """Bad input from the user: exit code 2, message only."""
-
-
-def _int_list(text: str, option: str, low: int, high: int) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        values = []
-    if not values or any(not low <= v <= high for v in values):
-        raise UsageError(f"{option} {text!r}: expected comma-separated integers in [{low}, {high}], e.g. 3,5,10,20")
-    return list(dict.fromkeys(values))
-
-
-def _number(text: str | None, option: str, kind, low, default):
-    """A number option parsed here (not by argparse) so that a bad value is one UsageError line."""
-    if text is None:
-        return default
-    try:
-        value = kind(text)
-    except ValueError:
-        value = None
-    if value is None or not value >= low or value != value:
-        raise UsageError(f"{option} {text!r}: expected {'an integer' if kind is int else 'a number'} >= {low}")
-    return value
-
-
-def _override_item(item: str) -> tuple[str, str, object]:
-    """'table.key=value' (value in TOML syntax) -> (table, key, value)."""
-    head, sep, value = item.partition("=")
-    table, dot, key = head.strip().partition(".")
-    try:
-        parsed = tomllib.loads(f"v = {value.strip()}")["v"] if sep and dot and key else None
-    except tomllib.TOMLDecodeError:
-        parsed = None
-    if parsed is None:
-        raise UsageError(f"--set {item!r}: expected TABLE.KEY=VALUE with a TOML value, e.g. planar_mpc.r=1.0")
-    return table, key, parsed
+                "set", "shard", "out")
 
 
 def _shard(text: str | None) -> tuple[int, int]:
@@ -95,7 +57,8 @@ def _start(args) -> tuple[list[dict], Path]:
 
     workers, (backend, scheduler) = _workers(args), _backend(args)
     if args.resume is not None:
-        given = [f"--{name.replace('_', '-')}" for name in GRID_OPTIONS + ("out",) if getattr(args, name) is not None]
+        given = [f"--{name.replace('_', '-')}" for name in GRID_OPTIONS if getattr(args, name) is not None]
+        given += ["--force"] if args.force else []
         if given:
             raise UsageError(f"--resume takes the campaign's parameters from its campaign.json; drop {given[0]}")
         out = Path(args.resume)
@@ -128,7 +91,7 @@ def _start(args) -> tuple[list[dict], Path]:
     out = Path(args.out)
     return run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
                         progress=not args.quiet, conditions=conditions, overrides=overrides, backend=backend,
-                        scheduler=scheduler, shard=shard), out
+                        scheduler=scheduler, shard=shard, force=args.force), out
 
 
 def _merge(args) -> tuple[list[dict], Path]:
@@ -146,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     from .summary import format_table
 
     if args.action is None and args.resume is None and args.out is None:
-        args.out = str(Path("runs") / f"campaign-{time.strftime('%Y%m%d-%H%M%S')}")
+        args.out = str(default_dir("campaign"))
     try:
         summary, out = _merge(args) if args.action == "merge" else _start(args)
     except (UsageError, BackendError, StoreError, ScenarioError) as exc:
@@ -195,6 +158,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the campaign in DIR: run the trials its trials.csv lacks, then the summary")
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
+    p.add_argument("--force", action="store_true", help="empty --out first if it exists and is not empty "
+                   "(a campaign in it is lost: to continue one, use --resume)")
     p.add_argument("--turbulence", default=None, help="Dryden turbulence in every trial: none (default), "
                    "light, moderate, severe")
     p.add_argument("--wind-speed", default=None, help="mean horizontal wind, m/s, direction drawn per trial")
@@ -203,7 +168,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=None, metavar="TABLE.KEY=VALUE",
                    help="set a scenario key in every trial (repeatable), e.g. planar_mpc.thrust_compensation=true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    actions = p.add_subparsers(dest="action", metavar="merge", required=False)
+    actions = p.add_subparsers(dest="action", metavar="merge", required=False,
+                               help="'merge DIR... --out DIR' joins shard folders into one campaign")
     m = actions.add_parser("merge", help="join shard folders of one campaign into one campaign folder",
                            description="Join the folders of a campaign's shards (same parameters, same code) "
                            "into one campaign folder with every trial once, and write its summary.")

@@ -18,12 +18,13 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from ..outputs import check_output_dir, prepare_output_dir
 from ..scenario import scenario_to_toml
 from .backends import Pool, check_backend, open_backend
 from .generator import DEFAULT_DURATION, Conditions, TrialSpec, make_scenario
 from .runner import run_trial, run_trials
 from .store import (
-    Plan, StoreError, TrialLog, check_writable, code_fingerprint, code_version, key_of, parameters_of, read_meta,
+    Plan, StoreError, TrialLog, code_fingerprint, code_version, key_of, parameters_of, read_meta,
     read_rows, spec_key, write_json, write_rows,
 )
 from .summary import SUMMARY_COLUMNS, read_trials, summarize, write_csv
@@ -80,14 +81,16 @@ def _progress(plan: Plan, done: list[dict], enabled: bool):
 
 
 def _execute(out: Path, plan: Plan, meta: dict, backend: str, workers: int, scheduler: str | None,
-             progress: bool, trial: Trial) -> list[dict]:
+             progress: bool, trial: Trial, force: bool = False) -> list[dict]:
     """Run the trials of ``plan`` that trials.csv lacks, then finish the folder. The backend is
     opened before anything is written (a scheduler that does not answer leaves no trace)."""
-    done = read_rows(out / "trials.csv", "--resume")
+    done = [] if force else read_rows(out / "trials.csv", "--resume")
     have = {key_of(r) for r in done}
     todo = [s for s in plan.specs() if spec_key(s) not in have]
     idle = contextlib.nullcontext(Pool(None, {"backend": backend, "workers": 0}))  # nothing left to run
     with open_backend(backend, max(1, min(workers, len(todo))), scheduler) if todo else idle as pool:
+        if force:
+            prepare_output_dir(out, force=True)  # emptied now that the backend is up
         out.mkdir(parents=True, exist_ok=True)
         run = {"backend": pool.info, "machine": _machine(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                "trials_run": 0, "elapsed_s": None}
@@ -145,23 +148,26 @@ def _finish(out: Path, plan: Plan, meta: dict) -> list[dict]:
 def run_campaign(out: Path, agents: Sequence[int], trials: int, seed: int, formulations: Sequence[str],
                  duration: float = DEFAULT_DURATION, workers: int = 1, progress: bool = True,
                  conditions: Conditions = Conditions(), overrides: tuple = (), backend: str = "local",
-                 scheduler: str | None = None, shard: tuple[int, int] = (1, 1), trial: Trial = run_trial) -> list[dict]:
+                 scheduler: str | None = None, shard: tuple[int, int] = (1, 1), trial: Trial = run_trial,
+                 force: bool = False) -> list[dict]:
     """Fly every trial of the campaign (of shard ``k/m``: every m-th from the k-th) into ``out``,
-    return the summary rows. ``out`` must not hold a campaign already (resume it instead)."""
+    return the summary rows. ``out`` must be new or empty (resume a campaign in it instead), unless
+    ``force``: then it is emptied once the backend is up, just before the first write."""
     plan = Plan(tuple(agents), trials, seed, tuple(formulations), float(duration), conditions, tuple(overrides),
                 tuple(shard))
-    check_writable(out)
-    if _is_campaign(out):
+    if _is_campaign(out) and not force:
         raise StoreError(f"--out {out}: already holds a campaign; continue it with --resume {out}, "
-                         "or choose another folder")
+                         "or add --force to replace it")
+    check_output_dir(out, force)
     if not 1 <= plan.shard[0] <= plan.shard[1] or not plan.specs():
         raise StoreError(f"--shard {plan.shard[0]}/{plan.shard[1]}: no trials in this shard "
                          f"(the campaign has {len(plan.all_specs())})")
     check_backend(backend, scheduler)
-    make_scenario(plan.specs()[0])  # a bad --set key is told now, not by every trial
+    for spec in dataclasses.replace(plan, trials=1, shard=(1, 1)).specs():
+        make_scenario(spec)  # a trial the options make invalid is told now, not after the first trials
     meta = {**plan.parameters(), "shard": list(plan.shard), "workers": workers,
             "code": code_version(), "machine": _machine()}
-    return _execute(out, plan, meta, backend, workers, scheduler, progress, trial)
+    return _execute(out, plan, meta, backend, workers, scheduler, progress, trial, force)
 
 
 def resume_campaign(out: Path, workers: int = 1, progress: bool = True, backend: str = "local",
@@ -177,7 +183,8 @@ def resume_campaign(out: Path, workers: int = 1, progress: bool = True, backend:
     if stray:
         raise StoreError(f"--resume {out}: trials.csv has trial {_label(stray[0])}, "
                          "which is not in this campaign's campaign.json")
-    check_writable(out, "--resume")
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise StoreError(f"--resume {out}: cannot write in this folder (permission denied)")
     check_backend(backend, scheduler)
     meta["workers"] = workers
     return _execute(out, plan, meta, backend, workers, scheduler, progress, trial)
@@ -210,9 +217,9 @@ def merge_campaigns(folders: Sequence[Path], out: Path) -> list[dict]:
                          f"(e.g. {_label(missing[0])}); run the missing shards, or --resume the unfinished ones")
     if len(rows) > len(whole.specs()):
         raise StoreError("merge: a folder has trials that are not in the campaign's parameters")
-    check_writable(out)
     if _is_campaign(out) or any(out.resolve() == f.resolve() for f in folders):
         raise StoreError(f"--out {out}: already holds a campaign; choose a new folder")
+    check_output_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     write_rows(out / "trials.csv", [rows[spec_key(s)] for s in whole.specs()])
     for key, row in rows.items():

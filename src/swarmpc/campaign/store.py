@@ -206,18 +206,3 @@ def write_rows(path: Path, rows: list[dict]) -> None:
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
-
-
-def check_writable(out: Path, option: str = "--out") -> None:
-    """:class:`StoreError` unless ``out`` is a folder or can be made one; creates nothing."""
-    if out.exists():
-        if not out.is_dir():
-            raise StoreError(f"{option} {out}: exists and is not a folder; expected a folder path")
-        if not os.access(out, os.W_OK | os.X_OK):
-            raise StoreError(f"{option} {out}: folder is not writable")
-        return
-    parent = out.absolute().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise StoreError(f"{option} {out}: cannot be created ({parent} is not a writable folder)")
