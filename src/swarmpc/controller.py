@@ -27,9 +27,8 @@ import numpy as np
 
 from .control.agent import AgentCommand, AgentController
 from .coordination.transport import Transport
-from .dynamics.state import STATE_DIM
 from .dynamics.vehicle import vehicle_of
-from .observation import Observation
+from .observation import Observation, state_vector
 from .reference import Reference
 from .scenario import Scenario, parse_scenario
 from .scenario.schema import ReferenceConfig
@@ -96,7 +95,7 @@ class Controller:
         transport: the handshake before step 0, which gives step 0 its avoidance rows."""
         if self.started:
             raise ContractError(f"agent {self.id}: start() called twice")
-        state = _state(state)
+        state = state_vector(state)
         self.transport.publish(self._agent.initial_message(state))
         self._next_step = 0
 
@@ -111,7 +110,7 @@ class Controller:
         if observation.step != self._next_step:
             raise ContractError(f"agent {self.id}: step {observation.step} out of order: expected step "
                                 f"{self._next_step} (steps go 0, 1, 2, ... one per Ts = {self.ts} s)")
-        _state(observation.state)
+        state_vector(observation.state)
         inbox = self.transport.receive(self.id)
         command = self._agent.update(observation, inbox)
         if not self._agent.failed:  # a failed agent is silent
@@ -134,7 +133,7 @@ class Controller:
             raise ContractError(f"agent {self.id}: more than rate_multiple = {self.rate_multiple} torque() calls "
                                 "in one MPC step: call step() first")
         self._torques_left -= 1
-        return self._agent.attitude_torque(_state(state))
+        return self._agent.attitude_torque(state_vector(state))
 
     def set_reference(self, reference: dict | ReferenceConfig, offset=None) -> None:
         """Follow another reference from the next step on (a ``[reference]`` table or its model;
@@ -148,13 +147,4 @@ class Controller:
 
     def fail(self, state) -> None:
         """From now on silent, holding the position of ``state`` (as ``[[failures]]`` does)."""
-        self._agent.fail(_state(state))
-
-
-def _state(state) -> np.ndarray:
-    out = np.asarray(state, dtype=float)
-    if out.shape != (STATE_DIM,):
-        raise ValueError(f"a state has shape ({STATE_DIM},) [x y z phi theta psi u v w p q r], got {out.shape}")
-    if not np.all(np.isfinite(out)):
-        raise ValueError(f"state must be finite, got {out}")
-    return out
+        self._agent.fail(state_vector(state))

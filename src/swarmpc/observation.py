@@ -57,7 +57,7 @@ class Observation:
     def from_state(cls, step: int, time: float, state, *, obstacles: Sequence[SensedObstacle] = (),
                    neighbours: SensedAgents = NO_AGENTS) -> "Observation":
         """From swarmpc's 12-state (NED, Euler angles, body velocity and rates)."""
-        return cls(int(step), float(time), _state_vector(state), tuple(obstacles), neighbours)
+        return cls(int(step), float(time), state_vector(state), tuple(obstacles), neighbours)
 
     @classmethod
     def from_ned(cls, step: int, time: float, position, velocity, *, euler=None, quaternion=None,
@@ -100,7 +100,7 @@ class Observation:
         state[ANG] = euler_from_rotation(rot)
         state[VEL_B] = v_body
         state[RATE_B] = _vector(body_rates, "body_rates")
-        return cls(int(step), float(time), _state_vector(state), tuple(obstacles), neighbours, v_inertial)
+        return cls(int(step), float(time), state_vector(state), tuple(obstacles), neighbours, v_inertial)
 
 
 def _vector(value, name: str, size: int = 3) -> np.ndarray:
@@ -112,8 +112,10 @@ def _vector(value, name: str, size: int = 3) -> np.ndarray:
     return out
 
 
-def _state_vector(state) -> np.ndarray:
-    return _vector(state, "state", STATE_DIM)
+def state_vector(state) -> np.ndarray:
+    """``state`` as a float (12,) array, checked: the shape ([x y z phi theta psi u v w p q r])
+    and finite values (ValueError otherwise)."""
+    return _vector(state, "state [x y z phi theta psi u v w p q r]", STATE_DIM)
 
 
 def _attitude(euler, quaternion, scalar_first: bool) -> np.ndarray:
