@@ -25,15 +25,16 @@ The vehicle: swarmpc's rigid body on the Hummingbird's propellers
   k_eta = 5.57e-6 N/(rad/s)^2, yaw moment k_m = 1.36e-7 N m/(rad/s)^2, rotor drag k_d, induced
   inflow k_z, translational lift k_h, frame drag c_D): the one complete, consistent set RotorPy
   ships; scaling single coefficients would invent numbers. At 1 kg they hover at 664 rad/s
-  (6,300 rpm), inside the range the set was identified over, and their rotor drag comes to
+  (6,300 rpm), well inside the Hummingbird's 0-1500 rad/s, and their rotor drag comes to
   ~0.32 N per m/s of airspeed at hover (~0.8 N at 2.5 m/s), which swarmpc's models do not know.
 * Rotor speeds are bounded so that the four rotors together give 1.25 x the altitude MPC's thrust
   bound (20 N -> 25 N, 1059 rad/s): the MPC may command the full 20 N and the rotors keep a margin
   for the attitude torques (with no margin, every rotor is pinned at full speed whenever the climb
   asks for 20 N, and the vehicle has no roll or pitch authority left). The floor is 0 rad/s: rotors
   do not push down.
-* The motor time constant is ``--motor-lag`` (default 0.02 s, a typical figure for the motors
-  of a 1 kg quadcopter; RotorPy's Hummingbird has 0.005 s). The rotors start at hover speed.
+* The motor time constant (rotor speed, first order) is ``--motor-lag``, default 0.02 s. RotorPy's
+  Hummingbird has 0.005 s; the larger motors and propellers of a 1 kg vehicle respond more slowly,
+  so the example is checked at 0.02 s and 0.04 s. The rotors start at hover speed.
 
 The attitude loop
 -----------------
@@ -41,11 +42,11 @@ The attitude loop
 at the scenario's inner rate (250 Hz), sent as collective thrust and body moments (RotorPy's
 ``cmd_ctbm``). Its gains (natural frequency 30 rad/s, damping 0.9) assume torques that act at once.
 A motor lag tau adds a pole at 1/tau: with the PID's four closed-loop poles, the least damped pair
-has damping 0.31 at tau = 0.02 s but 0.09 at tau = 0.04 s, where Case 1 loses control after ~6 s.
+has damping 0.31 at tau = 0.02 s but 0.09 at tau = 0.04 s, where Case 1 loses control after 6.6 s.
 So the gains are scaled in frequency (K_P s^2, K_I s^3, K_D s: the same design at s times the
 bandwidth) by the largest s <= 1 that keeps every axis' damping >= 0.3 with the motor lag: s = 1
-(the scenario's gains, unchanged) up to ~0.02 s, s = 0.5 (15 rad/s) at 0.04 s. The gains flown are
-in the run folder's scenario.toml, and the scale in the JSON.
+(the scenario's gains, unchanged) up to 0.02 s, s = 0.83 at 0.025 s, 0.52 (15.6 rad/s) at 0.04 s,
+0.21 at 0.1 s. The gains flown are in the run folder's scenario.toml, and the scale in the JSON.
 
 ``--attitude rotorpy``: the commands' attitude level instead (:meth:`swarmpc.Command.to_zup`,
 thrust and attitude quaternion) flown by RotorPy's own geometric attitude controller
@@ -196,8 +197,10 @@ def fly(scenario, motor_lag: float = 0.02, attitude: str = "pid"):
     and a dict of how it was flown. Raises LostControl if a vehicle leaves controlled flight."""
     import swarmpc
 
-    scale = pid_gain_scale(scenario.attitude, scenario.vehicle.inertia, motor_lag) if attitude == "pid" else 1.0
-    scenario = with_scaled_pid(scenario, scale)
+    scale = None  # the PID's gain scale (None: RotorPy's attitude controller flies)
+    if attitude == "pid":
+        scale = pid_gain_scale(scenario.attitude, scenario.vehicle.inertia, motor_lag)
+        scenario = with_scaled_pid(scenario, scale)
     n = len(scenario.agents)
     params = quad_params(scenario.vehicle, motor_lag, scenario.altitude_mpc.thrust_bound)
     starts = np.array([a.start for a in scenario.agents], dtype=float)
