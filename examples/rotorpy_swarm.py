@@ -42,7 +42,7 @@ The attitude loop
 at the scenario's inner rate (250 Hz), sent as collective thrust and body moments (RotorPy's
 ``cmd_ctbm``). Its gains (natural frequency 30 rad/s, damping 0.9) assume torques that act at once.
 A motor lag tau adds a pole at 1/tau: with the PID's four closed-loop poles, the least damped pair
-has damping 0.31 at tau = 0.02 s but 0.09 at tau = 0.04 s, where Case 1 loses control after 6.6 s.
+has damping 0.31 at tau = 0.02 s but 0.09 at tau = 0.04 s, where Case 1 loses control at 6.5 s.
 So the gains are scaled in frequency (K_P s^2, K_I s^3, K_D s: the same design at s times the
 bandwidth) by the largest s <= 1 that keeps every axis' damping >= 0.3 with the motor lag: s = 1
 (the scenario's gains, unchanged) up to 0.02 s, s = 0.83 at 0.025 s, 0.52 (15.6 rad/s) at 0.04 s,
