@@ -9,6 +9,12 @@ that only talks to the others through a :class:`swarmpc.InProcessTransport`. Rot
 world with a forward-left-up body; the controllers see the vehicles through
 :meth:`swarmpc.Observation.from_zup` and their torques go back through D = diag(1, -1, -1).
 
+The whole scenario is flown: its obstacles (sensed through :class:`swarmpc.World`), its
+``[communication]`` links (:class:`swarmpc.LinkModelTransport`), its ``[[failures]]``
+(:meth:`swarmpc.Controller.fail`) and its ``[wind]``, given to RotorPy as the air's velocity at each
+vehicle, so that RotorPy's own rotor and frame drag act on the airspeed (the table's linear
+``drag`` coefficient belongs to swarmpc's plant and is not used).
+
 Prints ONE JSON object on stdout: the paper's Table V figures (MSE per axis, mean distance per
 agent), the minimum separation (against 2 r_ag) and obstacle clearance, and how the run was flown.
 ``--out DIR`` writes a run folder as ``swarmpc run`` does (scenario.toml, trajectory.csv,
@@ -135,6 +141,12 @@ class RotorPyFleet:
         """(N, 12) swarmpc states of all vehicles."""
         return np.array([self.observe(i).state for i in range(len(self.states))])
 
+    def set_wind(self, wind_ned: np.ndarray) -> None:
+        """The air's velocity at each vehicle (N, 3) m/s, NED, held until set again: RotorPy's
+        aerodynamics (rotor and frame drag) act on the airspeed."""
+        for state, wind in zip(self.states, np.asarray(wind_ned, dtype=float)):
+            state["wind"] = FLIP * wind
+
     def step_moments(self, i: int, thrust: float, torque_frd: np.ndarray, dt: float) -> None:
         """Collective thrust (N, along the body's up axis) and FRD body torques (N m), held for dt."""
         control = {"cmd_thrust": float(thrust), "cmd_moment": FLIP * np.asarray(torque_frd, dtype=float)}
@@ -206,7 +218,10 @@ def fly(scenario, motor_lag: float = 0.02, attitude: str = "pid"):
     starts = np.array([a.start for a in scenario.agents], dtype=float)
     fleet = RotorPyFleet(params, starts, scenario.vehicle.gravity, "cmd_ctbm" if attitude == "pid" else "cmd_ctatt")
 
-    transport = swarmpc.InProcessTransport(n)
+    # ideal links, or the scenario's [communication] link model (range, delay, loss)
+    transport = (swarmpc.InProcessTransport(n) if scenario.communication is None
+                 else swarmpc.LinkModelTransport(n, scenario.communication))
+    failures = {f.agent: f.time for f in scenario.failures}  # [[failures]]: silent from then on, holding
     ctrls = [swarmpc.Controller(scenario, i, transport) for i in range(n)]
     for i, c in enumerate(ctrls):
         c.start(fleet.observe(i).state)
@@ -219,6 +234,9 @@ def fly(scenario, motor_lag: float = 0.02, attitude: str = "pid"):
         own = [fleet.observe(i, k, t) for i in range(n)]
         states = np.array([o.state for o in own])
         _check(states, k)
+        for i in [i for i, when in failures.items() if when <= t + 1e-9]:
+            ctrls[i].fail(states[i])
+            del failures[i]
         sensed, masks = world.observations(k, states)  # what the sensors report (NED), for the states RotorPy gives
         observations = [replace(o, obstacles=s.obstacles, neighbours=s.neighbours) for o, s in zip(own, sensed)]
         commands = [c.step(o) for c, o in zip(ctrls, observations)]
@@ -226,6 +244,9 @@ def fly(scenario, motor_lag: float = 0.02, attitude: str = "pid"):
         recorder.record(k, states, commands, masks if masks.size else None)
         if k == scenario.steps:
             break
+        wind = world.wind_at(k, states[:, 0:3], np.array([o.velocity for o in own]))
+        if wind is not None:  # [wind]: RotorPy's aerodynamics take it in place of swarmpc's linear drag
+            fleet.set_wind(wind)
         if attitude == "pid":
             for _ in range(sub):
                 for i, c in enumerate(ctrls):
