@@ -19,7 +19,9 @@ Prints ONE JSON object on stdout: the paper's Table V figures (MSE per axis, mea
 agent), the minimum separation (against 2 r_ag) and obstacle clearance, and how the run was flown.
 ``--out DIR`` writes a run folder as ``swarmpc run`` does (scenario.toml, trajectory.csv,
 metrics.json, extras.npz, figures; ``swarmpc view DIR`` opens it). Exit status: 0 safe, 1 a
-separation or obstacle violation (or a vehicle that lost control), 2 bad input.
+separation or obstacle violation, or a vehicle that lost control (tilted past 80 deg: the run
+stops there, and the JSON and the folder hold the steps before, with ``lost_control`` saying
+what happened), 2 bad input.
 
 The vehicle: swarmpc's rigid body on the Hummingbird's propellers
 ------------------------------------------------------------------
@@ -206,7 +208,8 @@ def with_scaled_pid(scenario, scale: float):
 # -- the closed loop -----------------------------------------------------------------------------
 def fly(scenario, motor_lag: float = 0.02, attitude: str = "pid"):
     """Fly ``scenario`` on RotorPy. Returns (result, facts): the SimulationResult (with metrics)
-    and a dict of how it was flown. Raises LostControl if a vehicle leaves controlled flight."""
+    and a dict of how it was flown. If a vehicle leaves controlled flight the run stops there: the
+    result holds the steps before, and ``facts["lost_control"]`` says what happened."""
     import swarmpc
 
     scale = None  # the PID's gain scale (None: RotorPy's attitude controller flies)
@@ -227,8 +230,23 @@ def fly(scenario, motor_lag: float = 0.02, attitude: str = "pid"):
         c.start(fleet.observe(i).state)
     transport.end_step()
     world, recorder = swarmpc.World(scenario), swarmpc.Recorder(scenario)
-    dt_in, sub = ctrls[0].inner_dt, ctrls[0].rate_multiple
     t0 = time.perf_counter()
+    try:
+        _loop(scenario, fleet, ctrls, transport, world, recorder, attitude, failures)
+        lost = None
+    except LostControl as exc:
+        if recorder.steps == 0:
+            raise
+        lost = str(exc)
+    result = recorder.result(time.perf_counter() - t0)
+    facts = {"motor_lag_s": motor_lag, "attitude": attitude, "pid_gain_scale": scale,
+             "rotor_speed_max_rad_s": round(params["rotor_speed_max"], 1), "lost_control": lost}
+    return result, facts
+
+
+def _loop(scenario, fleet, ctrls, transport, world, recorder, attitude, failures) -> None:
+    """Control steps k = 0..K: observe, step the controllers, record, then fly the inner loop."""
+    n, dt_in, sub = len(ctrls), ctrls[0].inner_dt, ctrls[0].rate_multiple
     for k in range(scenario.steps + 1):
         t = k * scenario.dt
         own = [fleet.observe(i, k, t) for i in range(n)]
@@ -257,10 +275,6 @@ def fly(scenario, motor_lag: float = 0.02, attitude: str = "pid"):
             for _ in range(sub):
                 for i, (thrust, quaternion) in enumerate(targets):
                     fleet.step_attitude(i, thrust, quaternion, dt_in)
-    result = recorder.result(time.perf_counter() - t0)
-    facts = {"motor_lag_s": motor_lag, "attitude": attitude, "pid_gain_scale": scale,
-             "rotor_speed_max_rad_s": round(params["rotor_speed_max"], 1)}
-    return result, facts
 
 
 def _check(states: np.ndarray, k: int) -> None:
@@ -277,7 +291,7 @@ def summary(result, facts: dict, out: Path | None) -> dict:
     m = result.metrics
     need = 2.0 * result.scenario.vehicle.radius
     sep, clear = m["min_separation"], m["min_obstacle_clearance"]
-    safe = (sep is None or sep >= need) and (clear is None or clear >= 0.0)
+    safe = facts["lost_control"] is None and (sep is None or sep >= need) and (clear is None or clear >= 0.0)
     return {
         "scenario": result.scenario.name, "plant": "rotorpy.Multirotor", **facts,
         "mse": m["mse"], "mean_distance": m["mean_distance"],
@@ -326,11 +340,9 @@ def main(argv=None) -> int:
     except UsageError as exc:
         print(f"rotorpy_swarm.py: error: {exc}", file=sys.stderr)
         return 2
-    try:
-        result, facts = fly(scenario, args.motor_lag, args.attitude)
-    except LostControl as exc:
-        print(f"rotorpy_swarm.py: {exc}", file=sys.stderr)
-        return 1
+    result, facts = fly(scenario, args.motor_lag, args.attitude)
+    if facts["lost_control"]:
+        print(f"rotorpy_swarm.py: {facts['lost_control']}", file=sys.stderr)
     if out is not None:
         result.save(out)
         result.plot(out)

@@ -147,3 +147,23 @@ def test_bad_input_exits_2_with_one_line(args, words):
     assert proc.stdout == ""
     assert len(proc.stderr.strip().splitlines()) == 1 and words in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_a_vehicle_that_loses_control_stops_the_run_with_exit_1(tmp_path):
+    """RotorPy's attitude controller behind 0.1 s motors is unstable (a closed-loop pair at
+    +0.65 rad/s): the run stops when a vehicle tilts past 80 deg, and still reports and writes."""
+    from swarmpc import load_scenario
+    from swarmpc.scenario import parse_scenario, scenario_to_toml
+
+    data = load_scenario("case2").model_dump(mode="json")
+    data["duration"] = 4.5
+    path = tmp_path / "short.toml"
+    path.write_text(scenario_to_toml(parse_scenario(data, "test")))
+    proc = _run(str(path), "--attitude", "rotorpy", "--motor-lag", "0.1", "--out", str(tmp_path / "run"))
+    assert proc.returncode == 1, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["safe"] is False and "lost control" in report["lost_control"]
+    assert report["pid_gain_scale"] is None
+    assert "lost control" in proc.stderr and "Traceback" not in proc.stderr
+    assert (tmp_path / "run" / "trajectory.csv").is_file()
