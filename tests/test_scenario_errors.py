@@ -106,6 +106,14 @@ BAD = {
                               ["agents[0].start", "obstacles[0]", "1.300"]),
     "agent-touching-obstacle-shell": (BASE + "[[obstacles]]\ncenter = [1.2, 0.0, 0.0]\nradius = 1.0\n",
                                       ["agents[0].start", "obstacles[0]", "1.300"]),
+    "dt-longer-than-duration": (BASE.replace("duration = 0.1", "duration = 0.5\ndt = 1.0"),
+                                ["dt = 1.0 s is longer than duration = 0.5 s"]),
+    "duration-not-a-multiple-of-dt": (BASE.replace("duration = 0.1", "duration = 0.13"),
+                                      ["duration = 0.13 s is not a whole number of steps", "0.12", "0.14"]),
+    "name-escaping-runs": (BASE.replace('name = "t"', 'name = "../../escaped"'), ["name", "../../escaped", "letters"]),
+    "name-with-slash": (BASE.replace('name = "t"', 'name = "a/b"'), ["name", "a/b"]),
+    "name-too-long": (BASE.replace('name = "t"', f'name = "{"x" * 300}"'), ["name", "1-64"]),
+    "name-empty": (BASE.replace('name = "t"', 'name = ""'), ["name", "1-64"]),
 }
 
 
@@ -147,12 +155,37 @@ def test_folder_instead_of_file(tmp_path, capsys):
     folder = tmp_path / "somewhere"
     folder.mkdir()
     rc, out_text, err, out_dir = run_cli(tmp_path, None, capsys, source=str(folder))
-    assert_one_line_error(rc, out_text, err, out_dir, "somewhere", "expected")
+    assert_one_line_error(rc, out_text, err, out_dir, "somewhere", "is a folder", "expected")
 
 
-def test_file_that_is_not_utf8(tmp_path, capsys):
-    rc, out_text, err, out_dir = run_cli(tmp_path, None, capsys, raw=b"name = \"\xff\xfe\"\n")
-    assert_one_line_error(rc, out_text, err, out_dir, "bad.toml")
+def test_file_that_is_not_utf8_names_the_line(tmp_path, capsys):
+    raw = BASE.encode() + b"description = \"\xff\xfe\"\n"
+    rc, out_text, err, out_dir = run_cli(tmp_path, None, capsys, raw=raw)
+    assert_one_line_error(rc, out_text, err, out_dir, "bad.toml", f"line {BASE.count(chr(10)) + 1}", "0xff", "UTF-8")
+
+
+def test_a_utf8_byte_order_mark_is_accepted():
+    assert loads_scenario("\ufeff" + BASE) == loads_scenario(BASE)
+
+
+def test_byte_order_mark_in_a_file_is_accepted(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + BASE.encode())
+    assert load_scenario(path) == loads_scenario(BASE)
+
+
+def test_a_scenario_file_over_the_size_limit_is_refused_unread(tmp_path, capsys):
+    from swarmpc.scenario.loader import MAX_FILE_BYTES
+
+    text = BASE + "#" * (MAX_FILE_BYTES + 1) + "\n"
+    rc, out_text, err, out_dir = run_cli(tmp_path, text, capsys)
+    assert_one_line_error(rc, out_text, err, out_dir, "bad.toml", "MB", "at most 10 MB")
+
+
+def test_durations_that_are_multiples_of_dt_within_rounding_load():
+    sc = loads_scenario(BASE.replace("duration = 0.1", "duration = 37.7"))
+    assert sc.steps == 1885
+    assert loads_scenario(BASE.replace("duration = 0.1", "duration = 0.02")).steps == 1  # dt == duration
 
 
 def test_out_path_that_is_a_file(tmp_path, capsys):
@@ -179,7 +212,7 @@ def test_good_scenario_runs_and_writes_the_run_folder(tmp_path, capsys):
     for name in ("scenario.toml", "trajectory.csv", "metrics.json"):
         assert (out / name).is_file()
     assert load_scenario(out / "scenario.toml") == loads_scenario(BASE)
-    assert not list(tmp_path.glob(".out-*"))  # no temporary folder left behind
+    assert not list(out.glob(".partial-*")) and not list(tmp_path.glob(".*"))  # no temporary folder left
 
 
 # -- problems the schema does not catch yet -------------------------------------------------
@@ -329,20 +362,20 @@ def test_round_trip_of_a_customised_scenario():
 
 def test_formulation_override_moves_default_tightening():
     """--formulation paper must run the published rows: no tightening left over from "safe"."""
-    from swarmpc.cli import _override
+    from swarmpc.commands.run import override
     from swarmpc.scenario.loader import builtin_text
 
-    paper = _override(load_scenario("case1"), None, None, "paper")
+    paper = override(load_scenario("case1"), formulation="paper")
     assert (paper.avoidance.margin, paper.avoidance.margin_growth) == (0.0, 0.0)
-    back = _override(paper, None, None, "safe")
+    back = override(paper, formulation="safe")
     assert back.avoidance.margin > 0 and back.avoidance.margin_growth > 0
     custom = loads_scenario(builtin_text("case1") + "\n[avoidance]\nmargin = 0.05\nmargin_growth = 0.001\n")
-    kept = _override(custom, None, None, "paper")
+    kept = override(custom, formulation="paper")
     assert (kept.avoidance.margin, kept.avoidance.margin_growth) == (0.05, 0.001)
 
 
 def test_the_command_line_tells_bad_input_without_loading_the_simulator(tmp_path):
-    """``swarmpc list``, ``--help`` and a bad scenario import neither SciPy nor numba (the package's
+    """``swarmpc list``, ``validate``, ``--help`` and a bad scenario import neither SciPy nor numba (the package's
     names are imported at first use); the names are the real objects once used."""
     import subprocess
     import sys
@@ -353,6 +386,7 @@ def test_the_command_line_tells_bad_input_without_loading_the_simulator(tmp_path
         "import sys, swarmpc\n"
         "from swarmpc.cli import main\n"
         "assert main(['list']) == 0\n"
+        "assert main(['validate', 'case2']) == 0\n"
         f"assert main(['run', {str(bad)!r}, '--out', {str(tmp_path / 'out')!r}]) == 2\n"
         "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'numba', 'matplotlib'))\n"
         "assert not heavy, heavy[:5]\n"

@@ -44,7 +44,7 @@ class Simulation:
     ``[communication]`` table's link model). ``workers``: processes the agents' controllers run
     in (default ``[simulation] workers``, 1); any number gives the same run (:mod:`.hosts`).
     :meth:`run` stops them at the end; after stepping by hand, call ``fleet.close()`` (or let the
-    simulation be garbage-collected)."""
+    simulation be garbage-collected). ``plans=False`` records less (:class:`~.recorder.Recorder`)."""
 
     def __init__(
         self,
@@ -55,6 +55,7 @@ class Simulation:
         transport: Transport | None = None,
         workers: int | None = None,
         plant: Plant | None = None,
+        plans: bool = True,
     ) -> None:
         self.scenario = scenario
         self.vehicle = vehicle_of(scenario)
@@ -73,7 +74,7 @@ class Simulation:
         self.states = np.zeros((n, STATE_DIM))
         self.states[:, POS] = np.array([a.start for a in scenario.agents], dtype=float)
         self.k = 0
-        self.recorder = Recorder(scenario, self.world)
+        self.recorder = Recorder(scenario, self.world, plans)
         pid = AttitudePID(scenario.attitude, scenario.dt / scenario.attitude.rate_multiple)  # one tuning for all
         self._pid = (*(np.tile(g, (n, 1)) for g in (pid.kp, pid.ki, pid.kd)), pid.dt, pid.integral_limit,
                      pid.torque_limit)
