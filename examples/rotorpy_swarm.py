@@ -68,7 +68,6 @@ import copy
 import json
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -256,7 +255,7 @@ def _loop(scenario, fleet, ctrls, transport, world, recorder, attitude, failures
             ctrls[i].fail(states[i])
             del failures[i]
         sensed, masks = world.observations(k, states)  # what the sensors report (NED), for the states RotorPy gives
-        observations = [replace(o, obstacles=s.obstacles, neighbours=s.neighbours) for o, s in zip(own, sensed)]
+        observations = [o.with_sensing(s.obstacles, s.neighbours) for o, s in zip(own, sensed)]
         commands = [c.step(o) for c, o in zip(ctrls, observations)]
         transport.end_step()
         recorder.record(k, states, commands, masks if masks.size else None)

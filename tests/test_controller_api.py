@@ -230,3 +230,16 @@ def test_observation_refuses_two_attitudes_or_none():
     with pytest.raises(ValueError, match="exactly one"):
         swarmpc.Observation.from_ned(0, 0.0, np.zeros(3), np.zeros(3), euler=np.zeros(3),
                                      quaternion=[0, 0, 0, 1])
+
+
+def test_with_sensing_keeps_the_measurement_and_replaces_the_reports():
+    sc = _short("case2", 0.1)
+    world = swarmpc.World(sc)
+    states = _starts(sc)
+    states[0, :3] = sc.obstacles[0].center  # agent 0 right at the obstacle: it senses it
+    states[0, 0] -= 1.0
+    sensed = world.observations(0, states)[0][0]
+    own = swarmpc.Observation.from_state(0, 0.0, states[0])
+    both = own.with_sensing(sensed.obstacles, sensed.neighbours)
+    assert len(both.obstacles) == 1 and np.array_equal(both.state, own.state)
+    assert len(both.neighbours) == len(sensed.neighbours)

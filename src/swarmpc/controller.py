@@ -13,6 +13,12 @@ agents only through that transport. Its contract::
         for _ in range(ctrl.rate_multiple):
             torque = ctrl.torque(state, ctrl.inner_dt)   # or fly cmd.attitude with your own loop
 
+What the loop around the controllers owns: the transport's clock (``end_step`` once all agents
+have started, then once per step), the plant and its wind, the sensors (the obstacles and
+vehicles each observation reports), and the scenario's ``[[failures]]`` (call :meth:`fail` at
+their time) and ``[communication]`` table (choose the transport: ``LinkModelTransport(n,
+scenario.communication)`` models it in one process).
+
 Breaking it raises :class:`ContractError` at once: stepping before :meth:`start`, a step out
 of order (k must go 0, 1, 2, ...), a torque before the first step or more than
 ``rate_multiple`` torques per step; a state of the wrong shape, a non-finite value or a dt that

@@ -88,6 +88,13 @@ class Observation:
         return cls._from_rotation(step, time, position, velocity, rot, body_rates, velocity_frame, obstacles,
                                   neighbours)
 
+    def with_sensing(self, obstacles: Sequence[SensedObstacle] = (), neighbours: SensedAgents = NO_AGENTS
+                     ) -> "Observation":
+        """The same measurement with the sensor's reports replaced (NED, as
+        :meth:`swarmpc.World.observations` makes them): for a loop that measures its own state in
+        another convention and takes the sensing from swarmpc's world."""
+        return Observation(self.step, self.time, self.state, tuple(obstacles), neighbours, self.velocity)
+
     @classmethod
     def _from_rotation(cls, step, time, position, velocity, rot, body_rates, velocity_frame, obstacles, neighbours):
         if velocity_frame not in ("inertial", "body"):
