@@ -242,3 +242,16 @@ def test_merge_refuses_other_parameters_code_or_missing_trials(through, tmp_path
     assert main(["campaign", "merge", str(half)]) == 2
     _one_line_error(capsys, "--out")
     assert {p: sorted(os.listdir(p)) for p in listing} == listing
+
+
+def test_force_replaces_a_campaign_and_resume_refuses_it(tmp_path, capsys):
+    out = tmp_path / "c"
+    argv = ["campaign", "--agents", "2", "--trials", "1", "--duration", "1", "--formulation", "safe", "--workers", "1",
+            "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    assert main(argv) == 2
+    _one_line_error(capsys, "--resume")
+    assert main(["campaign", "--resume", str(out), "--force"]) == 2
+    _one_line_error(capsys, "drop --force")
+    assert main([*argv, "--force"]) == 0
+    assert len(json.loads((out / "campaign.json").read_text())["runs"]) == 1
