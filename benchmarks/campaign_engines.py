@@ -1,6 +1,6 @@
 """Trials per minute of one campaign on the local process pool and on Dask, in the same run.
 
-    .venv/bin/python benchmarks/campaign_engines.py                  # ~3-5 min on 2 cores
+    .venv/bin/python benchmarks/campaign_engines.py                  # ~5-8 min on 2 cores
     .venv/bin/python benchmarks/campaign_engines.py --repeats 5 --trials 10 --json runs/engines.json
 
 Each repeat runs the same campaign (default: both formulations, N = 3 and 5, 4 trials each, 12 s
@@ -12,7 +12,8 @@ the whole call (start-up, trials, summary) and of the trial loop alone, the seco
 loop, and the share of the workers' time in the loop not spent inside a trial (1 - the sum of the
 trials' ``wall_time_s`` / (loop time x workers): dispatch, result transfer and the tail where one
 worker has nothing left to do); and the ratio dask / local of the medians and the median of the
-per-repeat ratios. The load average at start and end tells
+per-repeat ratios. Then, per engine, the same trials on warm workers (each has flown a short trial
+first), through the loop every backend shares: the engine's own cost per trial. The load average at start and end tells
 whether other work shared the cores (figures under load are slower, the ratio less so).
 """
 
@@ -47,6 +48,25 @@ def one_run(engine: str, args, folder: Path) -> dict:
             "outside_loop_s": wall - loop, "trials_per_min": 60.0 * n / wall, "loop_trials_per_min": 60.0 * n / loop}
 
 
+def warm_loop(engine: str, args) -> dict:
+    """The engines' own cost per trial: the same trials on already-warm workers (each has flown one
+    trial first: imports and compiled kernels loaded), through the shared submit / wait loop."""
+    from swarmpc.campaign.backends import open_backend
+    from swarmpc.campaign.generator import TrialSpec
+    from swarmpc.campaign.runner import run_trials
+
+    specs = [TrialSpec(f, n, t, args.seed, args.duration) for f in ("paper", "safe") for n in args.agents
+             for t in range(args.trials)]
+    with open_backend(engine, args.workers) as pool:
+        run_trials([TrialSpec("safe", n, 1000 + w, args.seed, 1.0) for w in range(args.workers)
+                    for n in args.agents[:1]], executor=pool.executor)  # warm every worker
+        t0 = time.perf_counter()
+        rows = run_trials(specs, executor=pool.executor)
+        loop = time.perf_counter() - t0
+    return {"engine": engine, "trials": len(rows), "loop_s": loop, "trials_per_min": 60.0 * len(rows) / loop,
+            "median_trial_s": statistics.median(r["wall_time_s"] for r in rows)}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--agents", default="3,5")
@@ -72,6 +92,14 @@ def main() -> None:
                       f"{r['outside_loop_s']:4.1f} s start-up and summary; workers idle "
                       f"{100 * r['idle_share']:4.1f} % of the loop)",
                       flush=True)
+    warm = []
+    for rep in range(args.repeats):
+        for engine in ENGINES if rep % 2 == 0 else ENGINES[::-1]:
+            w = warm_loop(engine, args)
+            w["repeat"] = rep
+            warm.append(w)
+            print(f"warm workers, repeat {rep} {engine:5s}: {w['trials']} trials, {w['loop_s']:6.1f} s, "
+                  f"{w['trials_per_min']:6.1f} trials/min, median trial {w['median_trial_s']:.2f} s", flush=True)
     load_end = os.getloadavg()
 
     def med(engine: str, key: str) -> float:
@@ -95,8 +123,12 @@ def main() -> None:
         "dask_over_local_loop": med("dask", "loop_trials_per_min") / med("local", "loop_trials_per_min"),
         "dask_over_local_paired_median": statistics.median(paired),
         "dask_over_local_loop_paired_median": statistics.median(paired_loop),
-        "runs": runs,
+        "warm_median_trials_per_min": {e: statistics.median(w["trials_per_min"] for w in warm if w["engine"] == e)
+                                       for e in ENGINES},
+        "runs": runs, "warm_runs": warm,
     }
+    report["warm_dask_over_local"] = (report["warm_median_trials_per_min"]["dask"]
+                                      / report["warm_median_trials_per_min"]["local"])
     print(f"\nmachine: {report['machine']['cpus']} cpus, load average {load_start[0]:.2f} at start, "
           f"{load_end[0]:.2f} at end")
     for e in ENGINES:
@@ -107,6 +139,9 @@ def main() -> None:
     print(f"dask / local: {report['dask_over_local']:.3f} (trial loop {report['dask_over_local_loop']:.3f}, "
           f"median of paired repeats {report['dask_over_local_paired_median']:.3f}, "
           f"trial loop {report['dask_over_local_loop_paired_median']:.3f})")
+    print(f"warm workers: local {report['warm_median_trials_per_min']['local']:.1f}, dask "
+          f"{report['warm_median_trials_per_min']['dask']:.1f} trials/min (median); dask / local "
+          f"{report['warm_dask_over_local']:.3f}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
