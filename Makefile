@@ -11,7 +11,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet -e ".[test,zenoh]"
 	@echo "compiling the numba kernels (once; cached next to the sources)..."
 	$(BIN)/python -c "from swarmpc.bench import warm_up; print(f'  {warm_up():.1f} s')"
 	touch $(STAMP)
