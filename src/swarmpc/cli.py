@@ -75,11 +75,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .report import format_report  # (after the checks: bad input is told without loading the simulator)
     from .simulation import Simulation
 
-    sim = Simulation(scenario, workers=args.workers)
-    try:
-        result = sim.run(progress=not args.quiet)
-    finally:
-        sim.fleet.close()
+    if args.transport == "zenoh":  # a world here, one process per agent over Zenoh on 127.0.0.1
+        from .net.cli import run_over_zenoh
+
+        result = run_over_zenoh(scenario, progress=not args.quiet)[0]
+    else:
+        sim = Simulation(scenario, workers=args.workers)
+        try:
+            result = sim.run(progress=not args.quiet)
+        finally:
+            sim.fleet.close()
 
     def write(folder: Path) -> None:
         result.save(folder)
@@ -255,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--workers", type=_positive_int,
                    help="processes for the agents' controllers (default: [simulation] workers, 1); same results")
+    p.add_argument("--transport", choices=["inprocess", "zenoh"], default="inprocess",
+                   help="zenoh: each agent's controller in its own process, over Zenoh on 127.0.0.1; same results")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("list", help="list the built-in scenarios")
@@ -304,6 +311,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="set a scenario key in every trial (repeatable), e.g. planar_mpc.thrust_compensation=true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_campaign)
+
+    from .net.cli import add_parsers  # world, agent
+
+    add_parsers(sub)
     return parser
 
 

@@ -68,7 +68,9 @@ class Simulation:
 
     ``workers``: processes the agents' controllers run in (default ``[simulation] workers``, 1);
     any number gives the same run (:mod:`.hosts`). :meth:`run` stops them at the end; after
-    stepping by hand, call ``fleet.close()`` (or let the simulation be garbage-collected)."""
+    stepping by hand, call ``fleet.close()`` (or let the simulation be garbage-collected).
+    ``fleet``: another host of the controllers with the same calls (:mod:`swarmpc.net`: one
+    process per agent, over the network); default a :class:`~.hosts.Fleet` of ``workers``."""
 
     def __init__(
         self,
@@ -78,6 +80,7 @@ class Simulation:
         integrator: str | None = None,
         transport: Transport | None = None,
         workers: int | None = None,
+        fleet=None,
     ) -> None:
         self.scenario = scenario
         self.vehicle = vehicle_of(scenario)
@@ -86,7 +89,8 @@ class Simulation:
         n = len(scenario.agents)
         self.n = n
         self.transport = transport or LinkModelTransport(n, scenario.communication)
-        self.fleet = Fleet(scenario, self.vehicle, self.solver, workers or scenario.simulation.workers)
+        self.fleet = fleet if fleet is not None else Fleet(scenario, self.vehicle, self.solver,
+                                                           workers or scenario.simulation.workers)
         self.agents = self.fleet.local  # the controllers in this process (all of them with one worker)
         self.world = World(scenario)
         self._failures = {f.agent: f.time for f in scenario.failures}
