@@ -182,6 +182,9 @@ def run_agent(scenario: Scenario, agent: int, connect: str, wait: float = 30.0, 
     n = len(scenario.agents)
     if not 0 <= agent < n:
         raise ValueError(f"--id {agent}: out of range; scenario {scenario.name!r} has agents 0..{n - 1}")
+    from .world import warm_up
+
+    warm_up(scenario)  # the kernels loaded before joining: no step (in real time) waits for them
     session = connect_client(connect, wait)
     proc = None
     try:

@@ -123,6 +123,7 @@ def cmd_world(args: argparse.Namespace) -> int:
         return _error(str(exc))
     from ..report import format_report
     from .link import WorldLink
+    from .world import warm_up
 
     try:
         link = WorldLink(scenario, args.listen, args.realtime, scouting=args.scouting)
@@ -131,6 +132,7 @@ def cmd_world(args: argparse.Namespace) -> int:
     try:
         n = len(scenario.agents)
         print(f"world: {scenario.name}, waiting for {n} agents on {args.listen}", flush=True)
+        warm_up(scenario)  # (also the stand-ins' kernels, for agents lost mid-run)
         link.wait_for_agents(args.wait)
         print(f"world: {n} agents joined; {'real time' if args.realtime else 'lock-step'}", flush=True)
         result, fleet = fly_world(link, scenario, args.realtime, progress=not args.quiet)
@@ -222,6 +224,8 @@ def _run_over_zenoh(scenario, realtime: bool, progress: bool):
     from .link import WorldLink
     from .zenoh_transport import NetworkError
 
+    from .world import warm_up
+
     for attempt in range(3):  # the free port may be taken between looking and listening
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         try:
@@ -233,6 +237,7 @@ def _run_over_zenoh(scenario, realtime: bool, progress: bool):
     procs = []
     try:
         procs = spawn_agents(scenario, endpoint)
+        warm_up(scenario)  # while the agents start
 
         def abort():
             for i, proc in enumerate(procs):

@@ -63,6 +63,8 @@ def decode_plan(buf: bytes) -> tuple[PlanMessage, float]:
     _, sender, step, rows, t, radius, sent = _PLAN.unpack_from(buf)
     pos, off = _array(buf, _PLAN.size, rows * 3, "<f8", (rows, 3))
     vel, _ = _array(buf, off, 3, "<f8")
+    for a in (pos, vel):  # read-only, as a plan made in this process is (and as compiled code expects)
+        a.setflags(write=False)
     return PlanMessage(sender, step, t, pos, vel, radius), sent
 
 

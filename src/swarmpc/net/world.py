@@ -197,3 +197,40 @@ def messages_csv(fleet: NetworkFleet) -> str:
     rows = ["receiver,sender,step,reported_at_step,delay_ms"]
     rows += [f"{r},{s},{k},{at},{d * 1e3:.4f}" for r, s, k, at, d in fleet.arrivals]
     return "\r\n".join(rows) + "\r\n"
+
+
+def warm_up(scenario: Scenario) -> None:
+    """Load the compiled kernels a run of ``scenario`` calls (numba's cache loads each at its first
+    call, which takes up to seconds): a few steps of its first three agents in this process, the
+    first obstacle moved next to them; then again with plans that travel through this module's
+    bytes and come late or not at all, as on a network in real time. A real-time process does this
+    before it joins or starts, so that no step waits for it. Never fails the caller."""
+    from ..coordination.transport import LinkModelTransport
+    from ..scenario import parse_scenario
+    from ..simulation import Simulation
+
+    class Recoded(LinkModelTransport):
+        def publish(self, message) -> None:
+            super().publish(codec.decode_plan(codec.encode_plan(message, 0.0))[0])
+
+    try:
+        data = scenario.model_dump(mode="json")
+        n = min(3, len(data["agents"]))
+        data["agents"] = data["agents"][:n]
+        data["failures"] = [f for f in data.get("failures", []) if f["agent"] < n]
+        if data.get("obstacles"):
+            start = np.array(data["agents"][0]["start"], dtype=float)
+            data["obstacles"] = [dict(data["obstacles"][0], center=(start + [0.6, 0.6, -0.6]).tolist(), radius=0.2,
+                                      velocity=[0.0, 0.0, 0.0])]
+        for steps, comm in ((4, None), (16, {"delay_steps": 1, "loss": 0.5, "seed": 1})):
+            data["duration"] = round(steps * scenario.dt, 10)
+            if comm is not None:
+                data["communication"] = dict(data.get("communication") or {}, **comm)
+            sc = parse_scenario(data, "warm-up")
+            sim = Simulation(sc, transport=Recoded(n, sc.communication) if comm is not None else None)
+            try:
+                sim.run()
+            finally:
+                sim.fleet.close()
+    except Exception:  # a warm-up that cannot run changes nothing but the first steps' time
+        pass
