@@ -75,22 +75,26 @@ class AgentProcess:
             self._cond.notify_all()
 
     # -- joining --------------------------------------------------------------------------------
-    def join(self, timeout: float = 10.0) -> str:
-        """Ask the world to fly as this agent; its mode ("lockstep" or "realtime"). Raises ValueError
-        (refused: the world's reason) or NetworkError (no world for this scenario there)."""
-        ask = {"agent": self.agent, "zid": str(self.session.zid()), "scenario": fingerprint(self.scenario)}
+    def join(self, timeout: float = 10.0, ready: bool = False) -> str:
+        """Ask the world to fly as this agent (``ready``: say it is ready to fly); the world's mode
+        ("lockstep" or "realtime"). Raises ValueError (refused: the world's reason) or
+        NetworkError (no world for this scenario there)."""
+        zid = str(self.session.zid())
+        if self._token is None:  # first: the world frees the id if this process goes before the start
+            self._token = self.session.liveliness().declare_token(f"{self.prefix}/alive/agent/{self.agent}/{zid}")
+        ask = {"agent": self.agent, "zid": zid, "scenario": fingerprint(self.scenario), "ready": ready}
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             for reply in self.session.get(f"{self.prefix}/join", payload=json.dumps(ask).encode(), timeout=2.0):
                 if reply.ok is None:
                     continue
                 answer = json.loads(reply.ok.payload.to_bytes())
-                if not answer.get("ok"):
-                    raise ValueError(answer.get("error") or "refused by the world")
-                self._token = self.session.liveliness().declare_token(
-                    f"{self.prefix}/alive/agent/{self.agent}/{ask['zid']}")
-                return answer.get("mode", "lockstep")
-            time.sleep(0.2)
+                if answer.get("ok"):
+                    return answer.get("mode", "lockstep")
+                error = answer.get("error") or "refused by the world"
+                if not error.startswith("no liveliness token"):  # (else the token is on its way: ask again)
+                    raise ValueError(error)
+            time.sleep(0.1)
         raise NetworkError(f"no world flying scenario {self.scenario.name!r} answered within {timeout:g} s")
 
     # -- flying ---------------------------------------------------------------------------------
@@ -184,12 +188,14 @@ def run_agent(scenario: Scenario, agent: int, connect: str, wait: float = 30.0, 
         raise ValueError(f"--id {agent}: out of range; scenario {scenario.name!r} has agents 0..{n - 1}")
     from .world import warm_up
 
-    warm_up(scenario)  # the kernels loaded before joining: no step (in real time) waits for them
     session = connect_client(connect, wait)
     proc = None
     try:
         proc = AgentProcess(scenario, agent, session)
-        mode = proc.join(timeout=wait)
+        mode = proc.join(timeout=wait)  # the id is this process' (or a clear refusal, at once)
+        if mode == "realtime":
+            warm_up(scenario)  # the kernels loaded before the run: no step waits for them
+        proc.join(timeout=wait, ready=True)
         say(f"agent {agent}: joined the world at {connect} ({mode})")
         steps = proc.fly(mode == "realtime")
         say(f"agent {agent}: run over ({proc.ended}, {steps} steps answered)")

@@ -132,7 +132,8 @@ def cmd_world(args: argparse.Namespace) -> int:
     try:
         n = len(scenario.agents)
         print(f"world: {scenario.name}, waiting for {n} agents on {args.listen}", flush=True)
-        warm_up(scenario)  # (also the stand-ins' kernels, for agents lost mid-run)
+        if args.realtime:
+            warm_up(scenario)  # (also the stand-ins' kernels, for agents lost mid-run)
         link.wait_for_agents(args.wait)
         print(f"world: {n} agents joined; {'real time' if args.realtime else 'lock-step'}", flush=True)
         result, fleet = fly_world(link, scenario, args.realtime, progress=not args.quiet)
@@ -237,7 +238,8 @@ def _run_over_zenoh(scenario, realtime: bool, progress: bool):
     procs = []
     try:
         procs = spawn_agents(scenario, endpoint)
-        warm_up(scenario)  # while the agents start
+        if realtime:
+            warm_up(scenario)  # while the agents start
 
         def abort():
             for i, proc in enumerate(procs):

@@ -1,9 +1,11 @@
 """The world's side of the network: a Zenoh router, the agents joining it, their presence, their commands.
 
-An agent joins by a query on ``join`` (its id, its Zenoh id, the scenario's fingerprint); the world
-answers yes, or why not (an id already flying, an id out of range, another scenario, a run already
-started). Then the agent declares its liveliness token ``alive/agent/<i>/<zid>``: the world counts
-an agent as present while that token exists, and as lost (crashed, killed, cut off) when it goes.
+An agent declares its liveliness token ``alive/agent/<i>/<zid>``, then joins by a query on ``join``
+(its id, its Zenoh id, the scenario's fingerprint); the world answers yes, or why not (an id
+already flying, an id out of range, another scenario, a run already started). When it is ready
+to fly (its kernels loaded) it says so by a second query. The world counts an agent as present
+while its token exists, and as lost (crashed, killed, cut off) when it goes; one that goes before
+the start frees its id.
 """
 
 from __future__ import annotations
@@ -37,7 +39,9 @@ class WorldLink:
         self._fingerprint = fingerprint(scenario)
         self._cond = threading.Condition()
         self.joined: dict[int, str] = {}  # agent -> zid of the process flying it
-        self.present: set[int] = set()  # agents whose token exists
+        self.present: set[int] = set()  # joined agents whose token exists
+        self.ready: set[int] = set()  # joined agents ready to fly
+        self._tokens: set[tuple[int, str]] = set()  # every agent token that exists
         self.lost: dict[int, float] = {}  # agent -> wall time (monotonic) its token went, after the start
         self.started = False
         self._commands: dict[int, dict[int, bytes]] = {}  # step -> agent -> bytes (step -1: handshake plans)
@@ -75,9 +79,14 @@ class WorldLink:
                 error = "the run has already started"
             elif agent in self.joined and self.joined[agent] != zid:
                 error = f"agent {agent} is already flying (another process joined as agent {agent})"
+            elif (agent, zid) not in self._tokens:
+                error = "no liveliness token from the agent (declare it before joining)"
             else:
                 error = None
                 self.joined[agent] = zid
+                self.present.add(agent)
+                if ask.get("ready"):
+                    self.ready.add(agent)
             self._cond.notify_all()
         answer = {"ok": error is None, "error": error, "mode": "realtime" if self.realtime else "lockstep"}
         query.reply(f"{self.prefix}/join", json.dumps(answer).encode())
@@ -90,6 +99,7 @@ class WorldLink:
             return
         put = str(sample.kind).endswith("PUT")
         with self._cond:
+            (self._tokens.add if put else self._tokens.discard)((agent, zid))
             if self.joined.get(agent) != zid:
                 return
             if put:
@@ -100,6 +110,7 @@ class WorldLink:
                     self.lost.setdefault(agent, time.monotonic())
                 else:  # gone before the start: its place is free again
                     del self.joined[agent]
+                    self.ready.discard(agent)
             self._cond.notify_all()
 
     def _on_command(self, sample) -> None:
@@ -119,16 +130,16 @@ class WorldLink:
 
     # -- the world's calls ----------------------------------------------------------------------
     def wait_for_agents(self, timeout: float | None = None, abort=None) -> None:
-        """Until all N agents have joined and are present; then the run is started (no more joins).
+        """Until all N agents have joined, are present and ready; then the run is started (no more joins).
         Raises :class:`NetworkError` after ``timeout`` s, or when ``abort()`` says why."""
         deadline = None if timeout is None else time.monotonic() + timeout
         with self._cond:
-            while len(self.present) < self.n:
+            while len(self.present & self.ready) < self.n:
                 why = abort() if abort is not None else None
                 if why:
                     raise NetworkError(why)
                 if deadline is not None and time.monotonic() > deadline:
-                    missing = sorted(set(range(self.n)) - self.present)
+                    missing = sorted(set(range(self.n)) - (self.present & self.ready))
                     raise NetworkError(f"agents {missing} did not join within {timeout:g} s")
                 self._cond.wait(0.1)
             self.started = True

@@ -227,7 +227,8 @@ def warm_up(scenario: Scenario) -> None:
             if comm is not None:
                 data["communication"] = dict(data.get("communication") or {}, **comm)
             sc = parse_scenario(data, "warm-up")
-            sim = Simulation(sc, transport=Recoded(n, sc.communication) if comm is not None else None)
+            sim = Simulation(sc, transport=Recoded(n, sc.communication) if comm is not None else None,
+                             workers=1)  # (no worker processes: a fork after Zenoh started would hang)
             try:
                 sim.run()
             finally:
