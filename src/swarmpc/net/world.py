@@ -54,6 +54,7 @@ class NetworkFleet:
         self.published: list[set[int]] = [set() for _ in range(n)]  # steps of each agent's plans
         self.world_late = 0  # real time: steps the world itself sent late (more than Ts behind)
         self.command_wait: list[float] = []  # s from sending step k to the last command in
+        self._entered: list[float] = []  # monotonic time at each step's start (the swarm step's period)
         self._start: float | None = None
 
     def handshake(self, states) -> list:
@@ -72,6 +73,7 @@ class NetworkFleet:
 
     def step(self, inputs: list[AgentInput], published, keep_from: int | None, snapshot: Snapshot) -> list:
         k, n, dt = snapshot.step, self.n, self.scenario.dt
+        self._entered.append(time.monotonic())
         deadline = None
         if self.realtime:
             now = time.monotonic()
@@ -166,6 +168,7 @@ class NetworkFleet:
                         expected += 1
                         lost += (r, s, k) not in received
         wait = np.array(self.command_wait) * 1e3
+        period = np.diff(self._entered) * 1e3
         out = {
             "transport": "zenoh",
             "mode": "realtime" if self.realtime else "lockstep",
@@ -175,6 +178,7 @@ class NetworkFleet:
             "plans_expected": expected,
             "plans_lost": lost,
             "command_wait_ms": _stats(wait),
+            "step_ms": _stats(period),
         }
         if self.realtime:
             out.update(deadline_s=self.deadline * self.scenario.dt, deadline_misses=list(self.misses),
