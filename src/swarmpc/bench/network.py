@@ -105,7 +105,8 @@ def bench_network(lockstep_ns=(3, 10, 30), realtime_ns=(3, 10), steps: int = 250
             row = {"n": n, "steps": steps + 1, "deadline_ms": round(net["deadline_s"] * 1e3, 3),
                    "misses_per_agent": misses, "misses_total": int(sum(misses)),
                    "miss_rate": round(sum(misses) / (n * (steps + 1)), 4), "world_late_steps": net["world_late_steps"],
-                   "plan_delay_median_ms": net["plan_delay_ms"]["median"], "plan_delay_p99_ms": net["plan_delay_ms"]["p99"],
+                   "plan_delay_median_ms": net["plan_delay_ms"]["median"],
+                   "plan_delay_p99_ms": net["plan_delay_ms"]["p99"],
                    "plans_lost": net["plans_lost"], "plans_expected": net["plans_expected"]}
             report["realtime"].append(row)
             log(f"real time N={n}: {row['misses_total']} of {n * (steps + 1)} commands missed the "

@@ -170,6 +170,12 @@ class WorldLink:
             self._open_steps.discard(step)
             return self._commands.pop(step, {})
 
+    def take_late(self) -> list[bytes]:
+        """The commands that came after their step was closed, since the last call."""
+        with self._cond:
+            late, self.late = self.late, []
+        return late
+
     def lost_now(self) -> dict[int, float]:
         with self._cond:
             return dict(self.lost)

@@ -111,12 +111,11 @@ class NetworkFleet:
             if i in self._standins or i in got:
                 self.failed[i] = msg is None
             out.append((cmd, msg))
-        for data in self.link.late:  # late commands: not applied, but what they say about the network counts
+        for data in self.link.take_late():  # late commands: not applied, but what they say about the network counts
             try:
                 self._account(codec.decode_command(data), None)
             except codec.WireError:
                 pass
-        self.link.late.clear()
         return out
 
     def _account(self, answer: codec.CommandMessage, k: int | None) -> None:
