@@ -71,11 +71,11 @@ def wait_for_line(proc: subprocess.Popen, text: str, timeout: float = 120.0) -> 
     raise AssertionError(f"no {text!r} within {timeout} s")
 
 
-def positions(run: Path) -> np.ndarray:
-    """(K+1, N, 3) from trajectory.csv, with plain NumPy."""
+def positions(run: Path, columns=slice(3, 6)) -> np.ndarray:
+    """(K+1, N, 3) from trajectory.csv, with plain NumPy: positions (or the references, 15:18)."""
     table = np.loadtxt(run / "trajectory.csv", delimiter=",", skiprows=1)
     n = int(table[:, 2].max()) + 1
-    return table[:, 3:6].reshape(-1, n, 3)
+    return table[:, columns].reshape(-1, n, 3)
 
 
 def min_separation(p: np.ndarray, pairs=None) -> float:
@@ -136,7 +136,10 @@ def test_agent_killed_at_3s_is_held_and_avoided_and_the_run_completes(tmp_path, 
     assert p.shape[0] == 251  # the run completed
     assert min_separation(p, [(0, 1), (1, 2)]) >= 2 * load_scenario(scenario).vehicle.radius
     k = lost["step"]
-    assert np.linalg.norm(p[-1, 1] - p[k, 1]) < 1.0  # held where it was lost
+    reference = positions(tmp_path / "kill", slice(15, 18))
+    assert np.abs(reference[k:, 1] - p[k, 1]).max() < 1e-6  # from then on held where it was lost
+    speed = np.linalg.norm(np.diff(p[:, 1], axis=0), axis=1) / 0.02
+    assert speed[-10:].max() < speed[k - 10 : k].min()  # and slowing down to it
 
 
 def test_world_killed_makes_agents_exit_within_2s(tmp_path, procs):
