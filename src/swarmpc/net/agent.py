@@ -147,6 +147,8 @@ class AgentProcess:
                 continue
             snapshot = Snapshot(msg.step, msg.time, msg.states, msg.velocities)
             if realtime:
+                for sender in np.flatnonzero(msg.lost).tolist():
+                    transport.forget(sender)
                 inbox = transport.receive(agent)
                 self.block.receive([], msg.keep_from)
                 item = AgentInput(agent, None, inbox, bool(msg.fail[agent]))

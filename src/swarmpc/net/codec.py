@@ -6,8 +6,8 @@ lock-step run over the network records the same numbers as in one process):
 * **plan** (agent -> agents, and inside a command): :class:`~swarmpc.coordination.messages.PlanMessage`
   with the sender's wall-clock send time (to measure delivery delay);
 * **step** (world -> agents): control step k, time t, the vehicles' states and inertial velocities
-  (from which each agent's sensors are simulated), which agents fail now, and, in lock-step, which
-  plans (sender, step) each agent's inbox holds;
+  (from which each agent's sensors are simulated), which agents fail now, which are lost (their
+  process is gone), and, in lock-step, which plans (sender, step) each agent's inbox holds;
 * **command** (agent -> world): the agent's command for step k (thrust, set-point, what the MPCs
   did), its plan, and the plans it received since its previous command (sender, step, delay).
 """
@@ -77,6 +77,7 @@ class StepMessage:
     states: np.ndarray  # (N, 12)
     velocities: np.ndarray  # (N, 3)
     fail: np.ndarray  # (N,) bool: fails now
+    lost: np.ndarray  # (N,) bool: its process is gone (its plans no longer describe it)
     inboxes: tuple[tuple[tuple[int, int], ...], ...] | None  # per agent, (sender, step) held; None in real time
     keep_from: int | None
 
@@ -91,7 +92,7 @@ def encode_step(msg: StepMessage) -> bytes:
     head = _STEP.pack(_STEP_MAGIC, msg.step, keep, n, len(pairs), flags, msg.time)
     return b"".join((head, np.ascontiguousarray(msg.states, "<f8").tobytes(),
                      np.ascontiguousarray(msg.velocities, "<f8").tobytes(), np.asarray(msg.fail, "u1").tobytes(),
-                     counts.tobytes(), pairs.reshape(-1).tobytes()))
+                     np.asarray(msg.lost, "u1").tobytes(), counts.tobytes(), pairs.reshape(-1).tobytes()))
 
 
 def decode_step(buf: bytes) -> StepMessage:
@@ -101,13 +102,15 @@ def decode_step(buf: bytes) -> StepMessage:
     states, off = _array(buf, _STEP.size, n * 12, "<f8", (n, 12))
     vel, off = _array(buf, off, n * 3, "<f8", (n, 3))
     fail, off = _array(buf, off, n, "u1")
+    lost, off = _array(buf, off, n, "u1")
     inboxes = None
     if flags & 1:
         counts, off = _array(buf, off, n, "<i4")
         pairs, off = _array(buf, off, 2 * n_pairs, "<i4", (n_pairs, 2))
         pairs, ends = pairs.tolist(), np.cumsum(counts).tolist()
         inboxes = tuple(tuple(tuple(p) for p in pairs[a:b]) for a, b in zip([0] + ends[:-1], ends))
-    return StepMessage(step, t, states, vel, fail.astype(bool), inboxes, None if keep == _NO_KEEP else keep)
+    return StepMessage(step, t, states, vel, fail.astype(bool), lost.astype(bool), inboxes,
+                       None if keep == _NO_KEEP else keep)
 
 
 @dataclass(frozen=True)

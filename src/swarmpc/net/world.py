@@ -12,7 +12,8 @@ worker process) and gathers the agents' commands.
   use the plans that have reached them.
 * **An agent lost** (its process ended or was killed: its liveliness token went) is failed as
   ``[[failures]]`` fails an agent: from that step a controller in the world holds it where it is,
-  silent; the others avoid it as a silent neighbour.
+  silent. The others are told: they stop using its last plan (which no longer says where it
+  goes: it brakes to hold) and avoid it as a vehicle their sensors report.
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ class NetworkFleet:
         n = self.n
         self.link.open_step(-1)
         self.link.send_step(codec.StepMessage(-1, -self.scenario.dt, np.asarray(states, float),
-                                              np.zeros((n, 3)), np.zeros(n, bool), None, None))
+                                              np.zeros((n, 3)), np.zeros(n, bool), np.zeros(n, bool), None, None))
         got = self.link.collect(-1, None, STEP_TIMEOUT)
         missing = [i for i in range(n) if i not in got]
         if missing:
@@ -86,12 +87,15 @@ class NetworkFleet:
                 self.world_late += 1
             deadline = max(tick, time.monotonic()) + self.deadline * dt
         self._mark_lost(k, snapshot.time)
-        inboxes = None if self.realtime else tuple(item.for_worker().inbox for item in inputs)
+        lost = self._standins  # their plans no longer say where they go: the others stop using them
+        inboxes = None if self.realtime else tuple(
+            tuple(key for key in item.for_worker().inbox if key[0] not in lost) for item in inputs)
         fail = np.array([item.fail for item in inputs], dtype=bool)
+        lost_mask = np.array([i in lost for i in range(n)], dtype=bool)
         self.link.open_step(k)
         sent = time.monotonic()
-        self.link.send_step(codec.StepMessage(k, snapshot.time, snapshot.states, snapshot.velocities, fail, inboxes,
-                                              keep_from))
+        self.link.send_step(codec.StepMessage(k, snapshot.time, snapshot.states, snapshot.velocities, fail,
+                                              lost_mask, inboxes, keep_from))
         got = self.link.collect(k, deadline, STEP_TIMEOUT)
         self.command_wait.append(time.monotonic() - sent)
         self._mark_lost(k, snapshot.time, got)

@@ -109,6 +109,7 @@ class ZenohTransport:
         self._cond = threading.Condition()
         self._queue: list[tuple[bytes, float]] = []
         self._inbox: dict[int, PlanMessage] = {}
+        self._gone: set[int] = set()
         self.arrivals: list[tuple[int, int, float]] = []  # (sender, step, delay s) not yet reported
         self._pub = publisher(session, f"{prefix}/plan/{agent}")
         self._sub = session.declare_subscriber(f"{prefix}/plan/*", self._on_plan)
@@ -132,7 +133,7 @@ class ZenohTransport:
                 msg, sent = codec.decode_plan(data)
             except codec.WireError:
                 continue
-            if msg.sender == self.agent or not 0 <= msg.sender < self.n_agents:
+            if msg.sender == self.agent or not 0 <= msg.sender < self.n_agents or msg.sender in self._gone:
                 continue
             out.append(msg)
             self.arrivals.append((msg.sender, msg.step, arrived - sent))
@@ -140,6 +141,11 @@ class ZenohTransport:
             if old is None or msg.step >= old.step:
                 self._inbox[msg.sender] = msg
         return out
+
+    def forget(self, sender: int) -> None:
+        """No plan from ``sender`` any more (its process is gone: its last plan no longer holds)."""
+        self._gone.add(sender)
+        self._inbox.pop(sender, None)
 
     def receive(self, agent: int) -> dict[int, PlanMessage]:
         self.drain()
