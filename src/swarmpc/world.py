@@ -1,7 +1,7 @@
 """The environment the agents fly in: obstacles (possibly moving), wind, and what sensors see.
 
 The simulator owns the world; agents only get what their sensors report (obstacles and other
-vehicles within the detection range d_thres), through :class:`~swarmpc.control.agent.Observation`.
+vehicles within the detection range d_thres), through :class:`~swarmpc.observation.Observation`.
 """
 
 from __future__ import annotations
@@ -9,9 +9,11 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
 
-from .control.agent import Observation
+from .kernels.sensing import _within
+
+from .dynamics.rigid_body import inertial_velocities
+from .observation import Observation
 from .coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from .dynamics.state import POS
 from .dynamics.wind import WindField
@@ -19,32 +21,6 @@ from .scenario import Scenario
 
 _NO_MASK = np.zeros((0, 0), dtype=bool)
 _NO_MASK.setflags(write=False)
-
-
-@njit(cache=True)
-def _within(points, rows, targets, detection_range, skip_self):
-    """For each sensor points[rows[a]]: the targets closer than ``detection_range`` (strict <), by
-    the distance sqrt((dx^2 + dy^2) + dz^2) of d = target - point (the sum np.add.reduce makes of
-    a row of three), skipping target rows[a] itself if ``skip_self``. Returns ends (n,) (sensor
-    a's targets are seen[ends[a-1]:ends[a]], ascending), seen and the mask (n, M)."""
-    n, m = rows.shape[0], targets.shape[0]
-    ends = np.empty(n, dtype=np.intp)
-    seen = np.empty(n * m, dtype=np.intp)
-    mask = np.zeros((n, m), dtype=np.bool_)
-    c = 0
-    for a in range(n):
-        i = rows[a]
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        for j in range(m):
-            if skip_self and j == i:
-                continue
-            dx, dy, dz = targets[j, 0] - px, targets[j, 1] - py, targets[j, 2] - pz
-            if np.sqrt(dx * dx + dy * dy + dz * dz) < detection_range:
-                seen[c] = j
-                mask[a, j] = True
-                c += 1
-        ends[a] = c
-    return ends, seen[:c], mask
 
 
 def _rows(agents, n: int) -> np.ndarray:
@@ -80,6 +56,8 @@ class World:
         self.agent_radius = scenario.vehicle.radius
         n = len(scenario.agents)
         self.wind = WindField(scenario.wind, n, scenario.dt) if scenario.wind is not None else None
+        self.dt = scenario.dt
+        self.detection_range = scenario.avoidance.detection_range
 
     def centers(self, t) -> np.ndarray:
         """(M, 3) obstacle centres at time t, m; for times t (K,), (K, M, 3)."""
@@ -147,6 +125,13 @@ class World:
         ids = range(states.shape[0]) if agents is None else agents
         observations = [Observation(step, t, own[i], obstacles[a], neighbours[a], vel[i]) for a, i in enumerate(ids)]
         return observations, masks
+
+    def observations(self, step: int, states: np.ndarray) -> tuple[list[Observation], np.ndarray]:
+        """Every agent's :class:`~swarmpc.observation.Observation` at step k from the vehicles'
+        states (N, 12) (NED, swarmpc's 12-state), as the simulator's sensors make them (the
+        scenario's obstacles and d_thres), and the masks (N, M) of the obstacles each senses."""
+        states = np.ascontiguousarray(states, dtype=float)
+        return self.observe(step, step * self.dt, states, inertial_velocities(states), self.detection_range)
 
     def wind_at(self, step: int, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray | None:
         """(N, 3) inertial wind at each agent for this control step, or None in still air."""

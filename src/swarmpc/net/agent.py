@@ -19,7 +19,7 @@ import numpy as np
 
 from ..hosts import AgentInput, Snapshot, _Block
 from ..scenario import Scenario
-from ..simulation import vehicle_of
+from ..dynamics.vehicle import vehicle_of
 from . import codec
 from .link import fingerprint
 from .zenoh_transport import NetworkError, ZenohTransport, connect_client, publisher, run_key

@@ -9,11 +9,9 @@ that ends before the run does makes its agents exit with code 1 and one line.
 from __future__ import annotations
 
 import argparse
-import shutil
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -30,7 +28,9 @@ def add_parsers(sub) -> None:
                        "'swarmpc run', byte for byte. --realtime: steps at wall-clock Ts, late commands missed.")
     p.add_argument("scenario", help="built-in name, TOML path, or - (standard input)")
     p.add_argument("--listen", required=True, metavar="ENDPOINT", help="Zenoh locator, e.g. tcp/0.0.0.0:7447")
-    p.add_argument("--out", help="output folder (default: a new folder under runs/)")
+    p.add_argument("--out", metavar="FOLDER", help="output folder (default: runs/NAME-DATE-TIME); it must be new "
+                   "or empty unless --force")
+    p.add_argument("--force", action="store_true", help="replace --out if it exists (once the run has finished)")
     p.add_argument("--realtime", action="store_true", help="advance at wall-clock Ts without waiting for agents")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--wait", type=float, default=None, metavar="SECONDS",
@@ -63,46 +63,37 @@ def _scenario(source: str):
     return load_scenario(source)
 
 
-def _out(path: str | None, name: str) -> Path:
-    out = Path(path) if path else Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a folder; expected a folder path")
-    return out
+def _out(path: str | None, name: str, force: bool):
+    """The checked output folder (a UsageError names the problem; nothing is written)."""
+    from ..outputs import check_output_dir, default_dir
+
+    return check_output_dir(path if path else default_dir(name), force)
 
 
-def write_run(out: Path, result, fleet, plots: bool, animate: bool = False, progress: bool = False) -> None:
-    """The run folder, written in a partial folder inside ``out`` and then moved into place (a
-    killed world leaves at most that partial folder)."""
+def write_run(out: Path, result, fleet, plots: bool) -> None:
+    """The run folder and ``messages.csv``, written inside ``out`` and then moved into place (a
+    killed world leaves at most a hidden partial folder there)."""
+    from ..outputs import write_dir_atomically
     from .world import messages_csv
 
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=out))
-    try:
-        result.save(tmp)
-        (tmp / "messages.csv").write_text(messages_csv(fleet), encoding="utf-8", newline="")
+    def write(folder: Path) -> None:
+        result.save(folder)
+        (folder / "messages.csv").write_text(messages_csv(fleet), encoding="utf-8", newline="")
         if plots:
-            result.plot(tmp)
-        if animate:
-            from ..viz.animation import animate_run
+            result.plot(folder)
 
-            animate_run(tmp, fmt="gif", progress=progress)
-        for item in tmp.iterdir():
-            target = out / item.name
-            if target.is_file():
-                target.unlink()
-            item.replace(target)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    write_dir_atomically(out, write)
 
 
-def fly_world(link, scenario, realtime: bool, progress: bool = False):
+def fly_world(link, scenario, realtime: bool, progress: bool = False, plans: bool = True):
     """Run ``scenario`` with the agents joined to ``link``; (result with the network's record, fleet)."""
-    from ..simulation import Simulation, vehicle_of
+    from ..dynamics.vehicle import vehicle_of
+    from ..simulation import Simulation
     from .world import NetworkFleet
 
     fleet = NetworkFleet(link, scenario, vehicle_of(scenario), scenario.simulation.solver.value, realtime)
     try:
-        result = Simulation(scenario, fleet=fleet).run(progress=progress)
+        result = Simulation(scenario, fleet=fleet, plans=plans).run(progress=progress)
     finally:
         link.end()
     result.metrics["network"] = fleet.report()
@@ -110,16 +101,17 @@ def fly_world(link, scenario, realtime: bool, progress: bool = False):
 
 
 def cmd_world(args: argparse.Namespace) -> int:
+    from ..outputs import UsageError, WriteError
     from ..scenario import ScenarioError
     from .zenoh_transport import NetworkError, check_endpoint
 
     try:
         scenario = _scenario(args.scenario)
         check_endpoint(args.listen, "--listen")
-        out = _out(args.out, scenario.name)
+        out = _out(args.out, scenario.name, args.force)
         if args.wait is not None and not args.wait > 0:
             raise ValueError(f"--wait {args.wait}: expected seconds > 0")
-    except (ScenarioError, ValueError) as exc:
+    except (ScenarioError, UsageError, ValueError) as exc:
         return _error(str(exc))
     from ..report import format_report
     from .link import WorldLink
@@ -141,7 +133,10 @@ def cmd_world(args: argparse.Namespace) -> int:
         return _error(str(exc), EXIT_FAILED)
     finally:
         link.close()
-    write_run(out, result, fleet, plots=not args.no_plots)
+    try:
+        write_run(out, result, fleet, plots=not args.no_plots)
+    except WriteError as exc:
+        return _error(str(exc), EXIT_FAILED)
     print(format_report(result))
     print(f"\noutputs: {out}")
     return 0
@@ -207,21 +202,22 @@ def stop_processes(procs: list[subprocess.Popen], grace: float = 5.0) -> None:
             proc.stderr.close()
 
 
-def run_over_zenoh(scenario, realtime: bool = False, progress: bool = False, exit_on_error: bool = True):
+def run_over_zenoh(scenario, realtime: bool = False, progress: bool = False, exit_on_error: bool = True,
+                   plans: bool = True):
     """A world in this process listening on a free port of 127.0.0.1, and N agent processes:
     (result, fleet). A NetworkError (e.g. an agent process failed to start) is one line and exit
     code 1 (``exit_on_error``), else raised."""
     from .zenoh_transport import NetworkError
 
     try:
-        return _run_over_zenoh(scenario, realtime, progress)
+        return _run_over_zenoh(scenario, realtime, progress, plans)
     except NetworkError as exc:
         if not exit_on_error:
             raise
         raise SystemExit(_error(str(exc), EXIT_FAILED)) from None
 
 
-def _run_over_zenoh(scenario, realtime: bool, progress: bool):
+def _run_over_zenoh(scenario, realtime: bool, progress: bool, plans: bool):
     from .link import WorldLink
     from .zenoh_transport import NetworkError
 
@@ -249,7 +245,7 @@ def _run_over_zenoh(scenario, realtime: bool, progress: bool):
             return None
 
         link.wait_for_agents(timeout=300.0, abort=abort)
-        result, fleet = fly_world(link, scenario, realtime, progress=progress)
+        result, fleet = fly_world(link, scenario, realtime, progress=progress, plans=plans)
     finally:
         link.close()
         stop_processes(procs)

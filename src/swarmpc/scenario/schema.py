@@ -1,16 +1,17 @@
 """The scenario file schema (TOML), validated with pydantic.
 
-This schema is a public contract: it is documented in the README. Every table rejects
+This schema is a public contract: it is documented in docs/scenarios.md. Every table rejects
 unknown keys; every number has a range. Defaults are the paper's values (Tables I-IV), except
 the few keys that the top-level ``preset`` sets (see presets.py).
 """
 
 from __future__ import annotations
 
+import re
 from enum import Enum
 from typing import Annotated, Optional
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from .base import NonNeg, PosFloat, Strict, Vec3
 from .presets import Preset
@@ -105,14 +106,29 @@ class CommunicationConfig(Strict):
 
     range: m, agents farther apart than this (at publish time) do not hear each other.
     delay_steps: a plan published at step k arrives at step k + 1 + delay_steps.
-    loss: probability that a message is lost, independently per (message, receiver).
-    seed: seeds the losses (same seed, same losses).
+    loss: fraction of the messages lost (per message and receiver).
+    burst_length: mean length of a loss burst, in messages: 1 (the default) loses each message
+        independently with probability ``loss``; b > 1 makes each link a Gilbert-Elliott chain
+        whose bursts last b messages on average, losing the same fraction ``loss`` in the long run.
+    delay_jitter_steps: each message arrives up to this many control steps later still (drawn
+        uniformly from 0..J per message and receiver); each link delivers in step order.
+    seed: seeds the losses and the jitter (same seed, same draws).
     """
 
     range: PosFloat = 1e9
     delay_steps: Annotated[int, Field(ge=0, le=1000)] = 0
     loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    burst_length: Annotated[float, Field(ge=1, le=1000)] = 1.0
+    delay_jitter_steps: Annotated[int, Field(ge=0, le=1000)] = 0
     seed: Annotated[int, Field(ge=0)] = 0
+
+    @model_validator(mode="after")
+    def _bursts_possible(self) -> "CommunicationConfig":
+        """With bursts, a delivered message must be followed by a loss with a probability <= 1."""
+        if self.burst_length > 1 and self.loss > 0 and self.loss / (self.burst_length * (1 - self.loss)) > 1:
+            raise ValueError(f"loss {self.loss} cannot be reached with burst_length {self.burst_length}: "
+                             f"use burst_length >= loss / (1 - loss) = {self.loss / (1 - self.loss):.3g}")
+        return self
 
 
 class FailureConfig(Strict):
@@ -254,6 +270,12 @@ class SimulationConfig(Strict):
     workers: Annotated[int, Field(ge=1, le=64)] = 1
 
 
+#: A scenario name: it names the run folder (runs/NAME-time), so it is a safe file name.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+#: How close duration / dt must be to a whole number of steps (relative).
+STEP_TOLERANCE = 1e-9
+
+
 class Scenario(Strict):
     """A complete scenario: what to fly, and how the controllers are tuned."""
 
@@ -274,6 +296,27 @@ class Scenario(Strict):
     wind: WindConfig | None = None  # None: still air
     communication: CommunicationConfig | None = None  # None: ideal links (InProcessTransport)
     failures: list[FailureConfig] = []
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, name: str) -> str:
+        if not NAME_PATTERN.fullmatch(name):
+            shown = name if len(name) <= 40 else name[:40] + "..."
+            raise ValueError(f"{shown!r} is not a usable name (it names the run folder); expected 1-64 "
+                             "letters, digits, '_', '.' or '-', starting with a letter or digit")
+        return name
+
+    @model_validator(mode="after")
+    def _steps(self) -> "Scenario":
+        if self.dt > self.duration:
+            raise ValueError(f"dt = {self.dt} s is longer than duration = {self.duration} s; "
+                             "expected dt <= duration")
+        ratio = self.duration / self.dt
+        if abs(ratio - round(ratio)) > STEP_TOLERANCE * max(1.0, ratio):
+            below = int(ratio) * self.dt
+            raise ValueError(f"duration = {self.duration} s is not a whole number of steps of dt = {self.dt} s; "
+                             f"expected a multiple of dt, e.g. {below:.10g} or {below + self.dt:.10g}")
+        return self
 
     @model_validator(mode="after")
     def _failures(self) -> "Scenario":
