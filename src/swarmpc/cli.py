@@ -106,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--workers", type=_positive_int, metavar="N",
                    help="processes for the agents' controllers (default: [simulation] workers, 1); same results")
+    p.add_argument("--transport", choices=["inprocess", "zenoh"], default="inprocess",
+                   help="zenoh: each agent's controller in its own process, over Zenoh on 127.0.0.1 "
+                   "(docs/network.md); same results")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("validate", help="check a scenario without running it: steps, memory, wall time",
@@ -149,6 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     campaign_cli.add_parser(sub)  # swarmpc campaign [merge]: swarmpc/campaign/cli.py
+
+    from .net.cli import add_parsers  # world, agent (docs/network.md)
+
+    add_parsers(sub)
     return parser
 
 

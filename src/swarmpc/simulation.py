@@ -44,7 +44,9 @@ class Simulation:
     ``[communication]`` table's link model). ``workers``: processes the agents' controllers run
     in (default ``[simulation] workers``, 1); any number gives the same run (:mod:`.hosts`).
     :meth:`run` stops them at the end; after stepping by hand, call ``fleet.close()`` (or let the
-    simulation be garbage-collected). ``plans=False`` records less (:class:`~.recorder.Recorder`)."""
+    simulation be garbage-collected). ``plans=False`` records less (:class:`~.recorder.Recorder`).
+    ``fleet``: another host of the controllers with the same calls (:mod:`swarmpc.net`: one
+    process per agent, over the network); default a :class:`~.hosts.Fleet` of ``workers``."""
 
     def __init__(
         self,
@@ -56,6 +58,7 @@ class Simulation:
         workers: int | None = None,
         plant: Plant | None = None,
         plans: bool = True,
+        fleet=None,
     ) -> None:
         self.scenario = scenario
         self.vehicle = vehicle_of(scenario)
@@ -67,7 +70,8 @@ class Simulation:
         n = len(scenario.agents)
         self.n = n
         self.transport = transport or LinkModelTransport(n, scenario.communication)
-        self.fleet = Fleet(scenario, self.vehicle, self.solver, workers or scenario.simulation.workers)
+        self.fleet = fleet if fleet is not None else Fleet(scenario, self.vehicle, self.solver,
+                                                           workers or scenario.simulation.workers)
         self.agents = self.fleet.local  # the controllers in this process (all of them with one worker)
         self.world = World(scenario)
         self._failures = {f.agent: f.time for f in scenario.failures}

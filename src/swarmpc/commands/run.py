@@ -120,11 +120,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..report import format_report  # (after the checks: bad input is told without loading the simulator)
     from ..simulation import Simulation
 
-    sim = Simulation(scenario, workers=args.workers, plans=not args.no_plans)
-    try:
-        result = sim.run(progress=not args.quiet)
-    finally:
-        sim.fleet.close()
+    if getattr(args, "transport", "inprocess") == "zenoh":  # a world here, a process per agent (docs/network.md)
+        from ..net.cli import run_over_zenoh
+
+        result = run_over_zenoh(scenario, progress=not args.quiet, plans=not args.no_plans)[0]
+    else:
+        sim = Simulation(scenario, workers=args.workers, plans=not args.no_plans)
+        try:
+            result = sim.run(progress=not args.quiet)
+        finally:
+            sim.fleet.close()
 
     def write(folder: Path) -> None:
         result.save(folder)
