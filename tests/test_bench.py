@@ -118,3 +118,16 @@ def test_a_timed_call_inside_another_does_not_add_its_wrappers_cost():
     assert wall > 0.015 and 0 < seen["outer"] < 0.002 and overhead.spent > 0.015
 
 
+
+
+def test_network_part_reports_lockstep_overhead_and_misses():
+    """``swarmpc bench --network``'s part: one world and three agent processes over Zenoh on
+    loopback, lock-step against the same swarm in one process, and the same in real time."""
+    pytest.importorskip("zenoh")
+    from swarmpc.bench.network import bench_network, format_network
+
+    rep = bench_network(lockstep_ns=(3,), realtime_ns=(3,), steps=20, log=lambda _msg: None)
+    (lock,), (rt,) = rep["lockstep"], rep["realtime"]
+    assert lock["n"] == 3 and _positive(lock["in_process_step_ms"]) and _positive(lock["zenoh_step_ms"])
+    assert rt["n"] == 3 and len(rt["misses_per_agent"]) == 3 and 0 <= rt["miss_rate"] <= 1
+    assert "over Zenoh" in format_network(rep)

@@ -48,7 +48,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.paper_steps is not None:
         cfg = replace(cfg, paper_steps=args.paper_steps)
     report = run_bench(cfg)
-    print(format_report(report))
+    text = format_report(report)
+    if args.network:  # agents as processes over Zenoh (the extra swarmpc[zenoh])
+        from .bench.network import bench_network, format_network
+
+        quick = dict(lockstep_ns=(3,), realtime_ns=(3,), steps=40) if args.quick else {}
+        report["network"] = bench_network(**quick, log=lambda msg: print(msg, file=sys.stderr, flush=True))
+        text += "\n\n" + format_network(report["network"])
+    print(text)
     if target is not None:
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
@@ -191,6 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="also write the full report as JSON")
     p.add_argument("--quick", action="store_true", help="a few seconds: short runs, N = 3 and 10 only")
     p.add_argument("--repeats", type=_positive_int, metavar="N", help="Case 1 runs per plant (default 3; 1 with --quick)")
+    p.add_argument("--network", action="store_true",
+                   help="also agents as processes over Zenoh: lock-step overhead (N = 3, 10, 30) and real-time "
+                   "deadline misses (N = 3, 10); needs swarmpc[zenoh]")
     p.add_argument("--paper-steps", type=_positive_int, metavar="N",
                    help="stop the run of the paper's method as published after N steps and extrapolate "
                    "(default: the whole run)")
