@@ -91,3 +91,32 @@ def test_bad_link_settings_are_refused(table, needle):
         data["communication"][key] = float(value) if "." in value else int(value)
     with pytest.raises(ScenarioError, match=needle):
         parse_scenario(data, "test")
+
+
+def test_campaign_flies_bursty_jittered_links(tmp_path):
+    """``--burst-length`` and ``--delay-jitter`` reach every trial's [communication] table."""
+    from swarmpc.campaign.generator import Conditions
+    from swarmpc.cli import main
+
+    out = tmp_path / "c"
+    assert main(["campaign", "--agents", "3", "--trials", "1", "--duration", "0.4", "--formulation", "safe",
+                 "--loss", "0.2", "--burst-length", "5", "--delay", "1", "--delay-jitter", "2", "--workers", "1",
+                 "--quiet", "--out", str(out)]) == 0
+    rows = (out / "trials.csv").read_text().splitlines()
+    assert len(rows) == 2
+    conditions = Conditions(loss=0.2, burst_length=5.0, delay_steps=1, delay_jitter_steps=2)
+    assert conditions.tables(0, 3, 0)["communication"]["burst_length"] == 5.0
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--loss", "0.9", "--burst-length", "2"], "--burst-length"),
+    (["--delay-jitter", "-1"], "--delay-jitter"),
+    (["--burst-length", "0.5"], "--burst-length"),
+])
+def test_campaign_refuses_bad_link_options(args, needle, tmp_path, capsys):
+    from swarmpc.cli import main
+
+    out = tmp_path / "c"
+    assert main(["campaign", "--agents", "3", "--trials", "1", "--quiet", "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1 and not out.exists()

@@ -24,7 +24,7 @@ EXIT_USAGE = 2
 DEFAULT_AGENTS = "3,5,10,20"
 DEFAULT_TRIALS = 50
 GRID_OPTIONS = ("agents", "trials", "seed", "formulation", "duration", "turbulence", "wind_speed", "delay", "loss",
-                "set", "shard", "out")
+                "burst_length", "delay_jitter", "set", "shard", "out")
 
 
 def _shard(text: str | None) -> tuple[int, int]:
@@ -83,9 +83,17 @@ def _start(args) -> tuple[list[dict], Path]:
         wind_speed=_number(args.wind_speed, "--wind-speed", float, 0.0, 0.0),
         delay_steps=_number(args.delay, "--delay", int, 0, 0),
         loss=_number(args.loss, "--loss", float, 0.0, 0.0),
+        burst_length=_number(args.burst_length, "--burst-length", float, 1.0, 1.0),
+        delay_jitter_steps=_number(args.delay_jitter, "--delay-jitter", int, 0, 0),
     )
     if not conditions.loss < 1.0 or conditions.wind_speed > 30.0:
         raise UsageError("--loss must be in [0, 1) and --wind-speed in [0, 30] m/s")
+    if conditions.burst_length > 1000.0 or conditions.delay_jitter_steps > 1000:
+        raise UsageError("--burst-length must be in [1, 1000] messages and --delay-jitter in 0..1000 steps")
+    if conditions.burst_length > 1.0 and conditions.loss > 0.0 and \
+            conditions.loss / (conditions.burst_length * (1.0 - conditions.loss)) > 1.0:
+        raise UsageError(f"--loss {conditions.loss} cannot be reached with --burst-length {conditions.burst_length}: "
+                         f"use --burst-length >= {conditions.loss / (1.0 - conditions.loss):.3g}")
     overrides = tuple(_override_item(item) for item in args.set or ())
     shard = _shard(args.shard)
     out = Path(args.out)
@@ -165,6 +173,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--wind-speed", default=None, help="mean horizontal wind, m/s, direction drawn per trial")
     p.add_argument("--delay", default=None, help="plans arrive this many control steps late (default 0)")
     p.add_argument("--loss", default=None, help="probability a plan message is lost (default 0)")
+    p.add_argument("--burst-length", default=None, metavar="B",
+                   help="mean length of a loss burst, messages (default 1: independent losses; "
+                   "B > 1: Gilbert-Elliott bursts)")
+    p.add_argument("--delay-jitter", default=None, metavar="J",
+                   help="each plan up to J control steps later still, uniform per message (default 0)")
     p.add_argument("--set", action="append", default=None, metavar="TABLE.KEY=VALUE",
                    help="set a scenario key in every trial (repeatable), e.g. planar_mpc.thrust_compensation=true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

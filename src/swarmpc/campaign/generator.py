@@ -74,6 +74,8 @@ class Conditions:
     drag: float = 0.1  # N s/m
     delay_steps: int = 0
     loss: float = 0.0
+    burst_length: float = 1.0  # mean loss burst, messages (1: independent losses)
+    delay_jitter_steps: int = 0  # extra delay up to this many steps per message
 
     @property
     def windy(self) -> bool:
@@ -81,7 +83,7 @@ class Conditions:
 
     @property
     def lossy(self) -> bool:
-        return self.delay_steps > 0 or self.loss > 0.0
+        return self.delay_steps > 0 or self.loss > 0.0 or self.delay_jitter_steps > 0
 
     def tables(self, seed: int, agents: int, trial: int) -> dict:
         """The [wind] and [communication] tables of a trial (empty without disturbances)."""
@@ -95,7 +97,8 @@ class Conditions:
             }
         if self.lossy:
             out["communication"] = {"range": 1e9, "delay_steps": self.delay_steps, "loss": self.loss,
-                                    "seed": int(rng.integers(2**31))}
+                                    "burst_length": self.burst_length,
+                                    "delay_jitter_steps": self.delay_jitter_steps, "seed": int(rng.integers(2**31))}
         return out
 
 
