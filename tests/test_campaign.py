@@ -201,7 +201,7 @@ def test_conditions_add_wind_and_imperfect_links_without_changing_geometry(tmp_p
     assert rc == 0
     meta = json.loads((out / "campaign.json").read_text())
     assert meta["conditions"] == {"turbulence": "moderate", "wind_speed": 2.0, "drag": 0.1,
-                                  "delay_steps": 1, "loss": 0.2}
+                                  "delay_steps": 1, "loss": 0.2, "burst_length": 1.0, "delay_jitter_steps": 0}
 
 
 @pytest.mark.parametrize("flag,value", [("--turbulence", "gale"), ("--loss", "1.0"), ("--delay", "-1")])
