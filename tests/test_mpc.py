@@ -346,11 +346,6 @@ def test_planar_obstacle_keepout_is_respected_by_the_plan():
     assert np.all(np.abs(out.moves) <= 0.05 + 1e-9)
 
 
-@pytest.mark.xfail(
-    reason="KNOWN: SciPy SLSQP sometimes stops early ('Positive directional derivative', or a "
-    "premature success) on the planar QP even in scaled variables; open in the solver notes",
-    strict=False,
-)
 def test_planar_slsqp_path_agrees_with_daqp_without_keepouts():
     rng = np.random.default_rng(4)
     daqp_mpc = PlanarMPC(PlanarMPCConfig(), AvoidanceConfig(), TS, TABLE_I, DAQPSolver())
@@ -358,7 +353,9 @@ def test_planar_slsqp_path_agrees_with_daqp_without_keepouts():
     for _ in range(3):
         args = planar_args(*planar_problem(rng, scale=0.5))
         a, b = daqp_mpc.update(*args), slsqp_mpc.update(*args)
-        np.testing.assert_allclose(a.u, b.u, atol=1e-4)
+        assert b.status is QPStatus.OPTIMAL
+        np.testing.assert_allclose(a.u, b.u, atol=1e-6)
+        np.testing.assert_allclose(a.moves, b.moves, atol=1e-6)
 
 
 # =============================================================================================

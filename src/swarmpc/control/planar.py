@@ -306,7 +306,7 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
                 return jac
 
             cons.append({"type": "ineq", "fun": dist, "jac": dist_jac})
-        res = slsqp_minimize(qp, x0, cons, 1e-12, 200)
+        res = slsqp_minimize(qp, x0, cons, 1e-12, 200, polish=not len(keepouts))  # convex: polished to the optimum
         x = np.asarray(res.x, dtype=float)
         if not np.all(np.isfinite(x)):
             return None, QPStatus.FAILED

@@ -116,7 +116,7 @@ class SLSQPSolver:
     def solve(self, qp: QuadraticProgram, x0: np.ndarray | None = None) -> QPSolution:
         start = np.zeros(qp.n) if x0 is None else np.clip(x0, qp.lb, qp.ub)
         t0 = time.perf_counter()
-        res = slsqp_minimize(qp, start, qp_constraints(qp), self.tol, self.maxiter)
+        res = slsqp_minimize(qp, start, qp_constraints(qp), self.tol, self.maxiter, polish=True)
         elapsed = time.perf_counter() - t0
         x = np.asarray(res.x, dtype=float)
         ok = bool(res.success) and np.all(np.isfinite(x)) and qp.violation(x) < 1e-6
@@ -124,33 +124,159 @@ class SLSQPSolver:
         return QPSolution(x, status, qp.objective(x), elapsed, int(res.nit))
 
 
-def slsqp_minimize(qp: QuadraticProgram, x0: np.ndarray, constraints: list[dict], tol: float, maxiter: int):
-    """SciPy SLSQP on the QP's objective (plus any extra constraints), in scaled variables.
+def slsqp_minimize(qp: QuadraticProgram, x0: np.ndarray, constraints: list[dict], tol: float, maxiter: int,
+                   polish: bool = False):
+    """SciPy SLSQP on the QP's objective (plus any extra constraints), in whitened variables.
 
-    The slack penalties make the Hessian's diagonal span ~1e-3..1e8, where SLSQP stops at its
-    starting point. With x = D y, D = diag(H)^-1/2, the scaled Hessian has a unit diagonal;
-    the minimiser is unchanged. Returns SciPy's result with ``x`` mapped back.
+    SLSQP does not take a Hessian: it builds a quasi-Newton one, starting from the identity. The
+    planar QP's Hessian is ill-conditioned (its diagonal spans ~1e-3..1e8, cond ~1e5 even with a
+    unit diagonal), and from the identity SLSQP stopped well short of the optimum (u_y 0.035
+    against DAQP's 0.067, a ~5 % higher cost, reported as a success). So it runs in y with x = T y
+    (:func:`_whitening`): the objective's Hessian in y is the identity on the variables H couples
+    (the moves), so SLSQP's quasi-Newton model is exact from the start; the variables H does not
+    couple (the slacks) are only scaled, and keep their bounds as bounds. The bounds of the
+    whitened variables become linear rows in y; every row is scaled to a unit gradient. The cost
+    is taken relative to its value at the start: near the optimum its values are then the
+    improvement, not the difference of two large numbers (the slack penalties make it ~1e7).
+
+    SLSQP then ends within ~1e-6 of the optimum, often with "Positive directional derivative for
+    linesearch" (rounding). With ``polish`` (``constraints`` must then be the QP's own rows,
+    :func:`qp_constraints`), the rows active at its point are solved as equalities
+    (:func:`_polished`); when that point is feasible and its multipliers are non-negative it is
+    the optimum (the KKT conditions hold) and is returned as a success. SLSQP also stops, now and
+    then, at a point it calls a success that is not the optimum (from a warm start on the move
+    bounds: 0.016 off); when the polish fails it runs once more from x = 0, and when that fails
+    too the result is not a success. The minimiser is unchanged. Returns SciPy's result with
+    ``x`` mapped back (``fun``: the cost less its value at the run's start).
     """
-    d = 1.0 / np.sqrt(np.maximum(np.abs(np.diag(qp.H)), 1e-12))
-    H, f = qp.H * np.outer(d, d), qp.f * d
-    scaled = []
+    res = _slsqp(qp, x0, constraints, tol, maxiter)
+    if not polish:
+        return res
+    for attempt in range(2):  # from x0, then (SLSQP can stop at a wrong point it calls a success) from 0
+        x = _polished(qp, res.x) if np.all(np.isfinite(res.x)) else None
+        if x is not None:
+            res.x, res.success, res.status = x, True, 0
+            res.message = f"{res.message} (polished: the KKT conditions hold)"
+            return res
+        if attempt == 0:
+            res = _slsqp(qp, np.zeros(qp.n), constraints, tol, maxiter)
+    res.success, res.message = False, f"{res.message} (not polished: the KKT conditions do not hold)"
+    return res
+
+
+def _slsqp(qp: QuadraticProgram, x0: np.ndarray, constraints: list[dict], tol: float, maxiter: int):
+    """One SLSQP run of :func:`slsqp_minimize`, whitened, from x0."""
+    t, mixed = _whitening(qp.H)
+    H, f = t.T @ qp.H @ t, t.T @ qp.f
+    cons = []
     for con in constraints:
         fun, jac = con["fun"], con["jac"]
-        scaled.append({
+        cons.append({
             "type": con["type"],
-            "fun": lambda y, fun=fun: fun(d * y),
-            "jac": lambda y, jac=jac: np.atleast_2d(jac(d * y)) * d,
+            "fun": lambda y, fun=fun: fun(t @ y),
+            "jac": lambda y, jac=jac: np.atleast_2d(jac(t @ y)) @ t,
         })
+    low, up = np.isfinite(qp.lb) & mixed, np.isfinite(qp.ub) & mixed
+    if low.any():
+        tl, bl = t[low], qp.lb[low]
+        cons.append({"type": "ineq", "fun": lambda y: tl @ y - bl, "jac": lambda y: tl})
+    if up.any():
+        tu, bu = t[up], qp.ub[up]
+        cons.append({"type": "ineq", "fun": lambda y: bu - tu @ y, "jac": lambda y: -tu})
+    scale = np.diag(t)
+    bounds = [(None, None) if m else (lo / s, hi / s) for m, lo, hi, s in zip(mixed, qp.lb, qp.ub, scale)]
     from scipy.optimize import minimize  # (the slsqp mode only: DAQP runs never import SciPy's optimizers)
 
+    y0 = np.linalg.solve(t, np.clip(x0, qp.lb, qp.ub))
+    g0 = H @ y0 + f
+    cons = [_unit_rows(con, y0) for con in cons]
     with blas_threads(SLSQP_BLAS_THREADS):
         res = minimize(
-            lambda y: 0.5 * y @ H @ y + f @ y, x0 / d, jac=lambda y: H @ y + f, method="SLSQP",
-            bounds=list(zip(qp.lb / d, qp.ub / d)), constraints=scaled,
-            options={"ftol": tol, "maxiter": maxiter},
+            lambda y: 0.5 * (y - y0) @ H @ (y - y0) + g0 @ (y - y0), y0, jac=lambda y: H @ (y - y0) + g0,
+            method="SLSQP", bounds=bounds, constraints=cons, options={"ftol": tol, "maxiter": maxiter},
         )
-    res.x = d * res.x
+    res.x = np.clip(t @ res.x, qp.lb, qp.ub)
     return res
+
+
+#: :func:`_polished`: a row is taken as active within ACTIVE of its bound (relative to the norm of
+#: its gradient); the polished point must meet every row to FEASIBLE and its multipliers must be
+#: at least -STATIONARY (absolute: the slack penalties' multipliers reach 1e8, the moves' ~1e-2);
+#: at most ROUNDS changes of the working set.
+POLISH_ACTIVE, POLISH_FEASIBLE, POLISH_STATIONARY, POLISH_ROUNDS = 1e-5, 1e-9, 1e-7, 60
+
+
+def _polished(qp: QuadraticProgram, x: np.ndarray) -> np.ndarray | None:
+    """The QP's optimum from a point near it, or None. The rows (bounds included) active at ``x``
+    are the working set; solved as equalities with the cost (the KKT system) they give a point
+    and multipliers: a violated row joins the set (the most violated first), a row with a negative
+    multiplier leaves it (the most negative first), until the point is feasible with non-negative
+    multipliers: the KKT conditions hold, and the QP being convex it is the optimum. SLSQP's point
+    usually has the right set already (no change); None when the set does not settle."""
+    n = qp.n
+    eye = np.eye(n)
+    eq = qp.eq if qp.A.size else np.zeros(0, dtype=bool)
+    parts = [(eye, qp.lb), (-eye, -qp.ub)]
+    if qp.A.size:
+        parts += [(qp.A[~eq], qp.lower[~eq]), (-qp.A[~eq], -qp.upper[~eq])]
+    g = np.vstack([p[0] for p in parts])
+    h = np.concatenate([p[1] for p in parts])
+    finite = np.isfinite(h)
+    g, h = g[finite], h[finite]
+    ae, be = (qp.A[eq], qp.lower[eq]) if eq.any() else (np.zeros((0, n)), np.zeros(0))
+    norm = np.maximum(np.linalg.norm(g, axis=1), 1e-300)
+    work = (g @ x - h) / norm <= POLISH_ACTIVE
+    for _ in range(POLISH_ROUNDS):
+        ga = np.vstack([g[work], ae])
+        m = ga.shape[0]
+        kkt = np.block([[qp.H, -ga.T], [ga, np.zeros((m, m))]])
+        try:
+            sol = np.linalg.solve(kkt, np.concatenate([-qp.f, h[work], be]))
+        except np.linalg.LinAlgError:  # dependent rows in the set (a bound and a row saying the same)
+            return None
+        xp, lam = sol[:n], sol[n:n + int(work.sum())]
+        slack = (g @ xp - h) / norm
+        slack[work] = 0.0
+        if slack.min() < -POLISH_FEASIBLE:
+            work[int(np.argmin(slack))] = True
+            continue
+        if lam.size and lam.min() < -POLISH_STATIONARY:
+            work[np.flatnonzero(work)[int(np.argmin(lam))]] = False
+            continue
+        if ae.shape[0] and np.abs(ae @ xp - be).max() > POLISH_FEASIBLE:
+            return None
+        return xp
+    return None
+
+
+def _unit_rows(con: dict, y0: np.ndarray) -> dict:
+    """The constraint with each row divided by the norm of its gradient at y0 (the same feasible
+    set; rows of one scale for SLSQP's merit function)."""
+    fun, jac = con["fun"], con["jac"]
+    norm = np.linalg.norm(np.atleast_2d(jac(y0)), axis=1)
+    inv = 1.0 / np.where(norm > 1e-12, norm, 1.0)
+    return {"type": con["type"], "fun": lambda y: fun(y) * inv, "jac": lambda y: np.atleast_2d(jac(y)) * inv[:, None]}
+
+
+def _whitening(hess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """T with T^T H T = I on the variables H couples (``mixed``: a non-zero off the diagonal in
+    their row), T = D L^-T there with D = diag(H)^-1/2 and L L^T = D H D (Cholesky), and
+    T = diag(H)^-1/2 on the others (diagonal: they keep box bounds). Falls back to the diagonal
+    scaling alone when that block is not positive definite."""
+    n = hess.shape[0]
+    d = 1.0 / np.sqrt(np.maximum(np.abs(np.diag(hess)), 1e-12))
+    t = np.diag(d)
+    off = hess - np.diag(np.diag(hess))
+    mixed = np.any(off != 0.0, axis=1)
+    idx = np.flatnonzero(mixed)
+    if idx.size:
+        block = hess[np.ix_(idx, idx)] * np.outer(d[idx], d[idx])
+        try:
+            lower = np.linalg.cholesky(0.5 * (block + block.T))
+        except np.linalg.LinAlgError:
+            return t, np.zeros(n, dtype=bool)
+        t[np.ix_(idx, idx)] = d[idx, None] * np.linalg.inv(lower).T
+    return t, mixed
 
 
 def qp_constraints(qp: QuadraticProgram) -> list[dict]:
