@@ -1,6 +1,7 @@
 """Closed loop: the paper's two cases run to the end, safely, and meet Table V within 10 %.
 
-Every figure is recomputed here from the written trajectory.csv, not taken from metrics.json.
+Every figure is recomputed here from the written trajectory.csv with plain NumPy
+(tests/independent.py), not taken from metrics.json nor from the library's metric functions.
 """
 
 from __future__ import annotations
@@ -9,7 +10,10 @@ import numpy as np
 import pytest
 
 from swarmpc import Simulation, SimulationResult, load_scenario
-from swarmpc.metrics import PAPER_TABLE_V, min_separation_per_step, obstacle_clearance_per_step
+from swarmpc.metrics import PAPER_TABLE_V
+
+from independent import (closest_approach_bound, closest_pair_per_step, obstacle_approach_bound,
+                         obstacle_gap_per_step, read_trajectory, trajectory_positions)
 
 TOLERANCE = 1.10  # "no worse than the paper's by more than 10 %"
 
@@ -21,6 +25,16 @@ def run(request, tmp_path_factory):
     return request.param, SimulationResult.load(out)
 
 
+@pytest.fixture(scope="module")
+def csv(run, tmp_path_factory):
+    """The run's trajectory.csv, read here: {column: (K+1, N)}, and its positions (K+1, N, 3)."""
+    name, res = run
+    out = tmp_path_factory.mktemp(f"{name}_again")
+    res.save(out)  # the loaded result written again: the same file
+    traj = read_trajectory(out / "trajectory.csv")
+    return traj, trajectory_positions(traj)
+
+
 @pytest.mark.slow
 def test_runs_to_the_end(run):
     name, res = run
@@ -30,19 +44,45 @@ def test_runs_to_the_end(run):
 
 
 @pytest.mark.slow
-def test_no_collision_at_any_step(run):
+def test_no_collision_at_any_step(run, csv):
     _, res = run
-    sep = min_separation_per_step(res.positions)
+    sep = closest_pair_per_step(csv[1])
     assert sep.min() >= 2 * res.scenario.vehicle.radius
 
 
 @pytest.mark.slow
-def test_obstacle_clearance_non_negative(run):
+def test_no_collision_between_steps(run, csv):
+    """The closest approach over each 20 ms interval, bounded from the samples and the thrust."""
     _, res = run
-    clearance = obstacle_clearance_per_step(
-        res.positions, res.obstacle_centers, res.obstacle_radii, res.scenario.vehicle.radius
-    )
+    traj, pos = csv
+    v = res.scenario.vehicle
+    assert closest_approach_bound(pos, traj["thrust"], v.mass, res.scenario.dt).min() >= 2 * v.radius
+    if res.obstacle_radii.size:
+        gap = obstacle_approach_bound(pos, res.obstacle_centers, res.obstacle_radii, v.radius, traj["thrust"],
+                                      v.mass, v.gravity, res.scenario.dt)
+        assert gap.min() >= 0.0
+
+
+@pytest.mark.slow
+def test_obstacle_clearance_non_negative(run, csv):
+    _, res = run
+    clearance = obstacle_gap_per_step(csv[1], res.obstacle_centers, res.obstacle_radii, res.scenario.vehicle.radius)
     assert clearance.min() >= 0.0
+
+
+@pytest.mark.slow
+def test_inputs_within_their_bounds(run, csv):
+    """Table IV at every step, from the written inputs: |u_x|, |u_y| <= 0.2, |Delta u| <= 0.05,
+    |f_t| <= 20 N; and the tilt stays small (the set-points are asin of bounded inputs)."""
+    _, res = run
+    traj, _ = csv
+    sc = res.scenario
+    for u in (traj["ux"], traj["uy"]):
+        assert np.abs(u).max() <= sc.planar_mpc.input_bound + 1e-9
+        assert np.abs(np.diff(u, axis=0)).max() <= sc.planar_mpc.delta_bound + 1e-9
+    assert np.abs(traj["thrust"]).max() <= sc.altitude_mpc.thrust_bound + 1e-9
+    assert np.abs(np.diff(traj["thrust"], axis=0)).max() <= sc.altitude_mpc.delta_bound + 1e-9
+    assert np.degrees(np.abs(np.stack([traj["phi"], traj["theta"]])).max()) < 20.0
 
 
 @pytest.mark.slow
@@ -59,14 +99,21 @@ def test_table_v_within_ten_percent(run):
 
 
 @pytest.mark.slow
-def test_metrics_json_matches_trajectory(run):
+def test_metrics_json_matches_trajectory(run, csv):
     _, res = run
-    sep = min_separation_per_step(res.positions).min()
-    assert res.metrics["min_separation"] == pytest.approx(sep, abs=1e-6)
-    assert res.metrics["collisions"] == 0
+    traj, pos = csv
+    sep = closest_pair_per_step(pos)
+    assert res.metrics["min_separation"] == pytest.approx(sep.min(), abs=1e-6)
+    assert res.metrics["collisions"] == int(np.sum(sep < 2 * res.scenario.vehicle.radius)) == 0
+    gap = obstacle_gap_per_step(pos, res.obstacle_centers, res.obstacle_radii, res.scenario.vehicle.radius)
+    if res.obstacle_radii.size:
+        assert res.metrics["min_obstacle_clearance"] == pytest.approx(gap.min(), abs=1e-6)
+    assert res.metrics["obstacle_violations"] == int(np.sum(gap < 0.0))
+    for axis in "xyz":
+        assert res.metrics["mse"][axis] == pytest.approx(np.mean((traj[axis] - traj[f"{axis}_ref"]) ** 2), rel=1e-6)
 
 
-#: Table V figures of both cases (RK45 plant) at commit ca36226, before the speed work of issue 4
+#: Table V figures of both cases (RK45 plant) at commit ca36226, before the speed work
 #: (compiled QP assembly, DAQP warm start, the presolve, the faster glue), which changed the
 #: arithmetic (sums in another order, another active-set path) but must not change the results.
 RESULTS_BEFORE_SPEED_WORK = {
@@ -89,4 +136,4 @@ def test_figures_unchanged_by_the_speed_work(run):
     np.testing.assert_allclose((err**2).mean(axis=0).mean(axis=0), want["mse"], rtol=SAME_RESULTS_RTOL, atol=0)
     np.testing.assert_allclose(np.linalg.norm(err, axis=2).mean(axis=0), want["mean_distance"],
                                rtol=SAME_RESULTS_RTOL, atol=0)
-    assert min_separation_per_step(res.positions).min() == pytest.approx(want["min_separation"], rel=SAME_RESULTS_RTOL)
+    assert closest_pair_per_step(res.positions).min() == pytest.approx(want["min_separation"], rel=SAME_RESULTS_RTOL)

@@ -1,5 +1,5 @@
-"""Issue 5's features in the closed loop: offsets, moving obstacles, wind, imperfect links, failures.
-Each on the real plant, checked from recorded states."""
+"""The features in the closed loop: offsets, moving obstacles, wind, imperfect links, failures.
+Each on the real plant, checked from recorded states (distances computed by the tests)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from swarmpc import Simulation, load_scenario
-from swarmpc.metrics import min_separation_per_step, obstacle_clearance_per_step
 from swarmpc.scenario import loads_scenario, parse_scenario
+
+from independent import closest_pair_per_step, obstacle_gap_per_step  # plain NumPy, not swarmpc.metrics
 
 
 def with_changes_data(data: dict, **tables):
@@ -19,7 +20,7 @@ def with_changes_data(data: dict, **tables):
 
 
 def separation_ok(res) -> bool:
-    return min_separation_per_step(res.positions).min() >= 2 * res.scenario.vehicle.radius
+    return closest_pair_per_step(res.positions).min() >= 2 * res.scenario.vehicle.radius
 
 
 def test_offsets_give_each_agent_its_own_reference():
@@ -37,7 +38,7 @@ def test_moving_obstacle_crossing_the_path_is_avoided():
     res = Simulation(load_scenario("moving_obstacle")).run()
     centers = res.obstacle_centers[:, 0]
     assert np.linalg.norm(centers[-1] - centers[0]) > 10.0  # it really moved
-    clearance = obstacle_clearance_per_step(res.positions, res.obstacle_centers, res.obstacle_radii, 0.3)
+    clearance = obstacle_gap_per_step(res.positions, res.obstacle_centers, res.obstacle_radii, 0.3)
     assert clearance.min() >= 0.0
     assert separation_ok(res)
 

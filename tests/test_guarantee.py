@@ -85,3 +85,82 @@ def test_one_way_losses_show_up_as_plane_mismatches():
     g = res.metrics["guarantee"]
     assert g["plan_mismatch_steps"] > 0
     assert g["separation_violations"]["unexplained"] == 0
+
+
+# -- the planes, rebuilt from the recorded plans -------------------------------------------------
+def _rows(result, k, i, j, h):
+    """Agent i's row with j at prediction step h, rebuilt here from the plans (NumPy, no audit code):
+    the plan pair of step k-1 (ideal links), the normal from j's plan point to i's, the midpoint
+    (equal radii), and the offset r_ag + eps(h); returns n^T P_i^k(h) - offset."""
+    av = result.scenario.avoidance
+    own, other = result.plans[k - 1, i, h + 1], result.plans[k - 1, j, h + 1]  # t_{k+h}: row h+1 of k-1
+    n = (own - other) / np.linalg.norm(own - other)
+    eps = av.margin + av.margin_growth * min(h, av.margin_growth_steps)
+    return n @ result.plans[k, i, h] - (n @ (0.5 * (own + other)) + result.scenario.vehicle.radius + eps)
+
+
+def test_the_audit_rebuilds_planes_the_plans_meet(safe_run):
+    g = audit(safe_run)
+    assert g["planes_checked"] > 50 and g["unmet_plane_rows"] == 0 and g["plan_mismatch_steps"] == 0
+    # the far rows press: the plans sit on some of their planes (so a wrong plane would show)
+    hp = safe_run.plans.shape[2] - 1
+    close = np.flatnonzero(np.linalg.norm(safe_run.positions[:, 0] - safe_run.positions[:, 1], axis=1) < 1.0)
+    margins = np.array([[_rows(safe_run, k, a, 1 - a, h) for h in range(2, hp)] for k in close[close > 0]
+                        for a in (0, 1)])
+    assert margins.min() > -1e-6 and (np.abs(margins) < 1e-6).any()
+
+
+def test_a_plan_that_crosses_its_plane_is_caught(safe_run):
+    """Agent 1's plan moved 1 cm towards agent 0 at one step where its rows press: the bookkeeping
+    (plan steps, slack) says all is well, the rebuilt plane does not."""
+    close = np.flatnonzero(np.linalg.norm(safe_run.positions[:, 0] - safe_run.positions[:, 1], axis=1) < 1.0)
+    k = int(close[close > 0][0]) + 5
+    plans = safe_run.plans.copy()
+    toward = safe_run.positions[k, 0] - safe_run.positions[k, 1]
+    plans[k, 1, 2:] += 0.01 * toward / np.linalg.norm(toward)
+    g = audit(dataclasses.replace(safe_run, plans=plans))
+    assert g["unmet_plane_rows"] > 0  # the rows that had less than 1 cm of room
+    assert g["plan_mismatch_steps"] == 0 and audit(safe_run)["unmet_plane_rows"] == 0
+
+
+@pytest.fixture(scope="module")
+def oblique_run():
+    """A pair meeting off-axis and at different heights (no symmetry makes planes coincide)."""
+    text = HEAD_ON.replace("start = [2.0, 0.0, -1.0]", "start = [1.6, 1.2, -1.3]")
+    return Simulation(loads_scenario(text)).run()
+
+
+def test_planes_from_different_plan_pairs_are_a_mismatch(oblique_run):
+    """Agent 1 said to have used the plans of k-3 for 20 steps while both were moving (a loss one
+    way): the two agents' planes differ, and a contact two steps later is filed under plans."""
+    g = audit(oblique_run)
+    assert g["plan_mismatch_steps"] == 0 and g["unmet_plane_rows"] == 0 and g["planes_checked"] > 20
+    d = np.linalg.norm(oblique_run.positions[:, 0] - oblique_run.positions[:, 1], axis=1)
+    ks = np.flatnonzero(d < 1.0)[:20]
+    assert ks.min() > 3
+    ps = oblique_run.plan_steps.copy()
+    ps[ks, 1, 0] = ks - 3
+    lossy = dataclasses.replace(oblique_run, plan_steps=ps)
+    assert audit(lossy)["plan_mismatch_steps"] == 20
+    g = audit(_squeeze(lossy, int(ks[5]) + LOOKAHEAD, 1))
+    assert g["separation_violations"]["total"] == 1 and g["separation_violations"]["plans"] == 1
+    assert audit(_squeeze(oblique_run, int(ks[5]) + LOOKAHEAD, 1))["separation_violations"]["plans"] == 0
+
+
+def test_planes_held_still_are_one_plane_whatever_the_step_numbers(oblique_run):
+    """Plans that did not change from k-2 to k-1 give one plane from either step (the audit
+    compares planes, not step numbers); once they change, the same step numbers do not."""
+    ps = oblique_run.plan_steps.copy()
+    plans = oblique_run.plans.copy()
+    plans[-30:] = oblique_run.positions[-1][None, :, None]  # the last 30 steps: plans that hold still
+    ps[-20:, 1, 0] -= 1
+    assert audit(dataclasses.replace(oblique_run, plans=plans, plan_steps=ps))["plan_mismatch_steps"] == 0
+    assert audit(dataclasses.replace(oblique_run, plan_steps=ps))["plan_mismatch_steps"] > 0
+
+
+def test_a_loaded_run_folder_audits_the_same(safe_run, tmp_path):
+    """Plans are stored as float32: the rebuilt planes still agree with the controllers' rows."""
+    from swarmpc import SimulationResult
+
+    g = audit(SimulationResult.load(safe_run.save(tmp_path)))
+    assert g["unmet_plane_rows"] == 0 and g["plan_mismatch_steps"] == 0 and g["planes_checked"] > 50

@@ -1,6 +1,7 @@
 """The safe formulation's guarantee, on the real plant (RK45), in the situations that break the
 paper's rows: agents driven head-on, agents starting just outside contact, an obstacle sensed late.
-Every check is on recorded plant states at every control step."""
+Every check is on recorded plant states at every control step, the distances computed by the
+tests themselves (tests/independent.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,9 @@ import numpy as np
 import pytest
 
 from swarmpc import Simulation
-from swarmpc.metrics import min_separation_per_step, obstacle_clearance_per_step
 from swarmpc.scenario import loads_scenario
+
+from independent import closest_pair_per_step, obstacle_gap_per_step  # plain NumPy, not swarmpc.metrics
 
 
 def scenario(agents, reference, extra="", duration=5.0):
@@ -30,7 +32,7 @@ def run(sc):
 def test_head_on_pair_never_touches(formulation_extra):
     sc = scenario([(-2.0, 0.0, -1.0), (2.0, 0.0, -1.0)], HOVER, formulation_extra)
     res, diameter = run(sc)
-    sep = min_separation_per_step(res.positions)
+    sep = closest_pair_per_step(res.positions)
     assert sep.min() >= diameter
     assert sep[-1] < 1.0  # they did come together at the shared point
 
@@ -39,20 +41,20 @@ def test_head_on_paper_rows_are_not_safe():
     """The paper's formulation on the same encounter (documents why "safe" exists)."""
     sc = scenario([(-2.0, 0.0, -1.0), (2.0, 0.0, -1.0)], HOVER, '[avoidance]\nformulation = "paper"\n')
     res, diameter = run(sc)
-    assert min_separation_per_step(res.positions).min() < diameter
+    assert closest_pair_per_step(res.positions).min() < diameter
 
 
 def test_agents_starting_one_centimetre_apart_stay_apart():
     ref = '[reference]\ntype = "line"\nstart = [0.3, 0.0, -1.0]\nvelocity = [0.5, 0.2, 0.0]'
     sc = scenario([(0.0, 0.0, -1.0), (0.61, 0.0, -1.0), (0.3, 0.61, -1.0)], ref)
     res, diameter = run(sc)
-    assert min_separation_per_step(res.positions).min() >= diameter
+    assert closest_pair_per_step(res.positions).min() >= diameter
 
 
 def test_four_agents_converging_on_one_point():
     starts = [(-1.5, 0.0, -1.0), (1.5, 0.0, -1.0), (0.0, -1.5, -1.0), (0.0, 1.5, -1.0)]
     res, diameter = run(scenario(starts, HOVER, duration=6.0))
-    assert min_separation_per_step(res.positions).min() >= diameter
+    assert closest_pair_per_step(res.positions).min() >= diameter
 
 
 def test_obstacle_sensed_late_is_still_avoided():
@@ -61,7 +63,7 @@ def test_obstacle_sensed_late_is_still_avoided():
     extra = '[[obstacles]]\ncenter = [3.0, 0.05, -1.0]\nradius = 0.5\n[avoidance]\ndetection_range = 1.5\n'
     sc = scenario([(0.0, 0.0, -1.0)], ref, extra, duration=6.0)
     res = Simulation(sc).run()
-    clearance = obstacle_clearance_per_step(
+    clearance = obstacle_gap_per_step(
         res.positions, res.obstacle_centers, res.obstacle_radii, sc.vehicle.radius
     )
     assert res.sensed.any()
@@ -86,9 +88,9 @@ def test_thrust_drop_trial_stays_apart():
     plain = Simulation(parse_scenario(data)).run()
     data["planar_mpc"] = {"delta_bound": 0.017, "thrust_compensation": True}
     compensated = Simulation(parse_scenario(data)).run()
-    assert min_separation_per_step(plain.positions).min() >= 0.6
+    assert closest_pair_per_step(plain.positions).min() >= 0.6
     assert plain.metrics["guarantee"]["separation_violations"]["total"] == 0
-    assert min_separation_per_step(compensated.positions).min() >= 0.6
+    assert closest_pair_per_step(compensated.positions).min() >= 0.6
     assert np.abs(compensated.virtual).max() <= compensated.scenario.planar_mpc.input_bound + 1e-12
 
 
@@ -113,7 +115,7 @@ def test_braking_rows_avoid_an_obstacle_dead_ahead(braking):
     sc = scenario([(0.0, 0.0, -1.0)], DEAD_AHEAD.replace("[avoidance]", f"[avoidance]\nbraking_rows = {str(braking).lower()}"),
                   duration=6.0)
     res = Simulation(sc).run()
-    clearance = obstacle_clearance_per_step(res.positions, res.obstacle_centers, res.obstacle_radii, sc.vehicle.radius)
+    clearance = obstacle_gap_per_step(res.positions, res.obstacle_centers, res.obstacle_radii, sc.vehicle.radius)
     if braking:
         assert clearance.min() >= 0.0
         assert res.positions[-1, 0, 0] > 12.0  # got past
