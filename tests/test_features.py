@@ -77,3 +77,4 @@ def test_lossy_delayed_links_stay_safe():
     assert sc.communication.loss > 0 and sc.communication.delay_steps >= 1
     res = Simulation(sc).run()
     assert separation_ok(res)
+    assert res.metrics["guarantee"]["unmet_plane_rows"] == 0  # delayed plan pairs' planes, rebuilt, were met

@@ -85,6 +85,8 @@ def test_one_way_losses_show_up_as_plane_mismatches():
     g = res.metrics["guarantee"]
     assert g["plan_mismatch_steps"] > 0
     assert g["separation_violations"]["unexplained"] == 0
+    # the planes of delayed plan pairs (with their drift bound) rebuilt: every agent met its own
+    assert g["unmet_plane_rows"] == 0 and g["planes_checked"] > g["plan_mismatch_steps"]
 
 
 # -- the planes, rebuilt from the recorded plans -------------------------------------------------
@@ -121,6 +123,8 @@ def test_a_plan_that_crosses_its_plane_is_caught(safe_run):
     g = audit(dataclasses.replace(safe_run, plans=plans))
     assert g["unmet_plane_rows"] > 0  # the rows that had less than 1 cm of room
     assert g["plan_mismatch_steps"] == 0 and audit(safe_run)["unmet_plane_rows"] == 0
+    g = audit(_squeeze(dataclasses.replace(safe_run, plans=plans), k + LOOKAHEAD, 1))
+    assert g["separation_violations"]["total"] == 1 and g["violations_after_unmet_planes"] == 1
 
 
 @pytest.fixture(scope="module")

@@ -26,7 +26,9 @@ ratio of the radii, and the offset n^T m + r_i + dev(k-1-s) + eps(h) (dev: the d
 delayed plan pair). (A) holds when agent i's plane and agent j's are one plane (opposite normals,
 a common point); and given (B), agent i's recorded plan must meet its own rows at h = 2..NEAR_STEPS
 (and at every h when it used no slack at all; ``unmet_plane_rows``): a plan that does not is a
-fault of the controller, and a violation after it is filed as "unmet".
+fault of the controller (the tests require none). A violation whose planes were not met is
+still filed by (A)-(D) (with (A)-(C) met it is "unexplained": a flaw in the code) and also
+counted in ``violations_after_unmet_planes``.
 
 This module evaluates (A)-(D) at every step of a run and files every violation of the run under
 the first condition that failed two steps before it; a violation with all conditions met would be
@@ -176,25 +178,26 @@ def audit(result: "SimulationResult") -> dict:
                 mismatch += not s
                 unmet_rows += sum(u)
 
-    def cause(k: int, agents: tuple[int, ...], planned: bool, missing: str, plane_met: bool = True) -> str:
+    def cause(k: int, agents: tuple[int, ...], planned: bool, missing: str) -> str:
         if k < 0:
             return "start"
         if not planned:
             return missing
         if not all(feasible[k, a] for a in agents):
             return "infeasible"
-        if not plane_met:
-            return "unmet"
         if not all(tracked[k, a] for a in agents):
             return "tracking"
         return "unexplained"
 
-    sep = {"total": 0, "start": 0, "plans": 0, "infeasible": 0, "unmet": 0, "tracking": 0, "unexplained": 0}
+    sep = {"total": 0, "start": 0, "plans": 0, "infeasible": 0, "tracking": 0, "unexplained": 0}
+    unmet_violations = 0
     for t, i, j in violations:
         k = int(t) - LOOKAHEAD
         sep["total"] += 1
         key = (k, int(i), int(j))
-        sep[cause(k, (i, j), k >= 0 and same_plane.get(key, False), "plans", met.get(key, True))] += 1
+        filed = cause(k, (i, j), k >= 0 and same_plane.get(key, False), "plans")
+        sep[filed] += 1
+        unmet_violations += filed in ("tracking", "unexplained") and not met.get(key, True)
     obs = {"total": 0, "start": 0, "unsensed": 0, "infeasible": 0, "tracking": 0, "unexplained": 0}
     if result.obstacle_radii.size:
         gap = (np.linalg.norm(pos[:, :, None] - result.obstacle_centers[:, None], axis=-1)
@@ -211,6 +214,7 @@ def audit(result: "SimulationResult") -> dict:
         "plan_mismatch_steps": int(mismatch) if result.plan_steps is not None else int(np.sum(close)),
         "planes_checked": int(np.sum(close)) if result.plan_steps is not None else 0,
         "unmet_plane_rows": int(unmet_rows),
+        "violations_after_unmet_planes": int(unmet_violations),
         "separation_violations": sep,
         "obstacle_violations": obs,
     }
