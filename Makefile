@@ -27,3 +27,7 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info src/*.egg-info
+
+.PHONY: mutate
+mutate: $(STAMP)  # semantic mutants in a temporary copy, one at a time (~30-40 min): docs/mutation.md
+	$(BIN)/python tools/mutate/run.py
