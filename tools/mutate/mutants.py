@@ -72,7 +72,7 @@ MUTANTS: tuple[Mutant, ...] = (
         ("tests/test_mpc.py::test_single_agent_moves_towards_the_reference", "tests/test_safety.py"),
     ),
     Mutant(
-        "input-bound-doubled", "the x-y MPC's input rows and clip at 2 |u|_max",
+        "input-bound-doubled", "the x-y MPC's input rows and clip at twice the input bound",
         "src/swarmpc/control/planar_rows.py",
         (("lower[row] = min(-bound, u + reach[i]) - u", "lower[row] = min(-2.0 * bound, u + reach[i]) - u"),
          ("upper[row] = max(bound, u - reach[i]) - u", "upper[row] = max(2.0 * bound, u - reach[i]) - u"),
