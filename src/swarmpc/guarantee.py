@@ -81,41 +81,50 @@ def drift_bound(result: "SimulationResult", age) -> np.ndarray:
 
 
 def plan_points(result: "SimulationResult", s: np.ndarray, agent: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """(m, 3) row ``rows`` of the plan agent ``agent`` made at step ``s`` (s = -1: the handshake's,
-    its start held), past the plan's end extrapolated with its last velocity and acceleration."""
-    plans = result.plans
-    last = plans.shape[2] - 1
-    made = np.maximum(s, 0)
-    out = plans[made, agent, np.minimum(rows, last)].astype(float)
-    beyond = np.maximum(rows - last, 0).astype(float)[:, None]
-    if last >= 2 and np.any(beyond > 0):
-        end = plans[made, agent, last].astype(float)
-        before = plans[made, agent, last - 1].astype(float)
+    """(m, ..., 3) rows ``rows`` (m, ...) of the plan agent ``agent`` (m,) made at step ``s`` (m,)
+    (s = -1: the handshake's, its start held), past the plan's end extrapolated with its last
+    velocity and acceleration."""
+    last = result.plans.shape[2] - 1
+    block = result.plans[np.maximum(s, 0), agent]  # (m, Hp+1, 3): the plans, then rows of them
+    index = np.minimum(rows, last).reshape(rows.shape[0], -1)
+    out = np.take_along_axis(block, index[..., None], axis=1).astype(float, copy=False).reshape(rows.shape + (3,))
+    far = rows > last
+    if last >= 2 and far.any():
+        which = np.nonzero(far)[0]  # the plans of the rows past their ends
+        e = (rows[far] - last).astype(float)[:, None]
+        end, before = block[which, last].astype(float), block[which, last - 1].astype(float)
         v = end - before
-        a = v - (before - plans[made, agent, last - 2])
-        out = np.where(beyond > 0, end + beyond * v + 0.5 * beyond * (beyond + 1.0) * a, out)
+        a = v - (before - block[which, last - 2])
+        out[far] = end + e * v + 0.5 * e * (e + 1.0) * a
     held = s < 0
-    out[held] = result.positions[0, agent[held]]
+    if held.any():
+        out[held] = result.positions[0, agent[held]].reshape((-1,) + (1,) * (rows.ndim - 1) + (3,))
     return out
 
 
-def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray, h: int) -> tuple:
-    """The plane agent i's row with j at prediction step h should lie on, at steps ``k``, rebuilt
-    from the recorded plans of the step s = plan_steps[k, i, j] (only meaningful where s >= 0):
-    unit normal (m, 3) pointing to i's side, a point of the plane (m, 3), and the row's offset (m,)."""
+def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray, h) -> tuple:
+    """The plane agent i's row with j at prediction step(s) h (an int, or (H,) steps) should lie on,
+    at steps ``k`` (m,), rebuilt from the recorded plans of the step s = plan_steps[k, i, j] (only
+    meaningful where s >= 0): unit normal (m, [H,] 3) pointing to i's side, a point of the plane
+    (m, [H,] 3), and the row's offset (m, [H])."""
     s = result.plan_steps[k, i, j].astype(np.int64)
-    rows = k - s + h
+    h = np.asarray(h)
+    rows = (k - s).reshape((-1,) + (1,) * h.ndim) + h
     own, other = plan_points(result, s, i, rows), plan_points(result, s, j, rows)
     diff = own - other
-    norm = np.linalg.norm(diff, axis=1)
+    norm = np.sqrt(np.sum(diff * diff, axis=-1))
+    ok = (norm > DEGENERATE)[..., None]
     fixed = np.zeros_like(diff)
-    fixed[:, 0] = np.where(i < j, 1.0, -1.0)
-    ok = norm > DEGENERATE
-    normal = np.where(ok[:, None], diff / np.where(ok, norm, 1.0)[:, None], fixed)
+    fixed[..., 0] = np.where(i < j, 1.0, -1.0).reshape((-1,) + (1,) * h.ndim)
+    normal = np.where(ok, diff / np.where(ok, norm[..., None], 1.0), fixed)
     radius = result.scenario.vehicle.radius
     point = other + 0.5 * diff  # split in the ratio r_j / (r_i + r_j) of equal radii
-    offset = np.einsum("ij,ij->i", normal, point) + radius + drift_bound(result, k - 1 - s) + tightening(result, h)
+    drift = drift_bound(result, k - 1 - s).reshape((-1,) + (1,) * h.ndim)
+    offset = np.sum(normal * point, axis=-1) + radius + drift + tightening(result, h)
     return normal, point, offset
+
+
+CHUNK = 20000  # pair-steps rebuilt at a time (memory: CHUNK Hp 3 floats per array)
 
 
 def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple:
@@ -123,22 +132,25 @@ def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np
     how many of i's rows with j (h = 2..Hp) its recorded plan P_i^k(h) does not meet, and of j's
     with i: a near row (h <= NEAR_STEPS) counted where the agent's step was feasible (B), a far
     row where it used no slack at all."""
+    if k.size > CHUNK:
+        parts = [plane_checks(result, k[c:c + CHUNK], i[c:c + CHUNK], j[c:c + CHUNK]) for c in range(0, k.size, CHUNK)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     ps = result.plan_steps
-    same = (ps[k, i, j] >= 0) & (ps[k, j, i] >= 0)
-    n_i, m_i, _ = planes(result, k, i, j, LOOKAHEAD)
-    n_j, m_j, _ = planes(result, k, j, i, LOOKAHEAD)
-    same &= np.linalg.norm(n_i + n_j, axis=1) <= PLANE_TOL
-    same &= np.abs(np.einsum("ij,ij->i", n_i, m_i - m_j)) <= PLANE_TOL
     near_ok = _feasible(result)
     all_ok = near_ok & (result.solver.planar_slack <= TOL)  # no slack at all: every row met
+    hs = np.arange(LOOKAHEAD, result.plans.shape[2])
     unmet = np.zeros((k.size, 2), dtype=np.int64)
+    at_two = []
     for col, (a, b) in enumerate(((i, j), (j, i))):
-        planned = ps[k, a, b] >= 0
-        for h in range(LOOKAHEAD, result.plans.shape[2]):
-            use = planned & (near_ok[k, a] if h <= NEAR_STEPS else all_ok[k, a])
-            normal, _, offset = planes(result, k, a, b, h)
-            met = np.einsum("ij,ij->i", normal, result.plans[k, a, h]) - offset >= -PLANE_TOL
-            unmet[:, col] += use & ~met
+        normal, point, offset = planes(result, k, a, b, hs)  # (m, H, 3), (m, H, 3), (m, H)
+        at_two.append((normal[:, 0], point[:, 0]))  # h = 2
+        met = np.sum(normal * result.plans[k, a][:, LOOKAHEAD:], axis=-1) - offset >= -PLANE_TOL
+        use = (ps[k, a, b] >= 0)[:, None] & np.where(hs <= NEAR_STEPS, near_ok[k, a][:, None], all_ok[k, a][:, None])
+        unmet[:, col] = np.sum(use & ~met, axis=1)
+    (n_i, m_i), (n_j, m_j) = at_two
+    same = (ps[k, i, j] >= 0) & (ps[k, j, i] >= 0)
+    same &= np.linalg.norm(n_i + n_j, axis=1) <= PLANE_TOL
+    same &= np.abs(np.einsum("ij,ij->i", n_i, m_i - m_j)) <= PLANE_TOL
     return same, unmet
 
 
@@ -160,23 +172,25 @@ def audit(result: "SimulationResult") -> dict:
     dist = pair_distances(pos)
     iu = np.triu_indices(n, 1)
     close = dist[:, iu[0], iu[1]] < CLOSE  # (K+1, pairs)
-    violations = [(t, i, j) for t, i, j in np.argwhere(dist < 2.0 * radius) if i < j]
+    violations = [(int(t), int(i), int(j)) for t, i, j in np.argwhere(dist < 2.0 * radius) if i < j]
     # the pair-steps whose planes are rebuilt: close ones, and those two steps before a violation
     ck, cp = np.nonzero(close)
-    keys = {(int(k), int(iu[0][p]), int(iu[1][p])) for k, p in zip(ck, cp)}
-    keys |= {(int(t) - LOOKAHEAD, int(i), int(j)) for t, i, j in violations if t >= LOOKAHEAD}
-    checked = np.array(sorted(keys), dtype=np.int64).reshape(-1, 3)
-    same_plane: dict[tuple[int, int, int], bool] = {}
-    met: dict[tuple[int, int, int], bool] = {}
-    unmet_rows = mismatch = 0
+    keys = [np.column_stack((ck, iu[0][cp], iu[1][cp]))]
+    keys.append(np.array([(t - LOOKAHEAD, i, j) for t, i, j in violations if t >= LOOKAHEAD], dtype=np.int64))
+    checked = np.unique(np.concatenate([key.reshape(-1, 3) for key in keys]).astype(np.int64), axis=0)
+    code = (checked[:, 0] * n + checked[:, 1]) * n + checked[:, 2]  # sorted (unique sorts rows)
+    same = np.zeros(len(checked), dtype=bool)
+    unmet = np.zeros((len(checked), 2), dtype=np.int64)
     if result.plan_steps is not None and checked.size:
         same, unmet = plane_checks(result, checked[:, 0], checked[:, 1], checked[:, 2])
-        for (k, i, j), s, u in zip(checked.tolist(), same.tolist(), unmet.tolist()):
-            same_plane[k, i, j] = s
-            met[k, i, j] = sum(u) == 0
-            if dist[k, i, j] < CLOSE:
-                mismatch += not s
-                unmet_rows += sum(u)
+    is_close = dist[checked[:, 0], checked[:, 1], checked[:, 2]] < CLOSE if checked.size else np.zeros(0, bool)
+    mismatch = int(np.sum(is_close & ~same))
+    unmet_rows = int(unmet[is_close].sum())
+
+    def lookup(k: int, i: int, j: int) -> tuple[bool, bool]:
+        """(same plane, planes met) of a rebuilt pair-step."""
+        at = int(np.searchsorted(code, (k * n + i) * n + j))
+        return bool(same[at]), bool(unmet[at].sum() == 0)
 
     def cause(k: int, agents: tuple[int, ...], planned: bool, missing: str) -> str:
         if k < 0:
@@ -192,12 +206,12 @@ def audit(result: "SimulationResult") -> dict:
     sep = {"total": 0, "start": 0, "plans": 0, "infeasible": 0, "tracking": 0, "unexplained": 0}
     unmet_violations = 0
     for t, i, j in violations:
-        k = int(t) - LOOKAHEAD
+        k = t - LOOKAHEAD
         sep["total"] += 1
-        key = (k, int(i), int(j))
-        filed = cause(k, (i, j), k >= 0 and same_plane.get(key, False), "plans")
+        planned, met = lookup(k, i, j) if k >= 0 else (False, True)
+        filed = cause(k, (i, j), planned, "plans")
         sep[filed] += 1
-        unmet_violations += filed in ("tracking", "unexplained") and not met.get(key, True)
+        unmet_violations += filed in ("tracking", "unexplained") and not met
     obs = {"total": 0, "start": 0, "unsensed": 0, "infeasible": 0, "tracking": 0, "unexplained": 0}
     if result.obstacle_radii.size:
         gap = (np.linalg.norm(pos[:, :, None] - result.obstacle_centers[:, None], axis=-1)
@@ -211,9 +225,9 @@ def audit(result: "SimulationResult") -> dict:
         "max_tracking_error_m": float(np.nanmax(err)) if np.isfinite(err).any() else 0.0,
         "tracking_excess_steps": int(np.sum(~tracked)),
         "near_infeasible_steps": int(np.sum(~feasible)),
-        "plan_mismatch_steps": int(mismatch) if result.plan_steps is not None else int(np.sum(close)),
+        "plan_mismatch_steps": mismatch,
         "planes_checked": int(np.sum(close)) if result.plan_steps is not None else 0,
-        "unmet_plane_rows": int(unmet_rows),
+        "unmet_plane_rows": unmet_rows,
         "violations_after_unmet_planes": int(unmet_violations),
         "separation_violations": sep,
         "obstacle_violations": obs,

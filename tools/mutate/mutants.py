@@ -108,7 +108,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "audit-plane-offset-untightened", "the audit rebuilds the rows without eps(h)",
         "src/swarmpc/guarantee.py",
-        (("+ drift_bound(result, k - 1 - s) + tightening(result, h)", "+ drift_bound(result, k - 1 - s)"),),
+        (("+ radius + drift + tightening(result, h)", "+ radius + drift"),),
         ("tests/test_guarantee.py",),
     ),
     Mutant(
