@@ -17,8 +17,8 @@ from swarmpc.control.agent import AgentController
 from swarmpc.control.altitude import AltitudeMPC, Fallback
 from swarmpc.control.planar import PlanarMPC
 from swarmpc.control.qp import DAQPSolver, QPStatus, QuadraticProgram, SLSQPSolver, make_solver
-from swarmpc.control.setpoints import attitude_setpoint
-from swarmpc.control.tracking import cumulative_rows, tracking_terms
+from swarmpc.kernels.setpoints import attitude_setpoint
+from swarmpc.kernels.tracking import cumulative_rows, tracking_terms
 from swarmpc.coordination.constraints import HalfSpaces, KeepOuts, Kind, keepout_distances
 from swarmpc.coordination.messages import PlanMessage
 from swarmpc.dynamics import TABLE_I, S
@@ -607,7 +607,7 @@ def test_attitude_setpoint_at_zero_yaw_is_12_and_corrected_13():
     for _ in range(100):
         u_x, u_y = rng.uniform(-0.2, 0.2, 2)
         phi, theta = attitude_setpoint(u_x, u_y, 0.0)
-        assert phi == pytest.approx(-np.arcsin(u_y), abs=1e-14)  # NOTES.md: minus sign
+        assert phi == pytest.approx(-np.arcsin(u_y), abs=1e-14)  # the printed (13) has the wrong sign: +y must move +y
         assert theta == pytest.approx(np.arcsin(u_x / np.cos(phi)), abs=1e-14)  # (12)
     assert attitude_setpoint(0.0, 0.0, 1.0) == pytest.approx((0.0, 0.0), abs=1e-15)
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 #: Tests that compare figures with stored values: never counted as catching a mutant.
-GOLDEN = ("test_figures_unchanged_by_the_speed_work",)
+GOLDEN = ("test_table_v_figures_are_pinned", "test_figures_unchanged_by_the_speed_work")
 
 
 @dataclass(frozen=True)
@@ -28,7 +28,7 @@ class Mutant:
     options: tuple[str, ...] = field(default=())  # extra pytest arguments (e.g. -k)
 
 
-DYNAMICS_TESTS = ("tests/test_dynamics.py", "tests/test_integrators_fast.py::test_compiled_derivative_equals_numpy",
+DYNAMICS_TESTS = ("tests/test_dynamics.py", "tests/test_compiled_plant.py::test_compiled_derivative_equals_numpy",
                   "tests/test_mpc.py::test_single_agent_moves_towards_the_reference")
 SAFETY_TESTS = ("tests/test_safety.py", "tests/test_between_samples.py", "tests/test_guarantee.py")
 METRIC_TESTS = ("tests/test_separation_independent.py", "tests/test_guarantee.py")
@@ -36,7 +36,7 @@ METRIC_TESTS = ("tests/test_separation_independent.py", "tests/test_guarantee.py
 MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "roll-sign", "roll set-point with the paper's printed sign, phi_d = +asin(u_y)",
-        "src/swarmpc/control/setpoints.py",
+        "src/swarmpc/kernels/setpoints.py",
         (("phi = math.asin(_clip1(sp * u_x - cp * u_y))", "phi = math.asin(_clip1(sp * u_x + cp * u_y))"),),
         ("tests/test_mpc.py::test_single_agent_moves_towards_the_reference", "tests/test_between_samples.py"),
     ),
@@ -48,13 +48,13 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "gravity-compiled-plant", "no gravity in the compiled plant (the RK4 plant and the fused inner loop)",
-        "src/swarmpc/dynamics/compiled.py",
+        "src/swarmpc/kernels/plant.py",
         (("fx, fy, fz = 0.0, 0.0, mass * gravity", "fx, fy, fz = 0.0, 0.0, 0.0 * mass * gravity"),),
         ("tests/test_dynamics.py", "tests/test_between_samples.py"),
     ),
     Mutant(
         "radius-halved", "the separating planes keep r_ag / 2 instead of r_ag from the plane",
-        "src/swarmpc/coordination/compiled.py",
+        "src/swarmpc/kernels/planes.py",
         (("extra = ri + min(0.5 * a_max * t * t, cap)", "extra = 0.5 * ri + min(0.5 * a_max * t * t, cap)"),),
         SAFETY_TESTS,
     ),
@@ -67,13 +67,13 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "xy-swapped", "the x-y MPC gets the measured position and velocity with x and y swapped",
-        "src/swarmpc/control/cascade.py",
+        "src/swarmpc/kernels/cascade.py",
         (("args = (state[_P0:_P0 + 2], vel[0:2], u_prev,", "args = (state[_P0:_P0 + 2][::-1], vel[0:2][::-1], u_prev,"),),
         ("tests/test_mpc.py::test_single_agent_moves_towards_the_reference", "tests/test_safety.py"),
     ),
     Mutant(
         "input-bound-doubled", "the x-y MPC's input rows and clip at twice the input bound",
-        "src/swarmpc/control/planar_rows.py",
+        "src/swarmpc/kernels/planar_rows.py",
         (("lower[row] = min(-bound, u + reach[i]) - u", "lower[row] = min(-2.0 * bound, u + reach[i]) - u"),
          ("upper[row] = max(bound, u - reach[i]) - u", "upper[row] = max(2.0 * bound, u - reach[i]) - u"),
          ("lim = max(bound, abs(ux), abs(uy))", "lim = max(2.0 * bound, abs(ux), abs(uy))")),
@@ -81,7 +81,7 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "neighbour-plan-off-by-one", "the separating planes take the neighbour's plan one step off",
-        "src/swarmpc/coordination/compiled.py",
+        "src/swarmpc/kernels/planes.py",
         (("ox, oy, oz = _plan_point(plans, start[a], length[a], shift + first + h + 1)",
           "ox, oy, oz = _plan_point(plans, start[a], length[a], shift + first + h)"),),
         SAFETY_TESTS,
@@ -127,7 +127,7 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "planar-velocity-error-sign", "the x-y MPC's velocity error e_v = v + v_ref",
-        "src/swarmpc/control/planar_rows.py",
+        "src/swarmpc/kernels/planar_rows.py",
         (("err_v[i] = free_v[i, ax] - ref_v[i, ax]", "err_v[i] = free_v[i, ax] + ref_v[i, ax]"),),
         ("tests/test_mpc.py::test_planar_unconstrained_equals_least_squares_per_axis",
          "tests/test_builtins_behaviour.py"),

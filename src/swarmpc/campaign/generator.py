@@ -65,7 +65,7 @@ AGENT_RADIUS = VehicleConfig().radius
 
 @dataclass(frozen=True)
 class Conditions:
-    """Optional disturbances added to every trial (issue 5): Dryden turbulence with a mean wind of
+    """Optional disturbances added to every trial: Dryden turbulence with a mean wind of
     ``wind_speed`` m/s in a direction drawn per trial, and imperfect links. Drawn from a random
     stream separate from the geometry, so a trial's geometry does not depend on them."""
 
@@ -74,6 +74,8 @@ class Conditions:
     drag: float = 0.1  # N s/m
     delay_steps: int = 0
     loss: float = 0.0
+    burst_length: float = 1.0  # mean loss burst, messages (1: independent losses)
+    delay_jitter_steps: int = 0  # extra delay up to this many steps per message
 
     @property
     def windy(self) -> bool:
@@ -81,7 +83,7 @@ class Conditions:
 
     @property
     def lossy(self) -> bool:
-        return self.delay_steps > 0 or self.loss > 0.0
+        return self.delay_steps > 0 or self.loss > 0.0 or self.delay_jitter_steps > 0
 
     def tables(self, seed: int, agents: int, trial: int) -> dict:
         """The [wind] and [communication] tables of a trial (empty without disturbances)."""
@@ -95,7 +97,8 @@ class Conditions:
             }
         if self.lossy:
             out["communication"] = {"range": 1e9, "delay_steps": self.delay_steps, "loss": self.loss,
-                                    "seed": int(rng.integers(2**31))}
+                                    "burst_length": self.burst_length,
+                                    "delay_jitter_steps": self.delay_jitter_steps, "seed": int(rng.integers(2**31))}
         return out
 
 
@@ -252,7 +255,7 @@ def sensing_range(reference: dict, radius: float = AGENT_RADIUS) -> float:
     """d_thres for a trial: far enough to stop before the largest obstacle at the fastest approach,
     r_obs,max + r_ag + v^2 / (2 a) + v t_r with v = CATCH_UP_FACTOR x the reference speed.
 
-    No controller can avoid an obstacle it senses later than that (README, "Where the guarantee
+    No controller can avoid an obstacle it senses later than that (docs/safety.md, "Where the guarantee
     ends"); with the paper's 3 m the campaign measured obstacle violations that were exactly
     such cases (agents at 3.4 m/s sensing a sphere 1.9 m from contact).
     """
