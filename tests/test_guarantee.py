@@ -10,6 +10,7 @@ import pytest
 
 from swarmpc import Simulation
 from swarmpc.guarantee import LOOKAHEAD, audit, tracking_errors
+from swarmpc.result import PlanPairs
 from swarmpc.scenario import loads_scenario
 
 HEAD_ON = """name = "pair"
@@ -144,7 +145,7 @@ def test_planes_from_different_plan_pairs_are_a_mismatch(oblique_run):
     assert ks.min() > 3
     ps = oblique_run.plan_steps.copy()
     ps[ks, 1, 0] = ks - 3
-    lossy = dataclasses.replace(oblique_run, plan_steps=ps)
+    lossy = dataclasses.replace(oblique_run, plan_pairs=PlanPairs.from_dense(ps))
     assert audit(lossy)["plan_mismatch_steps"] == 20
     g = audit(_squeeze(lossy, int(ks[5]) + LOOKAHEAD, 1))
     assert g["separation_violations"]["total"] == 1 and g["separation_violations"]["plans"] == 1
@@ -158,8 +159,9 @@ def test_planes_held_still_are_one_plane_whatever_the_step_numbers(oblique_run):
     plans = oblique_run.plans.copy()
     plans[-30:] = oblique_run.positions[-1][None, :, None]  # the last 30 steps: plans that hold still
     ps[-20:, 1, 0] -= 1
-    assert audit(dataclasses.replace(oblique_run, plans=plans, plan_steps=ps))["plan_mismatch_steps"] == 0
-    assert audit(dataclasses.replace(oblique_run, plan_steps=ps))["plan_mismatch_steps"] > 0
+    pairs = PlanPairs.from_dense(ps)
+    assert audit(dataclasses.replace(oblique_run, plans=plans, plan_pairs=pairs))["plan_mismatch_steps"] == 0
+    assert audit(dataclasses.replace(oblique_run, plan_pairs=pairs))["plan_mismatch_steps"] > 0
 
 
 def test_a_loaded_run_folder_audits_the_same(safe_run, tmp_path):

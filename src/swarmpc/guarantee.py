@@ -102,12 +102,14 @@ def plan_points(result: "SimulationResult", s: np.ndarray, agent: np.ndarray, ro
     return out
 
 
-def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray, h) -> tuple:
+def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray, h,
+           plan_steps: np.ndarray | None = None) -> tuple:
     """The plane agent i's row with j at prediction step(s) h (an int, or (H,) steps) should lie on,
     at steps ``k`` (m,), rebuilt from the recorded plans of the step s = plan_steps[k, i, j] (only
     meaningful where s >= 0): unit normal (m, [H,] 3) pointing to i's side, a point of the plane
-    (m, [H,] 3), and the row's offset (m, [H])."""
-    s = result.plan_steps[k, i, j].astype(np.int64)
+    (m, [H,] 3), and the row's offset (m, [H]). ``plan_steps``: result.plan_steps, if at hand."""
+    ps = result.plan_steps if plan_steps is None else plan_steps
+    s = ps[k, i, j].astype(np.int64)
     h = np.asarray(h)
     rows = (k - s).reshape((-1,) + (1,) * h.ndim) + h
     own, other = plan_points(result, s, i, rows), plan_points(result, s, j, rows)
@@ -127,22 +129,24 @@ def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarr
 CHUNK = 20000  # pair-steps rebuilt at a time (memory: CHUNK Hp 3 floats per array)
 
 
-def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple:
+def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray,
+                 plan_steps: np.ndarray | None = None) -> tuple:
     """At pair-steps (k, i, j): whether both agents' rows at h = 2 lie on one plane (A), and (m, 2)
     how many of i's rows with j (h = 2..Hp) its recorded plan P_i^k(h) does not meet, and of j's
     with i: a near row (h <= NEAR_STEPS) counted where the agent's step was feasible (B), a far
-    row where it used no slack at all."""
+    row where it used no slack at all. ``plan_steps``: result.plan_steps, if at hand."""
+    ps = result.plan_steps if plan_steps is None else plan_steps
     if k.size > CHUNK:
-        parts = [plane_checks(result, k[c:c + CHUNK], i[c:c + CHUNK], j[c:c + CHUNK]) for c in range(0, k.size, CHUNK)]
+        parts = [plane_checks(result, k[c:c + CHUNK], i[c:c + CHUNK], j[c:c + CHUNK], ps)
+                 for c in range(0, k.size, CHUNK)]
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
-    ps = result.plan_steps
     near_ok = _feasible(result)
     all_ok = near_ok & (result.solver.planar_slack <= TOL)  # no slack at all: every row met
     hs = np.arange(LOOKAHEAD, result.plans.shape[2])
     unmet = np.zeros((k.size, 2), dtype=np.int64)
     at_two = []
     for col, (a, b) in enumerate(((i, j), (j, i))):
-        normal, point, offset = planes(result, k, a, b, hs)  # (m, H, 3), (m, H, 3), (m, H)
+        normal, point, offset = planes(result, k, a, b, hs, ps)  # (m, H, 3), (m, H, 3), (m, H)
         at_two.append((normal[:, 0], point[:, 0]))  # h = 2
         met = np.sum(normal * result.plans[k, a][:, LOOKAHEAD:], axis=-1) - offset >= -PLANE_TOL
         use = (ps[k, a, b] >= 0)[:, None] & np.where(hs <= NEAR_STEPS, near_ok[k, a][:, None], all_ok[k, a][:, None])
@@ -181,8 +185,9 @@ def audit(result: "SimulationResult") -> dict:
     code = (checked[:, 0] * n + checked[:, 1]) * n + checked[:, 2]  # sorted (unique sorts rows)
     same = np.zeros(len(checked), dtype=bool)
     unmet = np.zeros((len(checked), 2), dtype=np.int64)
-    if result.plan_steps is not None and checked.size:
-        same, unmet = plane_checks(result, checked[:, 0], checked[:, 1], checked[:, 2])
+    plan_steps = result.plan_steps  # (made on demand from the sparse record: once)
+    if plan_steps is not None and checked.size:
+        same, unmet = plane_checks(result, checked[:, 0], checked[:, 1], checked[:, 2], plan_steps)
     is_close = dist[checked[:, 0], checked[:, 1], checked[:, 2]] < CLOSE if checked.size else np.zeros(0, bool)
     mismatch = int(np.sum(is_close & ~same))
     unmet_rows = int(unmet[is_close].sum())
@@ -226,7 +231,7 @@ def audit(result: "SimulationResult") -> dict:
         "tracking_excess_steps": int(np.sum(~tracked)),
         "near_infeasible_steps": int(np.sum(~feasible)),
         "plan_mismatch_steps": mismatch,
-        "planes_checked": int(np.sum(close)) if result.plan_steps is not None else 0,
+        "planes_checked": int(np.sum(close)) if plan_steps is not None else 0,
         "unmet_plane_rows": unmet_rows,
         "violations_after_unmet_planes": int(unmet_violations),
         "separation_violations": sep,
