@@ -29,5 +29,5 @@ clean:
 	rm -rf $(VENV) runs build *.egg-info src/*.egg-info
 
 .PHONY: mutate
-mutate: $(STAMP)  # semantic mutants in a temporary copy, one at a time (~30-40 min): docs/mutation.md
+mutate: $(STAMP)  # semantic mutants in a temporary copy, one at a time (12-25 min): docs/mutation.md
 	$(BIN)/python tools/mutate/run.py
