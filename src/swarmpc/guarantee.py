@@ -7,13 +7,28 @@ P_j^k(2) in -n^T p >= -n^T m + r_j + eps(2). Obstacles: n^T p >= n^T c + r_obs +
 |n| = 1, tangent to the sphere. So the realised centres at t_{k+2} are at least r_i + r_j apart
 (and r_i + r_obs from every obstacle centre) whenever, at step k:
 
-    (A) plans:      s_ij = s_ji >= 0 (both agents built the same plane; with ideal links s = k-1,
-                    with a delay d both use s = k-1-d; a message lost one way only breaks it),
-    (B) feasible:   the near slack of both agents is zero (every row of h <= NEAR_STEPS met),
+    (A) plans:      both agents' rows lie on the same plane (with ideal links both build it from
+                    the plans of s = k-1, with a delay d from s = k-1-d; a message lost one way
+                    only breaks it),
+    (B) feasible:   the near slack of both agents is zero (every row of h <= NEAR_STEPS met) and
+                    their x-y MPCs did not hold their inputs (a hold's plan is no solution),
     (C) tracking:   |p_i(t_{k+2}) - P_i^k(2)| <= eps(2) for both agents (the plant followed the
                     plan for two steps to within the tightening; wind and model error break it),
     (D) sensed:     for obstacles, the obstacle was sensed at step k (its motion is predicted at
                     constant velocity, which is exact for the obstacles of this simulator).
+
+The planes are not taken from the controllers' bookkeeping: for every pair within ``CLOSE`` (and
+every pair-step a violation points to) this module rebuilds, with NumPy, the plane each agent's
+rows should have come from, out of the recorded plans of the step s it says it used: the plans
+of both agents at t_{k+h} (extrapolated past their ends with the last velocity and acceleration
+held), the unit normal n = (P_i - P_j) / |P_i - P_j|, the point m that splits the segment in the
+ratio of the radii, and the offset n^T m + r_i + dev(k-1-s) + eps(h) (dev: the drift bound of a
+delayed plan pair). (A) holds when agent i's plane and agent j's are one plane (opposite normals,
+a common point); and given (B), agent i's recorded plan must meet its own rows at h = 2..NEAR_STEPS
+(and at every h when it used no slack at all; ``unmet_plane_rows``): a plan that does not is a
+fault of the controller (the tests require none). A violation whose planes were not met is
+still filed by (A)-(D) (with (A)-(C) met it is "unexplained": a flaw in the code) and also
+counted in ``violations_after_unmet_planes``.
 
 This module evaluates (A)-(D) at every step of a run and files every violation of the run under
 the first condition that failed two steps before it; a violation with all conditions met would be
@@ -32,8 +47,13 @@ if TYPE_CHECKING:
     from .result import SimulationResult
 
 TOL = 1e-6  # m: slack and tracking tolerance
+PLANE_TOL = 1e-5  # m: same plane, row met (plans are stored as float32 in a run folder)
 LOOKAHEAD = 2  # the first prediction step the moves can change (rows start there)
-CLOSE = 1.0  # m: pairs this close count in ``plan_mismatch_steps``
+CLOSE = 1.0  # m: pairs this close count in ``plan_mismatch_steps`` and have their planes rebuilt
+NEAR_STEPS = 5  # rows at h <= NEAR_STEPS use the near slack (control/planar.py)
+DEVIATION_CAP = 0.3  # m: cap of the drift bound of a delayed plan pair (coordination/avoidance.py)
+DEGENERATE = 1e-9  # m: coincident plan points: the normal is (+-1, 0, 0) by index order
+HOLD = 2  # SolverLog.planar_fallback of a step whose inputs were held
 
 
 def tracking_errors(result: "SimulationResult") -> np.ndarray:
@@ -45,19 +65,137 @@ def tracking_errors(result: "SimulationResult") -> np.ndarray:
     return err
 
 
+def tightening(result: "SimulationResult", h) -> np.ndarray:
+    """eps(h) = margin + growth * min(h, growth_steps), m."""
+    av = result.scenario.avoidance
+    return av.margin + av.margin_growth * np.minimum(h, av.margin_growth_steps)
+
+
+def drift_bound(result: "SimulationResult", age) -> np.ndarray:
+    """How far a vehicle may have drifted from a plan ``age`` steps old: min(0.5 a_max t^2, cap),
+    a_max = |u|_max f_t,max / m (t = age Ts)."""
+    sc = result.scenario
+    a_max = sc.planar_mpc.input_bound * sc.altitude_mpc.thrust_bound / sc.vehicle.mass
+    t = np.asarray(age, dtype=float) * sc.dt
+    return np.minimum(0.5 * a_max * t * t, DEVIATION_CAP)
+
+
+def plan_points(result: "SimulationResult", s: np.ndarray, agent: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(m, ..., 3) rows ``rows`` (m, ...) of the plan agent ``agent`` (m,) made at step ``s`` (m,)
+    (s = -1: the handshake's, its start held), past the plan's end extrapolated with its last
+    velocity and acceleration."""
+    last = result.plans.shape[2] - 1
+    block = result.plans[np.maximum(s, 0), agent]  # (m, Hp+1, 3): the plans, then rows of them
+    index = np.minimum(rows, last).reshape(rows.shape[0], -1)
+    out = np.take_along_axis(block, index[..., None], axis=1).astype(float, copy=False).reshape(rows.shape + (3,))
+    far = rows > last
+    if last >= 2 and far.any():
+        which = np.nonzero(far)[0]  # the plans of the rows past their ends
+        e = (rows[far] - last).astype(float)[:, None]
+        end, before = block[which, last].astype(float), block[which, last - 1].astype(float)
+        v = end - before
+        a = v - (before - block[which, last - 2])
+        out[far] = end + e * v + 0.5 * e * (e + 1.0) * a
+    held = s < 0
+    if held.any():
+        out[held] = result.positions[0, agent[held]].reshape((-1,) + (1,) * (rows.ndim - 1) + (3,))
+    return out
+
+
+def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray, h,
+           plan_steps: np.ndarray | None = None) -> tuple:
+    """The plane agent i's row with j at prediction step(s) h (an int, or (H,) steps) should lie on,
+    at steps ``k`` (m,), rebuilt from the recorded plans of the step s = plan_steps[k, i, j] (only
+    meaningful where s >= 0): unit normal (m, [H,] 3) pointing to i's side, a point of the plane
+    (m, [H,] 3), and the row's offset (m, [H]). ``plan_steps``: result.plan_steps, if at hand."""
+    ps = result.plan_steps if plan_steps is None else plan_steps
+    s = ps[k, i, j].astype(np.int64)
+    h = np.asarray(h)
+    rows = (k - s).reshape((-1,) + (1,) * h.ndim) + h
+    own, other = plan_points(result, s, i, rows), plan_points(result, s, j, rows)
+    diff = own - other
+    norm = np.sqrt(np.sum(diff * diff, axis=-1))
+    ok = (norm > DEGENERATE)[..., None]
+    fixed = np.zeros_like(diff)
+    fixed[..., 0] = np.where(i < j, 1.0, -1.0).reshape((-1,) + (1,) * h.ndim)
+    normal = np.where(ok, diff / np.where(ok, norm[..., None], 1.0), fixed)
+    radius = result.scenario.vehicle.radius
+    point = other + 0.5 * diff  # split in the ratio r_j / (r_i + r_j) of equal radii
+    drift = drift_bound(result, k - 1 - s).reshape((-1,) + (1,) * h.ndim)
+    offset = np.sum(normal * point, axis=-1) + radius + drift + tightening(result, h)
+    return normal, point, offset
+
+
+CHUNK = 20000  # pair-steps rebuilt at a time (memory: CHUNK Hp 3 floats per array)
+
+
+def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray,
+                 plan_steps: np.ndarray | None = None) -> tuple:
+    """At pair-steps (k, i, j): whether both agents' rows at h = 2 lie on one plane (A), and (m, 2)
+    how many of i's rows with j (h = 2..Hp) its recorded plan P_i^k(h) does not meet, and of j's
+    with i: a near row (h <= NEAR_STEPS) counted where the agent's step was feasible (B), a far
+    row where it used no slack at all. ``plan_steps``: result.plan_steps, if at hand."""
+    ps = result.plan_steps if plan_steps is None else plan_steps
+    if k.size > CHUNK:
+        parts = [plane_checks(result, k[c:c + CHUNK], i[c:c + CHUNK], j[c:c + CHUNK], ps)
+                 for c in range(0, k.size, CHUNK)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+    near_ok = _feasible(result)
+    all_ok = near_ok & (result.solver.planar_slack <= TOL)  # no slack at all: every row met
+    hs = np.arange(LOOKAHEAD, result.plans.shape[2])
+    unmet = np.zeros((k.size, 2), dtype=np.int64)
+    at_two = []
+    for col, (a, b) in enumerate(((i, j), (j, i))):
+        normal, point, offset = planes(result, k, a, b, hs, ps)  # (m, H, 3), (m, H, 3), (m, H)
+        at_two.append((normal[:, 0], point[:, 0]))  # h = 2
+        met = np.sum(normal * result.plans[k, a][:, LOOKAHEAD:], axis=-1) - offset >= -PLANE_TOL
+        use = (ps[k, a, b] >= 0)[:, None] & np.where(hs <= NEAR_STEPS, near_ok[k, a][:, None], all_ok[k, a][:, None])
+        unmet[:, col] = np.sum(use & ~met, axis=1)
+    (n_i, m_i), (n_j, m_j) = at_two
+    same = (ps[k, i, j] >= 0) & (ps[k, j, i] >= 0)
+    same &= np.linalg.norm(n_i + n_j, axis=1) <= PLANE_TOL
+    same &= np.abs(np.einsum("ij,ij->i", n_i, m_i - m_j)) <= PLANE_TOL
+    return same, unmet
+
+
+def _feasible(result: "SimulationResult") -> np.ndarray:
+    log = result.solver
+    return (log.planar_near_slack <= TOL) & (log.planar_fallback < HOLD)
+
+
 def audit(result: "SimulationResult") -> dict:
     """metrics.json "guarantee": conditions (A)-(D) per step and the cause of every violation."""
     sc = result.scenario
-    av, radius = sc.avoidance, sc.vehicle.radius
-    eps2 = av.margin + av.margin_growth * min(LOOKAHEAD, av.margin_growth_steps)
+    radius = sc.vehicle.radius
+    eps2 = float(tightening(result, LOOKAHEAD))
     pos = result.positions
     steps, n = pos.shape[:2]
     err = tracking_errors(result)
     tracked = ~(err > eps2 + TOL)  # NaN (no future) counts as tracked
-    feasible = result.solver.planar_near_slack <= TOL
-    plan_steps = result.plan_steps if result.plan_steps is not None else np.full((steps, n, n), -1)
-    same_plane = (plan_steps >= 0) & (plan_steps == np.swapaxes(plan_steps, 1, 2))
+    feasible = _feasible(result)
     dist = pair_distances(pos)
+    iu = np.triu_indices(n, 1)
+    close = dist[:, iu[0], iu[1]] < CLOSE  # (K+1, pairs)
+    violations = [(int(t), int(i), int(j)) for t, i, j in np.argwhere(dist < 2.0 * radius) if i < j]
+    # the pair-steps whose planes are rebuilt: close ones, and those two steps before a violation
+    ck, cp = np.nonzero(close)
+    keys = [np.column_stack((ck, iu[0][cp], iu[1][cp]))]
+    keys.append(np.array([(t - LOOKAHEAD, i, j) for t, i, j in violations if t >= LOOKAHEAD], dtype=np.int64))
+    checked = np.unique(np.concatenate([key.reshape(-1, 3) for key in keys]).astype(np.int64), axis=0)
+    code = (checked[:, 0] * n + checked[:, 1]) * n + checked[:, 2]  # sorted (unique sorts rows)
+    same = np.zeros(len(checked), dtype=bool)
+    unmet = np.zeros((len(checked), 2), dtype=np.int64)
+    plan_steps = result.plan_steps  # (made on demand from the sparse record: once)
+    if plan_steps is not None and checked.size:
+        same, unmet = plane_checks(result, checked[:, 0], checked[:, 1], checked[:, 2], plan_steps)
+    is_close = dist[checked[:, 0], checked[:, 1], checked[:, 2]] < CLOSE if checked.size else np.zeros(0, bool)
+    mismatch = int(np.sum(is_close & ~same))
+    unmet_rows = int(unmet[is_close].sum())
+
+    def lookup(k: int, i: int, j: int) -> tuple[bool, bool]:
+        """(same plane, planes met) of a rebuilt pair-step."""
+        at = int(np.searchsorted(code, (k * n + i) * n + j))
+        return bool(same[at]), bool(unmet[at].sum() == 0)
 
     def cause(k: int, agents: tuple[int, ...], planned: bool, missing: str) -> str:
         if k < 0:
@@ -71,11 +209,14 @@ def audit(result: "SimulationResult") -> dict:
         return "unexplained"
 
     sep = {"total": 0, "start": 0, "plans": 0, "infeasible": 0, "tracking": 0, "unexplained": 0}
-    for t, i, j in np.argwhere(dist < 2.0 * radius):
-        if i < j:
-            k = t - LOOKAHEAD
-            sep["total"] += 1
-            sep[cause(k, (i, j), k >= 0 and bool(same_plane[k, i, j]), "plans")] += 1
+    unmet_violations = 0
+    for t, i, j in violations:
+        k = t - LOOKAHEAD
+        sep["total"] += 1
+        planned, met = lookup(k, i, j) if k >= 0 else (False, True)
+        filed = cause(k, (i, j), planned, "plans")
+        sep[filed] += 1
+        unmet_violations += filed in ("tracking", "unexplained") and not met
     obs = {"total": 0, "start": 0, "unsensed": 0, "infeasible": 0, "tracking": 0, "unexplained": 0}
     if result.obstacle_radii.size:
         gap = (np.linalg.norm(pos[:, :, None] - result.obstacle_centers[:, None], axis=-1)
@@ -84,14 +225,15 @@ def audit(result: "SimulationResult") -> dict:
             k = t - LOOKAHEAD
             obs["total"] += 1
             obs[cause(k, (i,), k >= 0 and bool(result.sensed[k, i, o]), "unsensed")] += 1
-    iu = np.triu_indices(n, 1)
-    close = dist[:, iu[0], iu[1]] < CLOSE
     return {
-        "eps2_m": float(eps2),
+        "eps2_m": eps2,
         "max_tracking_error_m": float(np.nanmax(err)) if np.isfinite(err).any() else 0.0,
         "tracking_excess_steps": int(np.sum(~tracked)),
         "near_infeasible_steps": int(np.sum(~feasible)),
-        "plan_mismatch_steps": int(np.sum(close & ~same_plane[:, iu[0], iu[1]])),
+        "plan_mismatch_steps": mismatch,
+        "planes_checked": int(np.sum(close)) if plan_steps is not None else 0,
+        "unmet_plane_rows": unmet_rows,
+        "violations_after_unmet_planes": int(unmet_violations),
         "separation_violations": sep,
         "obstacle_violations": obs,
     }
