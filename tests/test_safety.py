@@ -79,7 +79,7 @@ def test_thrust_drop_trial_stays_apart():
     sits at the thrust floor, halving its lateral authority, and the plans made at higher thrust
     cannot be flown; before the graded far slack and the braking rows two agents came 0.56 m
     close. Now the default keeps every pair apart, and so does deciding u in hover-thrust units
-    (``thrust_compensation``, off by default: see README), which stays within the input bound."""
+    (``thrust_compensation``, off by default: docs/design.md), which stays within the input bound."""
     from swarmpc.campaign.generator import scenario_data
     from swarmpc.scenario import parse_scenario
 

@@ -1,6 +1,6 @@
 """The safe formulation's guarantee, checked on a recorded run: when it holds, and why it failed.
 
-The argument (README, "Why it is safe"). At step k agent i's QP puts its planned position
+The argument (docs/safety.md). At step k agent i's QP puts its planned position
 P_i^k(2) (the first one its moves can change) in a half-space n^T p >= n^T m + r_i + eps(2) of a
 plane (n, m) built from the plan pair of step s_ij; agent j, from the pair of step s_ji, puts
 P_j^k(2) in -n^T p >= -n^T m + r_j + eps(2). Obstacles: n^T p >= n^T c + r_obs + r_i + eps(2) with
