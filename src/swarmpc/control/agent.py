@@ -17,6 +17,7 @@ from ..coordination.avoidance import (
     DeviationBound,
     Tightening,
     braking_planes,
+    crossing_rule,
     neighbour_keepouts,
     obstacle_keepouts,
     obstacle_planes,
@@ -140,6 +141,7 @@ class AgentController:
         self.braking = Braking(
             decel=BRAKING_THRUST * pl.input_bound * g, jerk=g * pl.delta_bound / self.ts, lag=pl.attitude_lag
         )
+        self.crossing = crossing_rule(self.braking)  # the separating planes' crossing-traffic rule
         self._cascade = Cascade(self) if Cascade.usable(self) else None
 
     def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
@@ -164,7 +166,8 @@ class AgentController:
                                             self.deviation)
             keep = KeepOuts.concat([agents, obstacles, unheard])
             return AvoidanceRows(keep, HalfSpaces.empty(), {}, len(agents) + len(unheard), len(obstacles))
-        planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation)
+        planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation,
+                                            crossing=self.crossing)
         unplanned = obs.neighbours.without(covered)
         if not len(unplanned) and not obs.obstacles:  # the usual case: planes only
             return AvoidanceRows(KeepOuts.empty(), planes, covered, len(planes), 0)

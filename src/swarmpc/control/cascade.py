@@ -50,7 +50,7 @@ class Cascade:
         tables = np.concatenate((tight_steps(tight, PLANE_FIRST_STEP, hp), *sensed, tight_steps(tight, 1, hp)))
         self.plane_consts = (PLANE_FIRST_STEP - 1, MAX_PLAN_AGE, tables, dev.a_max, dev.ts, dev.cap, vehicle.radius,
                              float(tight_steps(tight, hp, hp)[0]), agent.scenario.avoidance.braking_rows,
-                             braking.decel, braking.jerk, braking.lag, CENTRED)  # constant per agent (safe_rows')
+                             braking.decel, braking.jerk, braking.lag, CENTRED, agent.crossing)  # constant per agent
         compensate = cfg.thrust_compensation
         self.agent_consts = (alt._beta_scale, float(alt._thrust_lower), float(alt._thrust_bound), agent.ts,
                              vehicle.mass, compensate, vehicle.hover_thrust, float(cfg.input_bound))

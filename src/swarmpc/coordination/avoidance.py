@@ -13,8 +13,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..kernels.planes import (braking_layout, braking_rows, obstacle_rows, per_step_layout, plane_layout, sensed_rows,
-                       separating_rows)
+from ..kernels.planes import (NO_CROSSING, braking_layout, braking_rows, obstacle_rows, per_step_layout, plane_layout,
+                              sensed_rows, separating_rows)
 from .constraints import HalfSpaces, KeepOuts, Kind
 from .messages import PlanMessage
 from ..kernels.safe_rows import obstacle_columns, stacked_obstacles
@@ -95,6 +95,7 @@ def separating_planes(
     tight: Tightening,
     deviation: "DeviationBound",
     first_step: int = PLANE_FIRST_STEP,
+    crossing: tuple[float, ...] = NO_CROSSING,
 ) -> tuple[HalfSpaces, dict[int, int]]:
     """Safe formulation: one plane per neighbour and prediction step that both agents agree on.
 
@@ -116,6 +117,9 @@ def separating_planes(
     sensed instead). Rows start at ``first_step``: p(1) is fixed by the measured state (forward
     Euler), so a row there cannot be met by any decision.
 
+    ``crossing``: the crossing-traffic rule (:func:`crossing_rule`; docs/safety.md, "Crossing
+    traffic"): normals turned the same way by both agents, and a terminal braking row.
+
     Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
     (``guarantee.py`` checks that both agents of a pair used the same s).
     """
@@ -124,15 +128,24 @@ def separating_planes(
     msgs, others, mine, me, made = stacked_plans(inbox, own_history)
     if mine is None:
         return HalfSpaces.empty(), {}
-    used, count, normal, offset = separating_rows(
+    used, count, normal, offset, lead = separating_rows(
         others, mine, me, step, horizon, first_step - 1, MAX_PLAN_AGE,
-        tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap,
+        tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap, crossing,
     )
-    steps, kind, lead, source, _ = plane_layout(others, used, first_step, horizon, _NO_IDS)
+    steps, kind, source, _ = plane_layout(others, used, first_step, horizon, _NO_IDS)
     return plane_rows((steps, normal, offset, kind, lead, source), covered_by(msgs, made, used, count))
 
 
 _NO_IDS = np.zeros(0, dtype=np.intp)  # no sensed neighbours to check coverage of
+
+#: rad: the crossing-traffic rule's turn of every separating plane's normal about the vertical
+CROSSING_TURN = float(np.radians(5.0))
+
+
+def crossing_rule(braking: "Braking", turn: float = CROSSING_TURN) -> tuple[float, ...]:
+    """:func:`separating_planes`' ``crossing``: (cos, sin) of the turn and the braking model
+    (deceleration m/s^2, jerk m/s^3, lag s) of the terminal braking row."""
+    return (float(np.cos(turn)), float(np.sin(turn)), float(braking.decel), float(braking.jerk), float(braking.lag))
 
 
 def plane_rows(rows: tuple[np.ndarray, ...], covered: dict[int, int]) -> tuple[HalfSpaces, dict[int, int]]:

@@ -78,7 +78,8 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     altitude MPC and the x-y MPC)."""
     t0 = _now(clock)
     others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r, obstacles = planes
-    first, max_age, tables, a_max, dev_ts, cap, radius, eps_end, braking, decel, jerk, lag, centred = plane_consts
+    first, max_age, tables, a_max, dev_ts, cap, radius, eps_end, braking, decel, jerk, lag, centred, crossing = \
+        plane_consts
     beta_scale, thrust_lower, thrust_upper, ts, mass, compensate, hover, input_bound = agent_consts
     hp = plan.shape[0] - 1
     e = hp - first  # tables: eps(h) of the planes (h = first+1..Hp), then h ts, eps(h) and the drift of the
@@ -86,8 +87,9 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     eps, s_times, s_eps = tables[:e], tables[e:e + hp], tables[e + hp:e + 2 * hp]
     s_drift, o_eps = tables[e + 2 * hp:e + 3 * hp], tables[e + 3 * hp:]
     row_consts = (radius, ts, s_times, s_eps, s_drift, o_eps, eps_end, braking, decel, jerk, lag, centred)
-    used, count, normal, offset = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max, dev_ts, cap)
-    hs_step, hs_kind, hs_lead, hs_source, unplanned = plane_layout(others, used, first + 1, hp, sensed)
+    used, count, normal, offset, hs_lead = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max,
+                                                           dev_ts, cap, crossing)
+    hs_step, hs_kind, hs_source, unplanned = plane_layout(others, used, first + 1, hp, sensed)
     t1 = _now(clock)
     # the altitude MPC (AltitudeMPC.gain, step_args and update), its moves zero and its plan the
     # held thrust's when it fails, and its thrust (AltitudeMPC.outcome)

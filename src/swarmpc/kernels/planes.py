@@ -24,6 +24,30 @@ from . import jit
 #: rows shorter than this are degenerate (the direction is replaced by a fixed one)
 TINY = 1e-9
 
+#: separating_rows' ``crossing`` when the rule is off: no turn (cos, sin), no braking model
+NO_CROSSING = (1.0, 0.0, 0.0, 1.0, 0.0)
+
+
+@jit
+def _braking_point(plans, start, length, row, ts, decel, jerk, lag):
+    """The braking point of a plan at ``row`` (:func:`_plan_point` past its end): the point
+    p + tau v, v the horizontal velocity over the last step, and tau (s) = d_stop / |v| by the
+    braking model of :meth:`~swarmpc.coordination.avoidance.Braking.distance` (the acceleration
+    along the motion from the last three points); tau = 0 below 1 mm/s. Returns x, y, z, tau."""
+    x0, y0, _ = _plan_point(plans, start, length, row - 2)
+    x1, y1, _ = _plan_point(plans, start, length, row - 1)
+    x2, y2, z2 = _plan_point(plans, start, length, row)
+    vx, vy = (x2 - x1) / ts, (y2 - y1) / ts
+    speed = np.hypot(vx, vy)
+    if speed < 1e-3:
+        return x2, y2, z2, 0.0
+    px, py = (x1 - x0) / ts, (y1 - y0) / ts
+    a = max(((vx - px) * vx + (vy - py) * vy) / (ts * speed), 0.0)
+    t_r = lag + (a + decel) / jerk
+    v1 = speed + a * t_r
+    tau = (speed * t_r + 0.5 * a * t_r * t_r + v1 * v1 / (2.0 * decel)) / speed
+    return x2 + tau * vx, y2 + tau * vy, z2, tau
+
 
 @jit
 def _plan_point(plans, start, length, row):
@@ -67,7 +91,7 @@ def _layout(packed):
 
 
 @jit
-def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, ts, cap):
+def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, ts, cap, crossing):
     """Rows of the separating planes with every usable neighbour plan, at prediction steps
     first+1..horizon (m = horizon - first per neighbour).
 
@@ -76,7 +100,17 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
     used when its plan is at most ``max_age`` steps old (age = step - 1 - s) and the own plan of
     the same s is there; the rows take both plans at t_{step+h} (extrapolated past their ends), the
     drift bound dev = min(0.5 a_max (age ts)^2, cap) and eps (m,), the tightening of those steps.
-    Returns used (p,) bool, how many are used, normal (used m, 3), offset (used m)."""
+
+    ``crossing`` (cos, sin, deceleration, jerk, lag) is the crossing-traffic rule (docs/safety.md):
+    every normal is turned by the angle (cos, sin) about the vertical, the same way for both agents
+    (a right-hand rule: agents pressing on a plane slide round each other); and with a deceleration
+    > 0 the row at h = horizon is a terminal braking row: the plane separates the two plans'
+    braking points p(Hp) + tau v(Hp) (:func:`_braking_point`) and the row keeps
+    p_i(Hp) + tau_i v_i(Hp) on the agent's side (look-ahead tau_i), so a pair's plans end where
+    both can still stop apart. ``NO_CROSSING``: the plain planes.
+    Returns used (p,) bool, how many are used, normal (used m, 3), offset (used m), and each row's
+    look-ahead (used m)."""
+    turn_c, turn_s, decel, jerk, lag = crossing
     plans = others
     start, length, msg_step, msg_r, senders = _layout(others)
     own_start, own_length, own_step, own_r, _ = _layout(own)
@@ -93,6 +127,7 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
                     break
     normal = np.empty((count * m, 3))
     offset = np.empty(count * m)
+    lead = np.zeros(count * m)
     mine = np.empty((q, m, 3))  # the own plans at the rows' times, once per plan step s used
     for b in range(q):
         needed = False
@@ -118,24 +153,31 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
         for h in range(m):
             ix, iy, iz = mine[b, h, 0], mine[b, h, 1], mine[b, h, 2]
             ox, oy, oz = _plan_point(plans, start[a], length[a], shift + first + h + 1)
+            if decel > 0.0 and h == m - 1:  # the terminal braking row
+                ix, iy, iz, lead[row] = _braking_point(own, own_start[b], own_length[b], shift + first + h + 1, ts,
+                                                       decel, jerk, lag)
+                ox, oy, oz, _ = _braking_point(plans, start[a], length[a], shift + first + h + 1, ts, decel, jerk,
+                                               lag)
             dx, dy, dz = ix - ox, iy - oy, iz - oz
             norm = np.sqrt(dx * dx + dy * dy + dz * dz)
             if norm > TINY:
                 nx, ny, nz = dx / norm, dy / norm, dz / norm
             else:  # coincident plans: a deterministic normal both agents derive
                 nx, ny, nz = sign, 0.0, 0.0
+            nx, ny = turn_c * nx - turn_s * ny, turn_s * nx + turn_c * ny
             normal[row, 0], normal[row, 1], normal[row, 2] = nx, ny, nz
             gap = nx * dx + ny * dy + nz * dz
             offset[row] = (nx * ox + ny * oy + nz * oz) + gap * share + extra + eps[h]
             row += 1
-    return pair >= 0, count, normal, offset
+    return pair >= 0, count, normal, offset, lead
 
 
 @jit
 def plane_layout(others, used, first, horizon, sensed):
     """The rest of the rows :func:`separating_rows` made from the plans ``others`` it ``used``
     (``avoidance.separating_planes`` and the one-call agent step both take them from here): step
-    (first..horizon per plan used), kind (0, AGENT), lead (0) and source (the plan's sender); and
+    (first..horizon per plan used), kind (0, AGENT) and source (the plan's sender; the look-ahead
+    comes from :func:`separating_rows`); and
     which sensed neighbours (ids ``sensed``) are not among the senders used (a mask)."""
     _, _, _, _, senders = _layout(others)
     m = horizon - first + 1
@@ -143,7 +185,7 @@ def plane_layout(others, used, first, horizon, sensed):
     for a in range(used.shape[0]):
         count += used[a]
     step, kind = np.empty(count * m, np.int64), np.zeros(count * m, np.int64)
-    lead, source = np.zeros(count * m), np.empty(count * m, np.int64)
+    source = np.empty(count * m, np.int64)
     row = 0
     for a in range(used.shape[0]):
         if used[a]:
@@ -155,7 +197,7 @@ def plane_layout(others, used, first, horizon, sensed):
         for a in range(used.shape[0]):
             if used[a] and senders[a] == sensed[i]:
                 unplanned[i] = False
-    return step, kind, lead, source, unplanned
+    return step, kind, source, unplanned
 
 
 @jit
