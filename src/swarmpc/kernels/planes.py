@@ -104,10 +104,10 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
     ``crossing`` (cos, sin, deceleration, jerk, lag) is the crossing-traffic rule (docs/safety.md):
     every normal is turned by the angle (cos, sin) about the vertical, the same way for both agents
     (a right-hand rule: agents pressing on a plane slide round each other); and with a deceleration
-    > 0 the row at h = horizon is a terminal braking row: the plane separates the two plans'
-    braking points p(Hp) + tau v(Hp) (:func:`_braking_point`) and the row keeps
-    p_i(Hp) + tau_i v_i(Hp) on the agent's side (look-ahead tau_i), so a pair's plans end where
-    both can still stop apart. ``NO_CROSSING``: the plain planes.
+    > 0 the row at h = horizon of a pair whose plan ends close in (their braking displacements
+    tau v shorten the gap) is a terminal braking row: the plane separates the two plans' braking
+    points p(Hp) + tau v(Hp) (:func:`_braking_point`) and the row keeps p_i(Hp) + tau_i v_i(Hp)
+    on the agent's side (look-ahead tau_i), so a pair's plans end where both can still stop apart. ``NO_CROSSING``: the plain planes.
     Returns used (p,) bool, how many are used, normal (used m, 3), offset (used m), and each row's
     look-ahead (used m)."""
     turn_c, turn_s, decel, jerk, lag = crossing
@@ -150,21 +150,29 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
         extra = ri + min(0.5 * a_max * t * t, cap)
         sign = 1.0 if me < senders[a] else -1.0
         shift = step - msg_step[a]  # the same for both plans
+        end = shift + first + m  # the plans' row at h = horizon
+        bix, biy, biz, box, boy, boz, tau, closing = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
+        if decel > 0.0:
+            bix, biy, biz, tau = _braking_point(own, own_start[b], own_length[b], end, ts, decel, jerk, lag)
+            box, boy, boz, _ = _braking_point(plans, start[a], length[a], end, ts, decel, jerk, lag)
+            ix, iy = mine[b, m - 1, 0], mine[b, m - 1, 1]
+            ox, oy, _ = _plan_point(plans, start[a], length[a], end)
+            # whether the braking displacements tau v shorten the pair's gap at the plans' ends (the
+            # same sum, negated twice, for the neighbour: both make the same choice)
+            closing = (ix - ox) * ((bix - ix) - (box - ox)) + (iy - oy) * ((biy - iy) - (boy - oy)) < 0.0
+        c, s = (turn_c, turn_s) if closing else (1.0, 0.0)
         for h in range(m):
             ix, iy, iz = mine[b, h, 0], mine[b, h, 1], mine[b, h, 2]
             ox, oy, oz = _plan_point(plans, start[a], length[a], shift + first + h + 1)
-            if decel > 0.0 and h == m - 1:  # the terminal braking row
-                ix, iy, iz, lead[row] = _braking_point(own, own_start[b], own_length[b], shift + first + h + 1, ts,
-                                                       decel, jerk, lag)
-                ox, oy, oz, _ = _braking_point(plans, start[a], length[a], shift + first + h + 1, ts, decel, jerk,
-                                               lag)
+            if closing and h == m - 1:  # the terminal braking row
+                ix, iy, iz, ox, oy, oz, lead[row] = bix, biy, biz, box, boy, boz, tau
             dx, dy, dz = ix - ox, iy - oy, iz - oz
             norm = np.sqrt(dx * dx + dy * dy + dz * dz)
             if norm > TINY:
                 nx, ny, nz = dx / norm, dy / norm, dz / norm
             else:  # coincident plans: a deterministic normal both agents derive
                 nx, ny, nz = sign, 0.0, 0.0
-            nx, ny = turn_c * nx - turn_s * ny, turn_s * nx + turn_c * ny
+            nx, ny = c * nx - s * ny, s * nx + c * ny
             normal[row, 0], normal[row, 1], normal[row, 2] = nx, ny, nz
             gap = nx * dx + ny * dy + nz * dz
             offset[row] = (nx * ox + ny * oy + nz * oz) + gap * share + extra + eps[h]
