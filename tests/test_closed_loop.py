@@ -76,12 +76,12 @@ def test_metrics_json_matches_trajectory(run):
 #: Table V figures of both cases (RK45 plant, in memory), as the controller computes them; the
 #: figures of a changed implementation must stay within FIGURES_RTOL of these.
 TABLE_V_FIGURES = {
-    "case1": {"mse": [0.9415626438246698, 0.22392610140227553, 0.00791321476018195],
-              "mean_distance": [0.7810532712591451, 0.6227455568074128, 0.5784480822155468],
-              "min_separation": 0.6942429920577275},
-    "case2": {"mse": [0.3659539919426173, 0.3790327645125508, 0.1551864081986566],
-              "mean_distance": [0.9486911230204661, 0.6498205420019838, 0.8820300871199945],
-              "min_separation": 0.7093943695339869},
+    "case1": {"mse": [0.9459439548188339, 0.25150932510965957, 0.007913153365800677],
+              "mean_distance": [0.8061675144971033, 0.7060574977331069, 0.5094363203039792],
+              "min_separation": 0.7151017213427232},
+    "case2": {"mse": [0.40342831343076985, 0.3316137728205956, 0.15519875772722255],
+              "mean_distance": [0.9581089838641293, 0.697749601152562, 0.7825917289754715],
+              "min_separation": 0.7166498024556383},
 }
 FIGURES_RTOL = 1e-9
 

@@ -1,0 +1,61 @@
+"""Crossing traffic: agents that swap places through one point (docs/safety.md, "Crossing traffic").
+
+N agents on a circle each fly to the antipodal point (a hover reference at the centre, each
+agent's offset its goal), so every straight path passes through the centre at once. Distances are
+recomputed here with NumPy from the recorded positions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import swarmpc
+from swarmpc.scenario import parse_scenario
+
+ARRIVED = 0.3  # m: every agent this close to its goal
+
+
+def swap(n: int, radius: float, duration: float, jitter: float):
+    """The swap scenario: N agents at angles 2 pi k / N + jitter on a circle of ``radius`` (m)."""
+    angles = 2.0 * np.pi * np.arange(n) / n + jitter
+    starts = [[radius * np.cos(a), radius * np.sin(a), -2.0] for a in angles]
+    data = {"name": f"swap{n}", "duration": duration,
+            "reference": {"type": "hover", "position": [0.0, 0.0, -2.0]},
+            "agents": [{"start": s, "offset": [-s[0], -s[1], 0.0]} for s in starts],
+            "simulation": {"integrator": "rk4"}}
+    sc = parse_scenario(data, "swap")
+    return sc, swarmpc.Simulation(sc).run()
+
+
+def separations(pos: np.ndarray) -> np.ndarray:
+    """(K+1,) the smallest distance between two agents at each step, m."""
+    d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+    n = pos.shape[1]
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    return d.min(axis=(1, 2))
+
+
+def arrival_time(sc, res) -> float | None:
+    """s: the first time every agent is within ARRIVED of its goal (None: never)."""
+    arrived = np.all(np.linalg.norm(res.positions - res.reference, axis=-1) < ARRIVED, axis=1)
+    return float(np.argmax(arrived) * sc.dt) if arrived.any() else None
+
+
+@pytest.mark.parametrize("jitter", [0.01, 0.0])
+def test_ten_agent_swap_keeps_separation_and_arrives(jitter):
+    sc, res = swap(10, 4.0, 12.0, jitter)
+    sep = separations(res.positions)
+    assert sep.min() >= 2.0 * sc.vehicle.radius, (sep.min(), int(np.argmin(sep)))
+    assert res.metrics["guarantee"]["near_infeasible_steps"] == 0  # condition (B) at every step
+    when = arrival_time(sc, res)
+    assert when is not None and when < 11.0, when
+
+
+def test_symmetric_six_agent_swap_arrives():
+    """Exactly symmetric starts: without the right-hand turn of the planes the six agents meet at the
+    centre, press on their planes from all sides and stand (or creep out after ~25 s)."""
+    sc, res = swap(6, 3.0, 16.0, 0.0)
+    assert separations(res.positions).min() >= 2.0 * sc.vehicle.radius
+    when = arrival_time(sc, res)
+    assert when is not None and when < 15.0, when
