@@ -76,12 +76,12 @@ def test_metrics_json_matches_trajectory(run):
 #: Table V figures of both cases (RK45 plant, in memory), as the controller computes them; the
 #: figures of a changed implementation must stay within FIGURES_RTOL of these.
 TABLE_V_FIGURES = {
-    "case1": {"mse": [0.9459439548188339, 0.25150932510965957, 0.007913153365800677],
-              "mean_distance": [0.8061675144971033, 0.7060574977331069, 0.5094363203039792],
-              "min_separation": 0.7151017213427232},
-    "case2": {"mse": [0.40342831343076985, 0.3316137728205956, 0.15519875772722255],
-              "mean_distance": [0.9581089838641293, 0.697749601152562, 0.7825917289754715],
-              "min_separation": 0.7166498024556383},
+    "case1": {"mse": [0.9426214916968246, 0.22492091886846657, 0.007913090455166333],
+              "mean_distance": [0.7832744469573859, 0.6455898969091455, 0.5559147295933191],
+              "min_separation": 0.6796191810534693},
+    "case2": {"mse": [0.344756209106775, 0.38717678776419157, 0.15518888985780213],
+              "mean_distance": [0.9210754525584435, 0.6450560047531757, 0.8805740896740778],
+              "min_separation": 0.7181412297479877},
 }
 FIGURES_RTOL = 1e-9
 

@@ -54,7 +54,7 @@ def test_ten_agent_swap_keeps_separation_and_arrives(jitter):
 
 def test_symmetric_six_agent_swap_arrives():
     """Exactly symmetric starts: without the right-hand turn of the planes the six agents meet at the
-    centre, press on their planes from all sides and stand (or creep out after ~25 s)."""
+    centre, press on their planes from all sides and stand there (30 s without arriving)."""
     sc, res = swap(6, 3.0, 16.0, 0.0)
     assert separations(res.positions).min() >= 2.0 * sc.vehicle.radius
     when = arrival_time(sc, res)

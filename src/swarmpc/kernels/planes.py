@@ -24,6 +24,16 @@ from . import jit
 #: rows shorter than this are degenerate (the direction is replaced by a fixed one)
 TINY = 1e-9
 
+#: s: the longest look-ahead tau of a braking row between agents: a pair with a longer one keeps
+#: the plain planes (an end speed near zero with the acceleration still turning makes
+#: tau = d_stop / |v| unbounded and the row ill-conditioned; 3 s is about the stopping time from
+#: the speed bound)
+LOOKAHEAD_MAX = 3.0
+
+#: m: a pair closes in when the braking displacements tau v of its plan ends shorten its gap by
+#: more than this (agents that fly side by side, as on one reference, shorten it by little)
+CLOSING = 0.5
+
 #: separating_rows' ``crossing`` when the rule is off: no turn (cos, sin), no braking model
 NO_CROSSING = (1.0, 0.0, 0.0, 1.0, 0.0)
 
@@ -33,7 +43,8 @@ def _braking_point(plans, start, length, row, ts, decel, jerk, lag):
     """The braking point of a plan at ``row`` (:func:`_plan_point` past its end): the point
     p + tau v, v the horizontal velocity over the last step, and tau (s) = d_stop / |v| by the
     braking model of :meth:`~swarmpc.coordination.avoidance.Braking.distance` (the acceleration
-    along the motion from the last three points); tau = 0 below 1 mm/s. Returns x, y, z, tau."""
+    along the motion from the last three points); tau = 0 below 1 mm/s.
+    Returns x, y, z, tau."""
     x0, y0, _ = _plan_point(plans, start, length, row - 2)
     x1, y1, _ = _plan_point(plans, start, length, row - 1)
     x2, y2, z2 = _plan_point(plans, start, length, row)
@@ -105,7 +116,7 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
     every normal is turned by the angle (cos, sin) about the vertical, the same way for both agents
     (a right-hand rule: agents pressing on a plane slide round each other); and with a deceleration
     > 0 the row at h = horizon of a pair whose plan ends close in (their braking displacements
-    tau v shorten the gap) is a terminal braking row: the plane separates the two plans' braking
+    tau v shorten the gap by more than CLOSING; both tau at most LOOKAHEAD_MAX) is a terminal braking row: the plane separates the two plans' braking
     points p(Hp) + tau v(Hp) (:func:`_braking_point`) and the row keeps p_i(Hp) + tau_i v_i(Hp)
     on the agent's side (look-ahead tau_i), so a pair's plans end where both can still stop apart. ``NO_CROSSING``: the plain planes.
     Returns used (p,) bool, how many are used, normal (used m, 3), offset (used m), and each row's
@@ -151,15 +162,17 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
         sign = 1.0 if me < senders[a] else -1.0
         shift = step - msg_step[a]  # the same for both plans
         end = shift + first + m  # the plans' row at h = horizon
-        bix, biy, biz, box, boy, boz, tau, closing = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
+        bix, biy, biz, box, boy, boz, tau, tau_j, closing = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
         if decel > 0.0:
             bix, biy, biz, tau = _braking_point(own, own_start[b], own_length[b], end, ts, decel, jerk, lag)
-            box, boy, boz, _ = _braking_point(plans, start[a], length[a], end, ts, decel, jerk, lag)
+            box, boy, boz, tau_j = _braking_point(plans, start[a], length[a], end, ts, decel, jerk, lag)
             ix, iy = mine[b, m - 1, 0], mine[b, m - 1, 1]
             ox, oy, _ = _plan_point(plans, start[a], length[a], end)
             # whether the braking displacements tau v shorten the pair's gap at the plans' ends (the
             # same sum, negated twice, for the neighbour: both make the same choice)
-            closing = (ix - ox) * ((bix - ix) - (box - ox)) + (iy - oy) * ((biy - iy) - (boy - oy)) < 0.0
+            gap = np.hypot(ix - ox, iy - oy)
+            closing = ((ix - ox) * ((bix - ix) - (box - ox)) + (iy - oy) * ((biy - iy) - (boy - oy)) < -CLOSING * gap
+                       and tau <= LOOKAHEAD_MAX and tau_j <= LOOKAHEAD_MAX)
         c, s = (turn_c, turn_s) if closing else (1.0, 0.0)
         for h in range(m):
             ix, iy, iz = mine[b, h, 0], mine[b, h, 1], mine[b, h, 2]
