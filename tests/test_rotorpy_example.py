@@ -156,8 +156,8 @@ def test_a_vehicle_that_loses_control_stops_the_run_with_exit_1(tmp_path):
     from swarmpc import load_scenario
     from swarmpc.scenario import parse_scenario, scenario_to_toml
 
-    data = load_scenario("case2").model_dump(mode="json")
-    data["duration"] = 4.5
+    data = load_scenario("case1").model_dump(mode="json")  # the climb: the vehicle tips within 2 s
+    data["duration"] = 3.0
     path = tmp_path / "short.toml"
     path.write_text(scenario_to_toml(parse_scenario(data, "test")))
     proc = _run(str(path), "--attitude", "rotorpy", "--motor-lag", "0.1", "--out", str(tmp_path / "run"))
