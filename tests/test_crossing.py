@@ -23,7 +23,7 @@ def swap(n: int, radius: float, duration: float, jitter: float):
     data = {"name": f"swap{n}", "duration": duration,
             "reference": {"type": "hover", "position": [0.0, 0.0, -2.0]},
             "agents": [{"start": s, "offset": [-s[0], -s[1], 0.0]} for s in starts],
-            "simulation": {"integrator": "rk4"}}
+            "simulation": {"integrator": "rk4"}, "avoidance": {"crossing_rule": True}}
     sc = parse_scenario(data, "swap")
     return sc, swarmpc.Simulation(sc).run()
 

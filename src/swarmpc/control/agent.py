@@ -17,6 +17,7 @@ from ..coordination.avoidance import (
     DeviationBound,
     Tightening,
     braking_planes,
+    NO_CROSSING,
     crossing_rule,
     neighbour_keepouts,
     obstacle_keepouts,
@@ -141,7 +142,7 @@ class AgentController:
         self.braking = Braking(
             decel=BRAKING_THRUST * pl.input_bound * g, jerk=g * pl.delta_bound / self.ts, lag=pl.attitude_lag
         )
-        self.crossing = crossing_rule(self.braking)  # the separating planes' crossing-traffic rule
+        self.crossing = crossing_rule(self.braking) if av.crossing_rule else NO_CROSSING  # [avoidance] crossing_rule
         self._cascade = Cascade(self) if Cascade.usable(self) else None
 
     def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:

@@ -122,10 +122,11 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
 
     def _slack_column(self, step: np.ndarray, kind: np.ndarray) -> np.ndarray:
         """Decision-vector column of each row's slack: near rows share one, far rows one per kind;
-        in the safe formulation the agent rows at h = Hp (the terminal braking rows of the
-        separating planes) take the braking slack: one that cannot be met must not loosen the far
+        with ``[avoidance] crossing_rule`` the agent rows at h = Hp (the terminal braking rows of
+        the separating planes) take the braking slack: one that cannot be met must not loosen the far
         keep-out rows (each slack relaxes every row of its kind at once)."""
-        terminal = (step == self.cfg.prediction_horizon) & (kind == Kind.AGENT) & self.graded
+        terminal = ((step == self.cfg.prediction_horizon) & (kind == Kind.AGENT) & self.graded
+                    & self.avoid.crossing_rule)
         kind = np.where(terminal, int(Kind.BRAKING), kind)
         return np.where((step <= NEAR_STEPS) & (kind != Kind.BRAKING), 2 * self.hc + NEAR, 2 * self.hc + kind)
 

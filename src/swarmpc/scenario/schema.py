@@ -152,6 +152,9 @@ class AvoidanceConfig(Strict):
     margin, margin_growth, margin_growth_steps: tightening
     eps(h) = margin + margin_growth * min(h, margin_growth_steps) (m) added to r_ag on each side
     of a separating plane, and to r_ag + r_obs (defaults of the first two depend on the formulation).
+    crossing_rule: safe formulation only: for a pair whose plan ends close in on each other, the
+        separating planes turn 5 deg to the right (both agents alike) and the row at h = Hp keeps
+        the braking point p + tau v on the agent's side (docs/safety.md, "Crossing traffic").
     braking_rows: safe formulation only: the plan must end where the vehicle can still brake clear
     of every sensed obstacle (terminal braking rows, ``avoidance.braking_planes``).
     """
@@ -165,6 +168,7 @@ class AvoidanceConfig(Strict):
     margin_growth: Annotated[float, Field(ge=0, le=0.1)] = None  # type: ignore[assignment]
     margin_growth_steps: Annotated[int, Field(ge=0, le=200)] = 25
     braking_rows: bool = True
+    crossing_rule: bool = False
 
     @model_validator(mode="before")
     @classmethod
