@@ -43,7 +43,7 @@ def _unit_rows_old(vectors, fallback):
 
 
 def separating_planes_old(step, own_history, inbox, horizon, tight, deviation, first_step=2):
-    """The NumPy implementation before the compiled kernel (ca36226)."""
+    """The NumPy reference implementation of the compiled kernel."""
     rows = slice(first_step - 1, horizon)
     mine, theirs, own_r, msg_r, signs, ages, covered = [], [], [], [], [], [], {}
     for msg in inbox.values():
@@ -196,7 +196,7 @@ def test_reference_on_grid_is_position_velocity_of_the_grid(name):
 
 
 def obstacle_planes_old(sensed, around, ts, radius, tight):
-    """avoidance.obstacle_planes before the kernel (ca36226): keep-outs, tightened, linearised."""
+    """avoidance.obstacle_planes in NumPy (the reference): keep-outs, tightened, linearised."""
     horizon = around.shape[0]
     steps = np.arange(1, horizon + 1)
     centers = np.concatenate([o.center + np.outer(steps * ts, o.velocity) for o in sensed])
@@ -209,7 +209,7 @@ def obstacle_planes_old(sensed, around, ts, radius, tight):
 
 
 def braking_planes_old(sensed, tail, horizon, ts, radius, tight, braking):
-    """avoidance.braking_planes before the kernel (ca36226)."""
+    """avoidance.braking_planes in NumPy (the reference)."""
     vel = (tail[2] - tail[1]) / ts
     vel[2] = 0.0
     speed = float(np.hypot(vel[0], vel[1]))
