@@ -143,8 +143,4 @@ def test_table_v_figures_are_pinned(flown):
     np.testing.assert_allclose((err**2).mean(axis=0).mean(axis=0), want["mse"], rtol=FIGURES_RTOL, atol=0)
     np.testing.assert_allclose(np.linalg.norm(err, axis=2).mean(axis=0), want["mean_distance"],
                                rtol=FIGURES_RTOL, atol=0)
-    pos = res.positions
-    gaps = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-    n = pos.shape[1]
-    gaps[:, np.arange(n), np.arange(n)] = np.inf
-    assert gaps.min() == pytest.approx(want["min_separation"], rel=FIGURES_RTOL)
+    assert closest_pair_per_step(res.positions).min() == pytest.approx(want["min_separation"], rel=FIGURES_RTOL)

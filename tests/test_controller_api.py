@@ -10,6 +10,8 @@ import pytest
 import swarmpc
 from swarmpc.dynamics.state import POS, STATE_DIM
 
+from independent import closest_pair_per_step
+
 
 def _short(name: str, duration: float, **tables) -> swarmpc.Scenario:
     from swarmpc.scenario import parse_scenario
@@ -75,9 +77,7 @@ def test_recorder_writes_a_run_folder_that_loads_back(case2_both, tmp_path):
     np.testing.assert_allclose(again.states, mine.states, rtol=1e-8, atol=1e-8)
     assert again.metrics["guarantee"] == mine.metrics["guarantee"]
     pos = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)[:, 3:6].reshape(mine.t.size, -1, 3)
-    gaps = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-    gaps[:, np.arange(3), np.arange(3)] = np.inf
-    assert gaps.min() >= 2 * mine.scenario.vehicle.radius
+    assert closest_pair_per_step(pos).min() >= 2 * mine.scenario.vehicle.radius
 
 
 def test_recorder_refuses_steps_out_of_order():

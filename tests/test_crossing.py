@@ -13,6 +13,8 @@ import pytest
 import swarmpc
 from swarmpc.scenario import parse_scenario
 
+from independent import closest_pair_per_step
+
 ARRIVED = 0.3  # m: every agent this close to its goal
 
 
@@ -28,14 +30,6 @@ def swap(n: int, radius: float, duration: float, jitter: float):
     return sc, swarmpc.Simulation(sc).run()
 
 
-def separations(pos: np.ndarray) -> np.ndarray:
-    """(K+1,) the smallest distance between two agents at each step, m."""
-    d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-    n = pos.shape[1]
-    d[:, np.arange(n), np.arange(n)] = np.inf
-    return d.min(axis=(1, 2))
-
-
 def arrival_time(sc, res) -> float | None:
     """s: the first time every agent is within ARRIVED of its goal (None: never)."""
     arrived = np.all(np.linalg.norm(res.positions - res.reference, axis=-1) < ARRIVED, axis=1)
@@ -45,7 +39,7 @@ def arrival_time(sc, res) -> float | None:
 @pytest.mark.parametrize("jitter", [0.01, 0.0])
 def test_ten_agent_swap_keeps_separation_and_arrives(jitter):
     sc, res = swap(10, 4.0, 12.0, jitter)
-    sep = separations(res.positions)
+    sep = closest_pair_per_step(res.positions)
     assert sep.min() >= 2.0 * sc.vehicle.radius, (sep.min(), int(np.argmin(sep)))
     assert res.metrics["guarantee"]["near_infeasible_steps"] == 0  # condition (B) at every step
     when = arrival_time(sc, res)
@@ -56,6 +50,6 @@ def test_symmetric_six_agent_swap_arrives():
     """Exactly symmetric starts: without the right-hand turn of the planes the six agents meet at the
     centre, press on their planes from all sides and stand there (30 s without arriving)."""
     sc, res = swap(6, 3.0, 16.0, 0.0)
-    assert separations(res.positions).min() >= 2.0 * sc.vehicle.radius
+    assert closest_pair_per_step(res.positions).min() >= 2.0 * sc.vehicle.radius
     when = arrival_time(sc, res)
     assert when is not None and when < 15.0, when

@@ -139,8 +139,9 @@ class Simulation:
         """Step k's commands (agent order) into the recording, and the thrust and set-points the
         inner loop holds."""
         self.recorder.record(k, self.states, cmds, masks)
-        for i, cmd in enumerate(cmds):
-            self._thrust[i], self._setpoint[i] = cmd.thrust, cmd.setpoint
+        rec = self.recorder.recording
+        self._thrust[:] = rec.thrust[k]
+        self._setpoint[:] = rec.setpoint[k]
 
     def _advance_plant(self, wind: np.ndarray | None = None) -> None:
         """The inner loop (see :mod:`.inner_loop`): every agent's PID and the plant, ``rate_multiple``
@@ -163,8 +164,8 @@ class Simulation:
         else:  # any plant: the PID, then the plant's step, per sub-interval
             for _ in range(sub):
                 torque = pid_step(states, setpoints, integral, kp, ki, kd, dt_pid, i_lim, t_lim)
-                states = np.array(self.plant.step(states, PlantInputs(thrust, torque, wind), dt_in), dtype=float,
-                                  order="C")
+                states = np.ascontiguousarray(self.plant.step(states, PlantInputs(thrust, torque, wind), dt_in),
+                                              dtype=float)
                 if states.shape != (self.n, STATE_DIM):
                     raise ValueError(f"the plant returned states of shape {states.shape}, not ({self.n}, {STATE_DIM})")
             finite = np.all(np.isfinite(states))

@@ -27,6 +27,21 @@ GRID_OPTIONS = ("agents", "trials", "seed", "formulation", "duration", "turbulen
                 "burst_length", "delay_jitter", "set", "shard", "out")
 
 
+def _check_links(conditions) -> None:
+    """The links' options, checked as the ``[communication]`` table checks them (one rule, one place)."""
+    from pydantic import ValidationError
+
+    from ..scenario.schema import CommunicationConfig
+
+    try:
+        CommunicationConfig(delay_steps=conditions.delay_steps, loss=conditions.loss,
+                            burst_length=conditions.burst_length, delay_jitter_steps=conditions.delay_jitter_steps)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"]) or "links"
+        raise UsageError(f"--loss / --burst-length / --delay-jitter ({where}): {err['msg']}") from None
+
+
 def _shard(text: str | None) -> tuple[int, int]:
     if text is None:
         return (1, 1)
@@ -88,12 +103,7 @@ def _start(args) -> tuple[list[dict], Path]:
     )
     if not conditions.loss < 1.0 or conditions.wind_speed > 30.0:
         raise UsageError("--loss must be in [0, 1) and --wind-speed in [0, 30] m/s")
-    if conditions.burst_length > 1000.0 or conditions.delay_jitter_steps > 1000:
-        raise UsageError("--burst-length must be in [1, 1000] messages and --delay-jitter in 0..1000 steps")
-    if conditions.burst_length > 1.0 and conditions.loss > 0.0 and \
-            conditions.loss / (conditions.burst_length * (1.0 - conditions.loss)) > 1.0:
-        raise UsageError(f"--loss {conditions.loss} cannot be reached with --burst-length {conditions.burst_length}: "
-                         f"use --burst-length >= {conditions.loss / (1.0 - conditions.loss):.3g}")
+    _check_links(conditions)
     overrides = tuple(_override_item(item) for item in args.set or ())
     shard = _shard(args.shard)
     out = Path(args.out)
