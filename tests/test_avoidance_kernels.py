@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from solvers import through_solver
 
 from swarmpc.coordination.avoidance import (
     MAX_PLAN_AGE,
@@ -311,7 +312,7 @@ def test_sensed_planes_are_the_linearised_sensed_keepouts(seed):
 def test_avoidance_row_counts_are_the_kind_counts(name, formulation):
     """AgentController.constraints counts the AGENT and OBSTACLE rows from its parts (no bincount
     of the stacked rows): the same numbers as counting the kinds. (The compiled agent step, off
-    here, counts them too: tests/test_cascade.py checks its counts against these.)"""
+    here, counts them too: tests/test_agent_step.py checks its counts against these.)"""
     from swarmpc.bench import truncated
     from swarmpc.simulation import Simulation
 
@@ -323,7 +324,7 @@ def test_avoidance_row_counts_are_the_kind_counts(name, formulation):
     sim = Simulation(truncated(parse_scenario(data, "test"), 220), integrator="rk4")  # case2 senses from 161
     seen = {"rows": 0, "obstacle": 0, "unplanned": 0}
     for agent in sim.agents:
-        agent._cascade = None  # the Python path, through constraints
+        through_solver(agent)  # the reference step, through constraints
         inner = agent.constraints
 
         def check(obs, inbox, around, inner=inner):
@@ -350,8 +351,8 @@ def test_every_safe_row_says_what_it_is_about():
     agent_failure), every half-space row the agents pass to their x-y MPC has a source
     (HalfSpaces.source): another agent for agent rows, a scenario obstacle for obstacle rows, and
     one of an obstacle's two rows for braking rows; so the warm start keys rows by source. (On the
-    Python path, where the rows are objects; the compiled agent step makes the same rows, and its
-    closed loops equal these bit for bit, warm starts included: tests/test_cascade.py.)"""
+    reference step, where the rows are objects; the compiled agent step makes the same rows, and
+    its closed loops equal these bit for bit, warm starts included: tests/test_agent_step.py.)"""
     import swarmpc
     from swarmpc.bench import truncated
     from swarmpc.control.planar import PlanarMPC
@@ -371,7 +372,7 @@ def test_every_safe_row_says_what_it_is_about():
             seen.clear()
             sim = swarmpc.Simulation(sc, integrator="rk4")
             for agent in sim.agents:
-                agent._cascade = None
+                through_solver(agent)  # the reference step: the rows as objects
             sim.run()
             owner = {id(a.planar): a.id for a in sim.agents}
             n, m = len(sc.agents), len(sc.obstacles)

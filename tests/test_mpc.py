@@ -10,48 +10,25 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import quadprog
 
 import swarmpc
-from swarmpc.control.agent import AgentController
 from swarmpc.control.altitude import AltitudeMPC, Fallback
 from swarmpc.control.planar import PlanarMPC
-from swarmpc.control.qp import DAQPSolver, QPStatus, QuadraticProgram, SLSQPSolver, make_solver
+from swarmpc.control.qp import DAQPSolver, QPStatus, QuadraticProgram, SLSQPSolver
 from swarmpc.kernels.setpoints import attitude_setpoint
 from swarmpc.kernels.tracking import cumulative_rows, tracking_terms
 from swarmpc.coordination.constraints import HalfSpaces, KeepOuts, Kind, keepout_distances
-from swarmpc.coordination.messages import PlanMessage
 from swarmpc.dynamics import TABLE_I, S
 from swarmpc.dynamics.rigid_body import rotation_matrices
 from swarmpc.scenario import load_scenario, loads_scenario, parse_scenario
 from swarmpc.scenario.schema import AltitudeMPCConfig, AvoidanceConfig, PlanarMPCConfig
+from solvers import assert_same_solution, cost_matrices, record_planar, solve_with_quadprog, stacked
 
 TS = 0.02
 G = 9.81
 
 
 # -- independent prediction matrices ---------------------------------------------------------
-def stacked(ts: float, hp: int, hc: int, beta: float, gamma: float, p0: float, v0: float, u_prev: float):
-    """Positions and velocities over h = 1..Hp as P = P0 + Sp ΔU, V = V0 + Sv ΔU, built by
-    unrolling x_h = A^h x_0 + sum_{i<h} A^(h-1-i) (B u_i + G) with u = u_prev + M ΔU."""
-    A = np.array([[1.0, ts], [0.0, 1.0]])
-    B = np.array([0.0, beta])
-    Gv = np.array([0.0, gamma])
-    x0 = np.array([p0, v0])
-    gam = np.zeros((hp, 2, hp))  # d x_h / d u_i
-    free = np.zeros((hp, 2))
-    for h in range(1, hp + 1):
-        free[h - 1] = np.linalg.matrix_power(A, h) @ x0
-        for i in range(h):
-            Ap = np.linalg.matrix_power(A, h - 1 - i)
-            gam[h - 1, :, i] = Ap @ B
-            free[h - 1] += Ap @ Gv
-    M = np.array([[1.0 if i >= j else 0.0 for j in range(hc)] for i in range(hp)])
-    free = free + gam @ np.full(hp, u_prev)
-    S_ = gam @ M  # (hp, 2, hc)
-    return free[:, 0], S_[:, 0, :], free[:, 1], S_[:, 1, :]
-
-
 def least_squares_moves(P0, Sp, V0, Sv, p_ref, v_ref, q1, q2, r):
     hc = Sp.shape[1]
     A = np.vstack((np.sqrt(q1) * Sp, np.sqrt(q2) * Sv, np.sqrt(r) * np.eye(hc)))
@@ -59,80 +36,7 @@ def least_squares_moves(P0, Sp, V0, Sv, p_ref, v_ref, q1, q2, r):
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
-def cost_matrices(P0, Sp, V0, Sv, p_ref, v_ref, q1, q2, r):
-    """J = 0.5 x'Hx + f'x + c for the tracking cost (9)/(17), from scratch."""
-    hc = Sp.shape[1]
-    H = 2 * (q1 * Sp.T @ Sp + q2 * Sv.T @ Sv + r * np.eye(hc))
-    f = 2 * (q1 * Sp.T @ (P0 - p_ref) + q2 * Sv.T @ (V0 - v_ref))
-    return H, f
-
-
 # -- quadprog as the reference solver -------------------------------------------------------
-def solve_with_quadprog(qp: QuadraticProgram):
-    """Returns x, or None when quadprog reports the constraints inconsistent.
-
-    quadprog (Goldfarb-Idnani) breaks down on Hessians with condition numbers beyond ~1e9, which
-    the heavily penalised slacks produce; it is therefore run on the Jacobi-scaled problem
-    x = D y, D = diag(1 / sqrt(H_ii)) (an exact change of variables), and x is mapped back.
-    """
-    n = qp.n
-    d = 1.0 / np.sqrt(np.diag(qp.H))
-    H = d[:, None] * (0.5 * (qp.H + qp.H.T)) * d[None, :]
-    f = d * qp.f
-    A = qp.A * d[None, :]
-    lb, ub = qp.lb / d, qp.ub / d
-    cols, rhs = [], []
-    eq_rows = qp.eq.astype(bool)
-    for i in np.flatnonzero(eq_rows):
-        cols.append(A[i])
-        rhs.append(qp.lower[i])
-    meq = len(cols)
-    eye = np.eye(n)
-    for j in range(n):
-        if np.isfinite(lb[j]):
-            cols.append(eye[j])
-            rhs.append(lb[j])
-        if np.isfinite(ub[j]):
-            cols.append(-eye[j])
-            rhs.append(-ub[j])
-    for i in np.flatnonzero(~eq_rows):
-        if np.isfinite(qp.lower[i]):
-            cols.append(A[i])
-            rhs.append(qp.lower[i])
-        if np.isfinite(qp.upper[i]):
-            cols.append(-A[i])
-            rhs.append(-qp.upper[i])
-    try:
-        y = quadprog.solve_qp(H, -f, np.array(cols).T, np.array(rhs), meq)[0]
-    except ValueError as exc:
-        assert "inconsistent" in str(exc)
-        return None
-    return d * y
-
-
-def assert_same_solution(qp, x_a, x_b, first_moves=(0,), obj_rtol=1e-7, move_atol=1e-5):
-    obj_a, obj_b = qp.objective(x_a), qp.objective(x_b)
-    scale = max(1.0, abs(obj_a), abs(obj_b), float(np.abs(qp.f).max(initial=0.0)) * 1e-3)
-    assert abs(obj_a - obj_b) <= obj_rtol * scale, (obj_a, obj_b)
-    for i in first_moves:
-        assert abs(x_a[i] - x_b[i]) <= move_atol, (i, x_a[i], x_b[i])
-    assert qp.violation(x_a) < 1e-6
-
-
-class RecordingSolver:
-    """Delegates to a real back end and keeps every QP and solution."""
-
-    def __init__(self, inner):
-        self.inner = inner
-        self.name = inner.name
-        self.calls: list[tuple[QuadraticProgram, object]] = []
-
-    def solve(self, qp, x0=None):
-        sol = self.inner.solve(qp, x0)
-        self.calls.append((qp, sol))
-        return sol
-
-
 # -- scenarios -------------------------------------------------------------------------------
 def single_agent(ref_start, duration=3.0) -> str:
     return f"""
@@ -359,175 +263,12 @@ def test_planar_slsqp_path_agrees_with_daqp_without_keepouts():
 
 
 # =============================================================================================
-# QP back ends: DAQP against quadprog
-# =============================================================================================
-def random_planar_like_qp(rng) -> QuadraticProgram:
-    hc, hp = int(rng.choice([3, 6])), 40
-    n = 2 * hc + 2
-    beta = -TS * rng.uniform(8, 12)
-    H = np.zeros((n, n))
-    f = np.zeros(n)
-    u_prev = rng.uniform(-0.2, 0.2, 2)
-    sens = []
-    for a in range(2):
-        P0, Sp, V0, Sv = stacked(TS, hp, hc, beta, 0.0, rng.normal(), rng.normal(), u_prev[a])
-        ref = rng.normal(scale=2.0) + np.zeros(hp)
-        Ha, fa = cost_matrices(P0, Sp, V0, Sv, ref, np.zeros(hp), 1.5, 0.5, 0.01)
-        sl = slice(a * hc, (a + 1) * hc)
-        H[sl, sl], f[sl] = Ha, fa
-        sens.append((P0, Sp))
-    w = 10.0 ** rng.uniform(3, 8)  # slack penalties over the range the planar MPC uses
-    H[2 * hc, 2 * hc] = H[2 * hc + 1, 2 * hc + 1] = 2 * w
-    f[2 * hc] = f[2 * hc + 1] = w
-    lb = np.concatenate((np.full(2 * hc, -0.05), [0.0, 0.0]))
-    ub = np.concatenate((np.full(2 * hc, 0.05), [1e3, 1e3]))
-    cum = np.tril(np.ones((hc, hc)))
-    rows = [np.hstack((cum, np.zeros((hc, hc + 2)))), np.hstack((np.zeros((hc, hc)), cum, np.zeros((hc, 2))))]
-    lower = [np.full(hc, -0.2 - u_prev[0]), np.full(hc, -0.2 - u_prev[1])]
-    upper = [np.full(hc, 0.2 - u_prev[0]), np.full(hc, 0.2 - u_prev[1])]
-    m = int(rng.integers(5, 60))  # half-space rows n^T p(h) + s >= b, like the keep-outs
-    for _ in range(m):
-        h = int(rng.integers(1, hp))
-        ang = rng.uniform(0, 2 * np.pi)
-        nx, ny = np.cos(ang), np.sin(ang)
-        row = np.zeros(n)
-        row[:hc] = nx * beta * sens[0][1][h]
-        row[hc : 2 * hc] = ny * beta * sens[1][1][h]
-        row[2 * hc + int(rng.integers(0, 2))] = 1.0
-        rows.append(row[None, :])
-        lower.append(np.array([rng.normal(scale=0.3)]))
-        upper.append(np.array([np.inf]))
-    A = np.vstack(rows)
-    return QuadraticProgram(H, f, lb, ub, A, np.concatenate(lower), np.concatenate(upper),
-                            np.zeros(A.shape[0], dtype=bool))
-
-
-def random_altitude_like_qp(rng) -> QuadraticProgram:
-    hp, hc = 40, 3
-    phi, theta = rng.uniform(-0.3, 0.3, 2)
-    beta = -TS * np.cos(phi) * np.cos(theta)
-    f_prev = rng.uniform(5, 15)
-    z0 = rng.uniform(-3, 0)
-    P0, Sp, V0, Sv = stacked(TS, hp, hc, beta, TS * G, z0, rng.normal(scale=0.3), f_prev)
-    ref = np.full(hp, z0 + rng.choice([0.1, 0.5, 3.0]) * rng.normal())
-    H, f = cost_matrices(P0, Sp, V0, Sv, ref, np.zeros(hp), 2.0, 0.05, 0.01)
-    cum = np.tril(np.ones((hc, hc)))
-    A = np.vstack((cum, Sp[-1], Sv[-1]))
-    lower = np.concatenate((np.full(hc, -20 - f_prev), [ref[-1] - P0[-1], -V0[-1]]))
-    upper = np.concatenate((np.full(hc, 20 - f_prev), [ref[-1] - P0[-1], -V0[-1]]))
-    eq = np.array([False] * hc + [True, True])
-    return QuadraticProgram(H, f, np.full(hc, -5.0), np.full(hc, 5.0), A, lower, upper, eq)
-
-
-def test_daqp_agrees_with_quadprog_on_random_planar_like_qps():
-    rng = np.random.default_rng(5)
-    solver = DAQPSolver()
-    for _ in range(60):
-        qp = random_planar_like_qp(rng)
-        sol = solver.solve(qp)
-        assert sol.status is QPStatus.OPTIMAL
-        ref = solve_with_quadprog(qp)
-        hc = (qp.n - 2) // 2
-        assert_same_solution(qp, sol.x, ref, first_moves=(0, hc))
-        assert sol.objective == pytest.approx(qp.objective(sol.x), rel=1e-6, abs=1e-6)
-
-
-def test_daqp_agrees_with_quadprog_on_altitude_like_qps_with_equalities():
-    rng = np.random.default_rng(6)
-    solver = DAQPSolver()
-    n_feasible = n_infeasible = 0
-    for _ in range(60):
-        qp = random_altitude_like_qp(rng)
-        sol = solver.solve(qp)
-        ref = solve_with_quadprog(qp)
-        if ref is None:
-            n_infeasible += 1
-            assert sol.status is not QPStatus.OPTIMAL
-            continue
-        n_feasible += 1
-        assert sol.status is QPStatus.OPTIMAL
-        assert_same_solution(qp, sol.x, ref, first_moves=(0,))
-        np.testing.assert_allclose(qp.A[qp.eq] @ sol.x, qp.lower[qp.eq], atol=1e-7)
-    assert n_feasible > 5 and n_infeasible > 5  # both branches exercised
-
-
-def test_daqp_and_slsqp_agree_with_quadprog_on_small_dense_qps():
-    rng = np.random.default_rng(7)
-    for _ in range(20):
-        n, m = 5, 4
-        L = rng.normal(size=(n, n))
-        H = L @ L.T + 0.1 * np.eye(n)
-        f = rng.normal(size=n)
-        A = rng.normal(size=(m, n))
-        x_feas = rng.uniform(-0.5, 0.5, n)
-        lower = A @ x_feas - rng.uniform(0, 0.5, m)
-        upper = np.where(rng.random(m) < 0.5, A @ x_feas + rng.uniform(0, 0.5, m), np.inf)
-        eq = np.zeros(m, dtype=bool)
-        eq[0] = True
-        lower[0] = upper[0] = A[0] @ x_feas
-        qp = QuadraticProgram(H, f, np.full(n, -1.0), np.full(n, 1.0), A, lower, upper, eq)
-        ref = solve_with_quadprog(qp)
-        d = DAQPSolver().solve(qp)
-        s = SLSQPSolver().solve(qp)
-        assert d.status is QPStatus.OPTIMAL and s.status is QPStatus.OPTIMAL
-        np.testing.assert_allclose(d.x, ref, atol=1e-7)  # strictly convex and small: whole vector
-        np.testing.assert_allclose(s.x, ref, atol=1e-4)
-
-
-def test_daqp_reports_infeasible():
-    qp = QuadraticProgram(np.eye(2), np.zeros(2), np.full(2, -1.0), np.full(2, 1.0),
-                          np.array([[1.0, 1.0]]), np.array([5.0]), np.array([np.inf]), np.array([False]))
-    assert DAQPSolver().solve(qp).status is QPStatus.INFEASIBLE
-    assert SLSQPSolver().solve(qp).status is not QPStatus.OPTIMAL
-    assert qp.violation(np.array([1.0, 1.0])) == pytest.approx(3.0)
-    assert qp.violation(np.array([2.0, 0.0])) == pytest.approx(3.0)  # bound by 1 and row by 3
-    assert make_solver("daqp").name == "daqp"
-    with pytest.raises(ValueError):
-        make_solver("osqp")
-
-
-def _record(sim):
-    recorders = []
-    for agent in sim.agents:
-        rec = RecordingSolver(agent.planar.solver)
-        agent.planar.solver = rec
-        recorders.append(rec)
-    return recorders
-
-
-@pytest.mark.parametrize("formulation", ["paper", "safe"])
-def test_daqp_agrees_with_quadprog_on_real_planar_qps_with_avoidance_rows(formulation):
-    """Case 2's swarm with the obstacle moved next to the start so that both neighbour (eq. 20) and
-    obstacle (eq. 21) rows appear in the first second."""
-    data = load_scenario("case2").model_dump(mode="json")
-    data["duration"] = 1.0
-    data["obstacles"] = [{"center": [3.6, 2.4, -1.0], "radius": 1.0}]
-    data["avoidance"] = {"formulation": formulation}
-    sc = parse_scenario(data)
-    sim = swarmpc.Simulation(sc)
-    recorders = _record(sim)
-    result = sim.run()
-    assert result.solver.obstacle_rows.max() > 0 and result.solver.agent_rows.max() > 0
-    calls = [c for rec in recorders for c in rec.calls]
-    hc = sc.planar_mpc.control_horizon
-    checked = 0
-    for qp, sol in calls[::4]:
-        if qp.A.shape[0] <= 2 * hc:
-            continue  # no avoidance rows in this one
-        assert sol.status is QPStatus.OPTIMAL
-        ref = solve_with_quadprog(qp)
-        assert_same_solution(qp, sol.x, ref, first_moves=(0, hc))
-        checked += 1
-    assert checked >= 20
-
-
-# =============================================================================================
 # bounds in closed loop (Table IV)
 # =============================================================================================
 def test_bounds_hold_in_every_solve_of_a_closed_loop_run():
     sc = truncated("case1", 2.0)
     sim = swarmpc.Simulation(sc)
-    recorders = _record(sim)
+    recorders = record_planar(sim)
     planned = []  # (u_prev (2,), moves (2 Hc,)) per planar solve
     thrusts = []  # (f_prev, moves (Hc,)) per altitude solve
     for agent in sim.agents:

@@ -115,7 +115,8 @@ def test_viewer_plays_in_headless_chromium(run_dir):
             assert now != was  # the button toggles
             if now:
                 page.locator("#play").click()
-            assert not page.evaluate("swarmpcViewer.playing()")
+            # paused (or, if the click landed after the run's end and restarted it, stopped at its end)
+            page.wait_for_function("!swarmpcViewer.playing()", timeout=10000)
             shot = page.locator("#scene canvas").screenshot()
         finally:
             browser.close()

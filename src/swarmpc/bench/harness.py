@@ -42,9 +42,8 @@ class BenchConfig:
 
 def warm_up() -> float:
     """Compile (or load from the kernels' cache) the kernels and import everything; seconds taken.
-    Case 1 takes the compiled agent step (control/cascade.py); Case 2's start, with the
-    obstacle moved into range, the same with obstacle and braking rows; and with the paper's
-    formulation, the Python path through the MPCs' compiled steps."""
+    Case 1 (the compiled agent step, control/cascade.py, compiled once for every case it meets),
+    and Case 2's start with the obstacle moved into range in both formulations."""
     t0 = perf()
     sc = truncated(load_scenario("case1"), 3)
     for integ in ("rk45", "rk4"):

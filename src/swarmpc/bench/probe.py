@@ -98,28 +98,16 @@ def instrumented(sim: Simulation, probe: Probe) -> Iterator[Probe]:
                 probe.add("solve_in_daqp", getattr(solver, "last_c_time", 0.0))  # DAQP's own C timers
 
             solver.solve = _timed(solver.solve, solved)
-        for mpc in (agent.altitude, agent.planar):  # build + solve + plan in one compiled call (compiled_mpc)
-            step = getattr(mpc, "_compiled", None)
-            if step is not None:
-                def fused(_dt, _a, solver=mpc.solver, planar=mpc is agent.planar):
-                    c_time = solver.last_c_time  # the solve itself: DAQP's own C timers
-                    probe.add("solve", c_time)
-                    probe.add("solve_in_daqp", c_time)
-                    if planar:  # the x-y QP's set-up (each pass's, with re-linearisation passes)
-                        probe.add("daqp_setup_planar", solver.c_call.last_setup_time)
-
-                step.solve = _timed(step.solve, fused)
-        cascade = getattr(agent, "_cascade", None)
-        if cascade is not None:  # the whole step in one compiled call (control/cascade.py): its own clocks
+        cascade = agent._cascade
+        if cascade.usable():  # the whole step in one compiled call (control/cascade.py): its own clocks
             def whole(_dt, _a, cascade=cascade, solver=agent.altitude.solver):
-                if cascade.taken:  # (else the Python path ran: the wrappers above timed it)
-                    planes, altitude, planar = cascade.last_split  # the call's own clock
-                    probe.add("avoidance_rows", planes)
-                    probe.add("compiled_step_altitude", altitude)
-                    probe.add("compiled_step_planar", planar)
-                    probe.add("solve", solver.last_c_time)
-                    probe.add("solve_in_daqp", solver.last_c_time)
-                    probe.add("daqp_setup_planar", solver.c_call.last_setup_time)  # its last solve: the x-y QP
+                planes, altitude, planar = cascade.last_split  # the call's own clock
+                probe.add("avoidance_rows", planes)
+                probe.add("compiled_step_altitude", altitude)
+                probe.add("compiled_step_planar", planar)
+                probe.add("solve", solver.last_c_time)
+                probe.add("solve_in_daqp", solver.last_c_time)
+                probe.add("daqp_setup_planar", solver.c_call.last_setup_time)  # its last solve: the x-y QP
 
             cascade.update = _timed(cascade.update, whole)
     world = sim.world  # the simulator's own parts (in "simulator": the rest of the step)

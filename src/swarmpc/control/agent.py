@@ -27,10 +27,9 @@ from ..coordination.avoidance import (
     separating_planes,
 )
 from ..coordination.constraints import HalfSpaces, KeepOuts
-from ..coordination.messages import PlanMessage, plan_buffer
-from ..coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
+from ..coordination.messages import PlanMessage
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
-from ..dynamics.state import ANG, POS, S
+from ..dynamics.state import ANG, POS
 from ..dynamics.vehicle import Vehicle
 from ..observation import Observation
 from ..reference import Reference
@@ -38,9 +37,9 @@ from ..scenario.schema import Formulation, HoverReference, Scenario
 from .altitude import AltitudeMPC, MPCOutcome
 from .attitude import AttitudePID
 from .cascade import Cascade
+from .reference_step import ReferenceStep
 from .planar import PlanarMPC
 from .qp import make_solver
-from ..kernels.setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
 
 
 @dataclass(frozen=True)
@@ -98,9 +97,6 @@ class AvoidanceRows(NamedTuple):
     n_obstacle: int
 
 
-#: State indices as plain ints (NumPy indexes ~4x faster with an int than with an IntEnum member).
-_Z, _PHI, _THETA, _PSI = int(S.Z), int(S.PHI), int(S.THETA), int(S.PSI)
-
 #: Braking rows assume this fraction of the hover thrust (the altitude MPC may lower the thrust).
 BRAKING_THRUST = 0.75
 
@@ -143,16 +139,8 @@ class AgentController:
             decel=BRAKING_THRUST * pl.input_bound * g, jerk=g * pl.delta_bound / self.ts, lag=pl.attitude_lag
         )
         self.crossing = crossing_rule(self.braking) if av.crossing_rule else NO_CROSSING  # [avoidance] crossing_rule
-        self._cascade = Cascade(self) if Cascade.usable(self) else None
-
-    def _linearization_points(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """Own previous plan shifted to steps k+1..k+Hp (last point held); at k=0 a straight line."""
-        hp, plan = self.hp, self.plan
-        if plan is None:
-            return position + np.outer(np.arange(1, hp + 1) * self.ts, velocity)
-        out = np.empty((hp, 3))  # rows 2..Hp of the plan (Hp + 1 rows: handshake and update), then Hp again
-        out[:-1], out[-1] = plan[2:], plan[-1]
-        return out
+        self._cascade = Cascade(self)  # the step with DAQP's C path
+        self._reference = ReferenceStep(self)  # the step with any other solver object
 
     def constraints(self, obs: Observation, inbox: dict[int, PlanMessage], around: np.ndarray) -> AvoidanceRows:
         """Avoidance rows for this step: keep-out spheres (paper, eqs. 20-21, linearised by the
@@ -161,12 +149,8 @@ class AgentController:
         Also returns, per neighbour covered by a separating plane, the step of the plan pair used."""
         av, r = self.scenario.avoidance, self.vehicle.radius
         if av.formulation is Formulation.PAPER:
-            agents = neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin)
-            obstacles = obstacle_keepouts(obs.obstacles, self.hp, self.ts, r, av.margin)
-            unheard = sensed_agent_keepouts(obs.neighbours.without(inbox), self.hp, self.ts, r, self.tightening,
-                                            self.deviation)
-            keep = KeepOuts.concat([agents, obstacles, unheard])
-            return AvoidanceRows(keep, HalfSpaces.empty(), {}, len(agents) + len(unheard), len(obstacles))
+            keep, n_agent, n_obstacle = self.paper_keepouts(obs, inbox)
+            return AvoidanceRows(keep, HalfSpaces.empty(), {}, n_agent, n_obstacle)
         planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation,
                                             crossing=self.crossing)
         unplanned = obs.neighbours.without(covered)
@@ -181,76 +165,40 @@ class AgentController:
         return AvoidanceRows(KeepOuts.empty(), HalfSpaces.concat(parts), covered, len(planes) + len(sensed),
                              len(obstacles))
 
+    def paper_keepouts(self, obs: Observation, inbox: dict[int, PlanMessage]) -> tuple[KeepOuts, int, int]:
+        """The paper formulation's rows (eqs. 20-21): keep-out spheres around the neighbours' plans,
+        the sensed obstacles and the neighbours sensed but unheard; and how many are about agents
+        and about obstacles. The x-y MPC linearises them around its previous plan."""
+        av, r = self.scenario.avoidance, self.vehicle.radius
+        agents = neighbour_keepouts(obs.step, inbox, self.hp, r, av.margin)
+        obstacles = obstacle_keepouts(obs.obstacles, self.hp, self.ts, r, av.margin)
+        unheard = sensed_agent_keepouts(obs.neighbours.without(inbox), self.hp, self.ts, r, self.tightening,
+                                        self.deviation)
+        return KeepOuts.concat([agents, obstacles, unheard]), len(agents) + len(unheard), len(obstacles)
+
     def fail(self, state: np.ndarray) -> None:
         """From now on: silent, and holding the position it has (a hover at it), avoiding nothing."""
         self.failed = True
         self.reference = Reference(HoverReference(type="hover", position=tuple(float(v) for v in state[POS])))
 
     def update(self, obs: Observation, inbox: dict[int, PlanMessage]) -> AgentCommand:
-        """One MPC step: altitude first, then x-y with this step's thrust (Sec. III-D)."""
-        state = obs.state
+        """One MPC step: altitude first, then x-y with this step's thrust (Sec. III-D): with DAQP in
+        one compiled call (:class:`~.cascade.Cascade`), with any other solver object through the
+        reference step (:class:`~.reference_step.ReferenceStep`)."""
         vel = self._inertial_velocity(obs)
         # the references at k..k+max(Hp_z, Hp) once; row 0 is recorded, each MPC takes the next Hp
         ref_p, ref_v = self.reference.on_grid(obs.time, self.ts, self._ref_len)
         ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
-        if self._cascade is not None:  # the safe formulation's step in one compiled call (cascade.py)
-            command = self._cascade.update(obs, inbox, vel, ref_now, ref_p, ref_v)
-            if command is not None:
-                return command
-        hz, hp = self.hp_z, self.hp
-        alt = self.altitude.update(
-            state[_Z], vel[2], state[_PHI], state[_THETA], self.thrust, ref_p[:hz, 2], ref_v[:hz, 2],
-        )
-        thrust = float(alt.u[0])
-        z_plan = _fit_horizon(alt.positions, hp)
-        ref_p, ref_v = ref_p[:hp, :2], ref_v[:hp, :2]
-        around = self._linearization_points(state[POS], vel)
-        around[:, 2] = z_plan
-        if self.failed:
-            keep, half, plan_steps, n_agent, n_obstacle = KeepOuts.empty(), HalfSpaces.empty(), {}, 0, 0
-        else:
-            keep, half, plan_steps, n_agent, n_obstacle = self.constraints(obs, inbox, around)
-        u_prev, u_meas, gain_thrust, input_bound = self._planar_inputs(state, thrust)
-        pl = self.planar.update(state[POS][:2], vel[:2], gain_thrust, u_prev, ref_p, ref_v, z_plan, keep, half, around,
-                                u_meas, input_bound=input_bound)
-        return self._command(state, thrust, alt, pl, n_agent, n_obstacle, plan_steps, ref_now)
-
-    def _planar_inputs(self, state: np.ndarray, thrust: float) -> tuple:
-        """The x-y MPC's u(k-1), realised u (11a-b), the thrust of its gain and its input bound.
-
-        With thrust compensation it decides in hover-thrust units (u_n = u f_t / (m g)), so the
-        x-y model's gain -Ts f_t/m is the constant -Ts g and plans stay valid when the thrust
-        changes; :meth:`_command` applies u = u_n m g / f_t(k), within |u| <= input_bound. The
-        bound in those units is input_bound f_t(k) / (m g) (:func:`~.cascade.cascade_step` makes
-        the same inputs inside its call)."""
-        realised = np.array(virtual_from_attitude(state[_PHI], state[_THETA], state[_PSI]))
-        if not self.scenario.planar_mpc.thrust_compensation:
-            return self.planar_u_prev, realised, thrust, None
-        hover = self.vehicle.hover_thrust
-        return (self.planar_u_prev, realised * (self.thrust / hover), hover,
-                self.scenario.planar_mpc.input_bound * thrust / hover)
+        if self.plan is None:
+            raise RuntimeError(f"agent {self.id}: update before its initial plan (initial_message)")
+        step = self._cascade if self._cascade.usable() else self._reference
+        return step.update(obs, inbox, vel, ref_now, ref_p, ref_v)
 
     @property
     def planar_u_prev(self) -> np.ndarray:
         """The x-y MPC's own u(k-1): in hover-thrust units with thrust compensation, else the
         input applied (both paths of :meth:`update` start from it)."""
         return self.virtual_nominal if self.scenario.planar_mpc.thrust_compensation else self.virtual
-
-    def _command(self, state: np.ndarray, thrust: float, alt: MPCOutcome, pl: MPCOutcome, n_agent: int,
-                 n_obstacle: int, plan_steps: dict[int, int], ref_now: np.ndarray) -> AgentCommand:
-        """The step's command from the two MPCs' outcomes; the agent's plan (for its message) and
-        the inputs it holds until the next step."""
-        u_x, u_y = pl.u.tolist()
-        if self.scenario.planar_mpc.thrust_compensation:  # back from hover-thrust units (_planar_inputs)
-            u_x, u_y = from_hover_units(u_x, u_y, self.vehicle.hover_thrust, thrust,
-                                        self.scenario.planar_mpc.input_bound)
-            applied = np.array([u_x, u_y])
-        else:
-            applied = pl.u
-        setpoint = np.array([*attitude_setpoint(u_x, u_y, state[_PSI]), 0.0])  # psi_d = 0 (paper, Sec. IV-A)
-        buffer = plan_buffer(pl.positions.shape[0] + 1)  # the message is made in it
-        buffer[2], buffer[3:] = state[POS], pl.positions
-        return self._commit(thrust, applied, setpoint, buffer, alt, pl, n_agent, n_obstacle, plan_steps, ref_now)
 
     def _commit(self, thrust: float, applied: np.ndarray, setpoint: np.ndarray, buffer: np.ndarray, alt: MPCOutcome,
                 pl: MPCOutcome, n_agent: int, n_obstacle: int, plan_steps: dict[int, int],
@@ -303,10 +251,3 @@ class AgentController:
         """Inner loop: torques (3,) for the current set-point."""
         rates = euler_rates(state[None, :])[0]
         return self.pid.update(state[ANG], rates, self.setpoint)
-
-
-def _fit_horizon(values: np.ndarray, horizon: int) -> np.ndarray:
-    """Truncate, or extend by holding the last value, to ``horizon`` entries."""
-    if values.size >= horizon:
-        return values[:horizon].copy()
-    return np.concatenate((values, np.full(horizon - values.size, values[-1])))

@@ -108,10 +108,7 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
         beta = self.gain(phi, theta)
         args = self.step_args(z, z_rate, thrust_prev, beta, z_ref, z_rate_ref)
         t0 = time.perf_counter()
-        if self._compiled is not None:  # build, solve and plan in one compiled call
-            solved = self._compiled.solve(args, beta)
-        else:
-            solved = self._solve(args, beta)
+        solved = self._solve(args, beta)
         return self.outcome(*solved, thrust_prev, time.perf_counter() - t0)
 
     def gain(self, phi: float, theta: float) -> float:
@@ -138,8 +135,8 @@ class AltitudeMPC(compiled_mpc.CompiledStepOwner):
         return Fallback.NONE if solves == 1 or not self.cfg.terminal_constraints else Fallback.SOFT
 
     def _solve(self, args: tuple, beta: float):
-        """The generic path of :class:`~.compiled_mpc.AltitudeStep`'s ``solve`` (any solver), with
-        the same result: (moves, status of the first solve, of the last, solves, iterations, plan),
+        """The solves through the solver object (the reference step; with DAQP the compiled agent
+        step makes the same ones, :func:`~swarmpc.kernels.mpc_step.altitude_step`): (moves, status of the first solve, of the last, solves, iterations, plan),
         the moves zero and the plan the previous thrust held's when the last solve is not optimal."""
         cfg, axis, hc = self.cfg, self.axis, self.hc
         terminal = cfg.terminal_constraints

@@ -16,10 +16,13 @@ Keep-out rows are half-spaces in 3D with the agent's own altitude plan fixed:
 The slack is needed: x(1), y(1) do not depend on the moves (forward Euler), so a row at h = 1
 cannot be met by the optimiser when agents start close or a plane moves.
 
-Two solver paths share the cost: DAQP (keep-out spheres linearised around the previous plan,
-re-linearised ``relinearizations`` times around the new one), and SLSQP on the nonconvex OCP
-with true distances (the paper's SQP). In the safe formulation there are no keep-outs: SLSQP then
-solves the same QP as DAQP.
+The MPC holds the problem's constants; :meth:`PlanarMPC.update` is the reference step's x-y
+solve through the solver object (:mod:`.reference_step`): a convex solver takes the keep-out
+spheres linearised around the previous plan, re-linearised ``relinearizations`` times around the
+new one, and SLSQP the nonconvex OCP with true distances (the paper's SQP). In the safe
+formulation there are no keep-outs: SLSQP then solves the same QP as DAQP. With DAQP the agent's
+compiled step (:func:`~swarmpc.kernels.cascade.cascade_step`) builds and solves the same problems
+from these constants.
 """
 
 from __future__ import annotations
@@ -226,9 +229,6 @@ class PlanarMPC(compiled_mpc.CompiledStepOwner):
 
         def solve(hs: HalfSpaces):
             """One QP pass: x, status, iterations, plan (None unless optimal), free responses."""
-            if self._compiled is not None:  # build, solve and plan in one compiled call
-                args = self._step_args(pos_xy, vel_xy, u_prev, u_meas, gain, bound, ref_p, ref_v, previous, z_plan, hs)
-                return self._compiled.solve(args, self.rows_before_presolve(len(hs)), gain, z_plan)
             qp, free_p, free_v = self._assemble(hs, gain, bound, pos_xy, vel_xy, u_prev, u_meas, ref_p, ref_v, z_plan,
                                                 previous)
             sol = self.solver.solve(qp)

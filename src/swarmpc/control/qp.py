@@ -52,7 +52,7 @@ class DAQPSolver:
     the number of rows m is the same too (rows are assumed to keep their meaning between
     consecutive MPC steps; when they do not, DAQP only needs more iterations), otherwise that of
     the simple bounds only. Same optimum up to rounding (~1e-14 on Case 1), not bit-identical to
-    a cold start (``benchmarks/warm_keys.py`` measures it).
+    a cold start.
 
     After each solve, ``last_c_time`` holds DAQP's own setup + solve time (s) of that call,
     measured inside the C library (it is built with PROFILING).

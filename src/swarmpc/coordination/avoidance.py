@@ -82,10 +82,6 @@ class Tightening:
     def at(self, steps: np.ndarray) -> np.ndarray:
         return self.margin + self.growth * np.minimum(steps, self.growth_steps)
 
-    def __getstate__(self) -> dict:
-        """Pickled without what :func:`tight_steps` keeps on it."""
-        return {name: value for name, value in self.__dict__.items() if name != "_steps"}
-
 
 def separating_planes(
     step: int,
@@ -184,16 +180,11 @@ def covered_by(msgs: list[PlanMessage], made: dict[int, int], used: np.ndarray, 
     return {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
 
 
+@lru_cache(maxsize=256)
 def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:
-    """eps(h) for h = first_step..horizon (read-only; computed once per range and kept on ``tight``,
-    through its instance dict: hashing a dataclass for a cache key costs more than the lookup)."""
-    memo = tight.__dict__.get("_steps")
-    if memo is None:
-        memo = tight.__dict__["_steps"] = {}
-    out = memo.get((first_step, horizon))
-    if out is None:
-        out = memo[(first_step, horizon)] = tight.at(np.arange(first_step, horizon + 1))
-        out.setflags(write=False)
+    """eps(h) for h = first_step..horizon (read-only; computed once per tightening and range)."""
+    out = tight.at(np.arange(first_step, horizon + 1))
+    out.setflags(write=False)
     return out
 
 

@@ -57,6 +57,8 @@ class SensedAgents:
 
 
 NO_AGENTS = SensedAgents(np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
+for _empty in (NO_AGENTS.agents, NO_AGENTS.positions, NO_AGENTS.velocities):
+    _empty.setflags(write=False)  # shared: read-only, as a sensor's report is
 
 
 @dataclass(frozen=True)

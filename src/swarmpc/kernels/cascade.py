@@ -3,6 +3,8 @@ Python side is :class:`~swarmpc.control.cascade.Cascade`."""
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 from numba import types
 
@@ -12,9 +14,9 @@ from ..dynamics.state import POS, S
 from . import altitude_rows, daqp_c, planar_rows
 from .mpc_step import _optimal, altitude_step, planar_step, row_buffers
 from .planar_rows import planar_plan_into
-from .planes import plane_layout, separating_rows
+from .planes import plane_layout, separating_rows, tangent_rows
 from .qp_status import status_code
-from .safe_rows import safe_rows
+from .safe_rows import _append, safe_rows
 from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
 
 _Z, _PHI, _THETA, _PSI = int(S.Z), int(S.PHI), int(S.THETA), int(S.PSI)
@@ -23,6 +25,26 @@ _clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32
 
 
 _MONOTONIC = 1  # CLOCK_MONOTONIC (Linux), as time.perf_counter
+
+#: What :func:`cascade_step` needs of the avoidance rows that does not change (one per agent):
+#: first: the first prediction step with a separating plane, minus one; max_age: the oldest plan
+#: used, steps; tables: eps(h) of the planes (h = first+1..Hp), then h Ts, eps(h) and the drift
+#: bound of the sensed vehicles and eps(h) of the obstacles (h = 1..Hp), m and s, in one array;
+#: a_max (m/s^2), dev_ts (s), cap (m): the drift bound 0.5 a_max t^2 <= cap; radius: r_ag, m;
+#: eps_end: eps(Hp), m; braking: whether obstacles get braking rows; decel (m/s^2), jerk (m/s^3),
+#: lag (s): the braking model; centred: m, the centring tolerance of the braking rows;
+#: crossing: the crossing-traffic rule (cos, sin, decel, jerk, lag), ``planes.NO_CROSSING`` off.
+PlaneConstants = namedtuple("PlaneConstants", "first max_age tables a_max dev_ts cap radius eps_end braking decel "
+                                              "jerk lag centred crossing")
+
+#: What :func:`cascade_step` needs of the agent that does not change: beta_scale = -Ts/m (s/kg);
+#: thrust_lower, thrust_upper: the thrust bounds (10f), N; ts: Ts, s; mass: m, kg; compensate:
+#: whether thrust compensation is on; hover: m g, N; input_bound: |u| bound of (18f).
+AgentConstants = namedtuple("AgentConstants", "beta_scale thrust_lower thrust_upper ts mass compensate hover "
+                                              "input_bound")
+
+#: Where :func:`cascade_step` writes into its ``out`` buffer (offsets; :func:`out_layout`).
+OutLayout = namedtuple("OutLayout", "moves apos avel x pvel thrust u applied setpoint used")
 
 
 @jit
@@ -36,7 +58,8 @@ def out_layout(hc_z, hp_z, n, hp):
     """Where :func:`cascade_step` writes into its ``out`` buffer: the offsets of the altitude moves
     (Hc_z,), its positions and velocities (Hp_z,), the x-y decision x (n,), the x-y velocities
     (Hp, 2), f_t(k) (1,), the x-y input u(k) (2,), the input applied (2,) and the attitude
-    set-point (3,), then the buffer's size."""
+    set-point (3,), then (``used``) where the flags of the plans used start: the size of the
+    fixed part (an :data:`OutLayout`)."""
     o_apos = hc_z
     o_avel = o_apos + hp_z
     o_x = o_avel + hp_z
@@ -45,7 +68,36 @@ def out_layout(hc_z, hp_z, n, hp):
     o_u = o_thrust + 1
     o_applied = o_u + 2
     o_set = o_applied + 2
-    return 0, o_apos, o_avel, o_x, o_pvel, o_thrust, o_u, o_applied, o_set, o_set + 3
+    return OutLayout(0, o_apos, o_avel, o_x, o_pvel, o_thrust, o_u, o_applied, o_set, o_set + 3)
+
+
+@jit
+def _with_keepouts(rows, keeps, around):
+    """``rows`` followed by the keep-out spheres ``keeps`` (steps, centres, distances, kinds)
+    linearised around ``around`` (Hp, 3) (``constraints.linearize``: no look-ahead, no source)."""
+    k_step, k_center, k_distance, k_kind = keeps
+    points = np.empty((k_step.shape[0], 3))
+    for i in range(k_step.shape[0]):
+        points[i] = around[k_step[i] - 1]
+    normal, offset = tangent_rows(points, k_center, k_distance)
+    return _append(rows, k_step, normal, offset, k_kind, np.zeros(k_step.shape[0]),
+                   np.full(k_step.shape[0], -1, np.int64))
+
+
+@jit
+def _planar_pass(args, gain, z_plan, ws, x, pos, pvel, pl_fixed, grown):
+    """One x-y solve (:func:`~.mpc_step.planar_step`), made again in larger row buffers when the
+    rows kept do not fit (as ``PlanarStep.solve``; the caller keeps the larger buffers: ``grown``
+    rows, or 0). Returns the solve's exit flag, iterations, DAQP time, whether x is finite, and
+    ``grown``."""
+    n = x.shape[0]
+    fixed = pl_fixed if grown == 0 else (pl_fixed[0], pl_fixed[1]) + row_buffers(grown, n)
+    flag, iters, c_time, finite, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, *fixed)
+    if needed:
+        grown = max(2 * needed, 64)
+        flag, iters, c_time, finite, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, pl_fixed[0],
+                                                          pl_fixed[1], *row_buffers(grown, n))
+    return flag, iters, c_time, finite, grown
 
 
 @jit
@@ -55,8 +107,11 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
 
     ``planes``: what the rows are made from this step: :func:`~swarmpc.kernels.planes.
     separating_rows`' plans (the received ones stacked, the own ones, the own id, the step), the
-    sensed vehicles (ids, positions, velocities, radius) and the sensed obstacles
-    (:func:`~swarmpc.kernels.safe_rows.stacked_obstacles`); ``plane_consts``: what does not
+    sensed vehicles (ids, positions, velocities, radius), the sensed obstacles
+    (:func:`~swarmpc.kernels.safe_rows.stacked_obstacles`), and keep-out spheres to be linearised
+    around the own previous plan (the paper formulation's eqs. 20-21: steps, centres, distances,
+    kinds; :func:`~swarmpc.kernels.planes.tangent_rows`) with the number of passes (1 + the
+    re-linearisations around each pass's plan); ``plane_consts``: what does not
     change (the planes' and :func:`~swarmpc.kernels.safe_rows.safe_rows`' constants, the
     tables in one array); ``alt_consts``,
     ``alt_scratch``: :func:`~.compiled_mpc.altitude_step`'s constants and buffer, its DAQP
@@ -77,18 +132,20 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     used, the rows the x-y buffer was grown to or 0, and the seconds taken by the planes, the
     altitude MPC and the x-y MPC)."""
     t0 = _now(clock)
-    others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r, obstacles = planes
-    first, max_age, tables, a_max, dev_ts, cap, radius, eps_end, braking, decel, jerk, lag, centred, crossing = \
-        plane_consts
-    beta_scale, thrust_lower, thrust_upper, ts, mass, compensate, hover, input_bound = agent_consts
+    others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r, obstacles, keeps, passes = planes
+    pc, ac = plane_consts, agent_consts
+    first, tables, radius, crossing = pc.first, pc.tables, pc.radius, pc.crossing
+    ts, mass, compensate, hover, input_bound = ac.ts, ac.mass, ac.compensate, ac.hover, ac.input_bound
+    thrust_lower, thrust_upper = ac.thrust_lower, ac.thrust_upper
     hp = plan.shape[0] - 1
     e = hp - first  # tables: eps(h) of the planes (h = first+1..Hp), then h ts, eps(h) and the drift of the
     # sensed vehicles and eps(h) of the obstacles (h = 1..Hp)
     eps, s_times, s_eps = tables[:e], tables[e:e + hp], tables[e + hp:e + 2 * hp]
     s_drift, o_eps = tables[e + 2 * hp:e + 3 * hp], tables[e + 3 * hp:]
-    row_consts = (radius, ts, s_times, s_eps, s_drift, o_eps, eps_end, braking, decel, jerk, lag, centred)
-    used, count, normal, offset, hs_lead = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max,
-                                                           dev_ts, cap, crossing)
+    row_consts = (radius, ts, s_times, s_eps, s_drift, o_eps, pc.eps_end, pc.braking, pc.decel, pc.jerk, pc.lag,
+                  pc.centred)
+    used, count, normal, offset, hs_lead = separating_rows(others, mine, me, step, hp, first, pc.max_age, eps,
+                                                           pc.a_max, pc.dev_ts, pc.cap, crossing)
     hs_step, hs_kind, hs_source, unplanned = plane_layout(others, used, first + 1, hp, sensed)
     t1 = _now(clock)
     # the altitude MPC (AltitudeMPC.gain, step_args and update), its moves zero and its plan the
@@ -98,10 +155,12 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     pl_c = planar_rows.planar_constants(*pl_fixed[0])
     sp_xy, sv_xy = pl_c.sp, pl_c.sv
     hc, n = sp_xy.shape[1], pl_c.lb.shape[0]
-    o_moves, o_apos, o_avel, o_x, o_pvel, o_thrust, o_u, o_applied, o_set, o_used = out_layout(hc_z, hp_z, n, hp)
+    o = out_layout(hc_z, hp_z, n, hp)
+    o_moves, o_apos, o_avel, o_x, o_pvel, o_thrust = o.moves, o.apos, o.avel, o.x, o.pvel, o.thrust
+    o_u, o_applied, o_set, o_used = o.u, o.applied, o.setpoint, o.used
     moves, a_pos, a_vel = out[o_moves:o_apos], out[o_apos:o_avel], out[o_avel:o_x]
     phi, theta, psi = state[_PHI], state[_THETA], state[_PSI]
-    beta = altitude_rows.adaptive_gain(beta_scale, phi, theta)
+    beta = altitude_rows.adaptive_gain(ac.beta_scale, phi, theta)
     alt_args = (state[_Z], vel[2], thrust_prev, beta, ref_p[:hp_z, 2], ref_v[:hp_z, 2], thrust_lower - thrust_prev,
                 thrust_upper - thrust_prev)
     alt_ws = ws[:daqp_c.WS_SLOT] + alt_slot
@@ -134,16 +193,27 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
         hs, n_sensed_rows, n_obstacle_rows = safe_rows(hs, unplanned, sensed, sensed_p, sensed_v, sensed_r, obstacles,
                                                        around, plan[-3:], row_consts)
         t_sensed = _now(clock) - t2
+    x, pos, pvel = out[o_x:o_pvel], buffer[3:], out[o_pvel:o_thrust].reshape((hp, 2))
+    k_step = keeps[0]
+    base = hs
+    if k_step.shape[0]:
+        hs = _with_keepouts(base, keeps, around)
     args = (state[_P0:_P0 + 2], vel[0:2], u_prev, u_meas, gain, bound, ref_p[:hp, :2], ref_v[:hp, :2], around,
             z_plan) + hs
-    x, pos, pvel = out[o_x:o_pvel], buffer[3:], out[o_pvel:o_thrust].reshape((hp, 2))
-    flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, *pl_fixed)
-    grown = 0
-    if needed:  # as PlanarStep.solve: room for the rows kept (the caller keeps the larger buffers)
-        grown = max(2 * needed, 64)
-        flag_p, iters_p, c_pl, finite_p, needed = planar_step(args, gain, z_plan, ws, x, pos, pvel, pl_fixed[0],
-                                                              pl_fixed[1], *row_buffers(grown, n))
-    if not _optimal(flag_p, finite_p):  # as PlanarMPC.outcome: the inputs held, the plan of no moves
+    flag_p, iters_p, c_pl, finite_p, grown = _planar_pass(args, gain, z_plan, ws, x, pos, pvel, pl_fixed, 0)
+    if k_step.shape[0] and passes > 1 and _optimal(flag_p, finite_p):
+        # re-linearise the keep-outs around each pass's plan (as PlanarMPC.update); a pass that is not
+        # optimal ends them, the last optimal one stands
+        x_t, pos_t, pvel_t = np.empty(x.shape[0]), np.empty((hp, 3)), np.empty((hp, 2))
+        for _ in range(passes - 1):
+            hs = _with_keepouts(base, keeps, pos.copy())
+            args = args[:10] + hs
+            f, its, c, fin, grown = _planar_pass(args, gain, z_plan, ws, x_t, pos_t, pvel_t, pl_fixed, grown)
+            iters_p, c_pl = iters_p + its, c_pl + c
+            if not _optimal(f, fin):
+                break
+            x[:], pos[:], pvel[:] = x_t, pos_t, pvel_t
+    elif not _optimal(flag_p, finite_p):  # as PlanarMPC.outcome: the inputs held, the plan of no moves
         x[:] = 0.0
         free_p, free_v = planar_rows.scratch_views(pl_fixed[1], n, hp)[2:]
         planar_plan_into(x, gain, sp_xy, sv_xy, free_p, free_v, z_plan, pos, pvel)

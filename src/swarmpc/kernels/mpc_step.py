@@ -1,12 +1,10 @@
-"""Each MPC step's QP built, solved by DAQP and turned into a plan in one compiled call.
+"""Each MPC's QP built, solved by DAQP and turned into a plan inside the agent's compiled step
+(:func:`~.cascade.cascade_step`), and the buffers the two MPCs keep for it.
 
-The generic path of :class:`~.planar.PlanarMPC` and :class:`~.altitude.AltitudeMPC` builds a
-:class:`~.qp_problem.QuadraticProgram` (one compiled call), hands it to a solver (a second one,
-through Python), and computes the plan (a third). With DAQP's C entry point available
-(:func:`~.daqp_c.daqp_c_available`), :func:`planar_step` and :func:`altitude_step` do the same
-three things in one call, with the same kernels (:func:`~.planar_rows.planar_qp`,
-:func:`~.altitude_rows.altitude_qp`, :func:`~.daqp_c.warm_solve`) on the same data, so the results are
-the same bit for bit (``tests/test_compiled_mpc.py``); what goes is the Python between them.
+The reference step (``control/reference_step.py``) builds the same problems with the same kernels
+(:func:`~.planar_rows.planar_qp`, :func:`~.altitude_rows.altitude_qp`) and hands them to a solver
+object; :func:`planar_step` and :func:`altitude_step` solve them with DAQP's C entry point
+(:func:`~.daqp_c.warm_solve`) and compute the plan in the same call.
 """
 
 from __future__ import annotations
@@ -19,7 +17,6 @@ from .prediction import axis_plan
 from . import altitude_rows, planar_rows
 from .altitude_rows import altitude_constants, altitude_qp, soften_terminal
 from .planar_rows import planar_constants, planar_plan_into, planar_qp
-from ..control.qp_problem import QPStatus, _status_of
 from .qp_status import status_code
 
 
@@ -29,10 +26,10 @@ def usable(solver) -> bool:
 
 
 class CompiledStepOwner:
-    """Mixin of the MPCs: setting ``solver`` also sets ``_compiled``, the MPC's compiled step
-    (``step_class``) when the solver is DAQP's C path, else None (the generic path: any solver,
-    e.g. one that records its problems). Set ``solver`` last in ``__init__``: the step reads the
-    MPC's sizes."""
+    """Mixin of the MPCs: setting ``solver`` also sets ``_compiled``, the buffers of the MPC's part
+    of the compiled agent step (``step_class``) when the solver is DAQP's C path, else None (the
+    agent then takes the reference step: any solver, e.g. one that records its problems). Set
+    ``solver`` last in ``__init__``: the buffers are sized from the MPC."""
 
     step_class: type
 
@@ -109,21 +106,6 @@ class PlanarStep:
         mpc = self.mpc
         return self.call.workspace(mpc.n, mpc.n + total, max(total, mpc.n_keys_by_source))
 
-    def solve(self, args: tuple, total: int, gain: float, z_plan: np.ndarray):
-        """One pass: (x (n,), status, iterations, (positions, velocities) or None when not optimal,
-        free_p, free_v); ``total``: the rows before the presolve."""
-        mpc = self.mpc
-        n, hp = mpc.n, mpc.axis.hp
-        x, pos, vel = np.empty(n), np.empty((hp, 3)), np.empty((hp, 2))
-        ws = self.workspace(total)
-        flag, iters, c_time, finite, needed = planar_step(args, gain, z_plan, ws, x, pos, vel, *self._fixed)
-        if needed:  # more rows kept than there is room for: make room, once
-            self._fit(2 * needed)
-            flag, iters, c_time, finite, needed = planar_step(args, gain, z_plan, ws, x, pos, vel, *self._fixed)
-        mpc.solver.last_c_time = c_time
-        status = _status_of(flag, finite)
-        return x, status, iters, ((pos, vel) if status is QPStatus.OPTIMAL else None), self.free_p, self.free_v
-
 
 @jit
 def altitude_step(args, consts, beta, scratch, ws, moves, pos, vel):
@@ -176,18 +158,6 @@ class AltitudeStep:
         self.call = mpc.solver.c_call
         hc, hp = mpc.hc, mpc.axis.hp
         self.scratch = np.empty(altitude_rows.scratch_size(hc, hp))  # altitude_step's outputs
-
-    def solve(self, args: tuple, beta: float):
-        """(moves (Hc,), status of the first solve, status of the last, solves, iterations, plan);
-        the moves zero and the plan the held thrust's when the last solve is not optimal
-        (:func:`altitude_step` makes them)."""
-        mpc = self.mpc
-        hc, hp = mpc.hc, mpc.axis.hp
-        moves, pos, vel = np.empty(hc), np.empty(hp), np.empty(hp)
-        flag0, finite0, flag, finite, solves, iters, c_time = altitude_step(
-            args, mpc._consts, beta, self.scratch, self.workspace(), moves, pos, vel)
-        mpc.solver.last_c_time = c_time
-        return moves, _status_of(flag0, finite0), _status_of(flag, finite), solves, iters, (pos, vel)
 
     def workspace(self) -> tuple:
         hc = self.mpc.hc

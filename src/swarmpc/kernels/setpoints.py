@@ -1,6 +1,6 @@
 """Angle set-points from the virtual controls: eqs. (11)-(13), solved exactly.
 
-Compiled (scalars in, scalars out) so that the agent's Python path and its one-call step
+Compiled (scalars in, scalars out) so that the agent's reference step and its compiled step
 (:mod:`.cascade`) run the same code: called from Python they cost less than the pure-Python
 arithmetic did, and the results are the same bit for bit (libm's sin, cos and asin either way).
 """
