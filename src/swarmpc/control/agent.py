@@ -16,14 +16,11 @@ from ..coordination.avoidance import (
     Braking,
     DeviationBound,
     Tightening,
-    braking_planes,
     NO_CROSSING,
     crossing_rule,
     neighbour_keepouts,
     obstacle_keepouts,
-    obstacle_planes,
     sensed_agent_keepouts,
-    sensed_planes,
     separating_planes,
 )
 from ..coordination.constraints import HalfSpaces, KeepOuts
@@ -40,6 +37,8 @@ from .cascade import Cascade
 from .reference_step import ReferenceStep
 from .planar import PlanarMPC
 from .qp import make_solver
+from ..kernels.cascade import safe_row_constants
+from ..kernels.safe_rows import safe_rows, stacked_obstacles
 
 
 @dataclass(frozen=True)
@@ -147,23 +146,24 @@ class AgentController:
         planar MPC) or separating and tangent planes (safe formulation). Neighbours without a usable
         plan (lost, delayed, failed) but within sensing range are kept out as moving spheres.
         Also returns, per neighbour covered by a separating plane, the step of the plan pair used."""
-        av, r = self.scenario.avoidance, self.vehicle.radius
+        av = self.scenario.avoidance
         if av.formulation is Formulation.PAPER:
             keep, n_agent, n_obstacle = self.paper_keepouts(obs, inbox)
             return AvoidanceRows(keep, HalfSpaces.empty(), {}, n_agent, n_obstacle)
         planes, covered = separating_planes(obs.step, self.history, inbox, self.hp, self.tightening, self.deviation,
                                             crossing=self.crossing)
-        unplanned = obs.neighbours.without(covered)
-        if not len(unplanned) and not obs.obstacles:  # the usual case: planes only
+        sensed = obs.neighbours
+        unplanned = np.array([j not in covered for j in sensed.agents.tolist()], dtype=bool)
+        if not unplanned.any() and not obs.obstacles:  # the usual case: planes only
             return AvoidanceRows(KeepOuts.empty(), planes, covered, len(planes), 0)
-        obstacles = obstacle_planes(obs.obstacles, around, self.ts, r, self.tightening)
-        sensed = sensed_planes(unplanned, around, self.ts, r, self.tightening, self.deviation)
-        parts = [planes, obstacles, sensed]
-        if av.braking_rows and self.plan is not None:
-            parts.append(braking_planes(obs.obstacles, self.plan[-3:], self.hp, self.ts, r, self.tightening,
-                                        self.braking))
-        return AvoidanceRows(KeepOuts.empty(), HalfSpaces.concat(parts), covered, len(planes) + len(sensed),
-                             len(obstacles))
+        # the obstacles', the unheard vehicles' and the braking rows after the planes, as the compiled
+        # step joins them (the same kernel)
+        fields = (planes.step, planes.normal, planes.offset, planes.kind, planes.lead, planes.source)
+        rows, n_sensed, n_obstacle = safe_rows(fields, unplanned, sensed.agents, sensed.positions, sensed.velocities,
+                                               sensed.radius, stacked_obstacles(obs.obstacles), around,
+                                               self.plan[-3:],
+                                               safe_row_constants(self._cascade.plane_consts, self.ts, self.hp))
+        return AvoidanceRows(KeepOuts.empty(), HalfSpaces(*rows), covered, len(planes) + n_sensed, n_obstacle)
 
     def paper_keepouts(self, obs: Observation, inbox: dict[int, PlanMessage]) -> tuple[KeepOuts, int, int]:
         """The paper formulation's rows (eqs. 20-21): keep-out spheres around the neighbours' plans,

@@ -72,6 +72,18 @@ def out_layout(hc_z, hp_z, n, hp):
 
 
 @jit
+def safe_row_constants(pc, ts, hp):
+    """:func:`~.safe_rows.safe_rows`' ``consts`` from a :data:`PlaneConstants` (its ``tables``:
+    eps(h) of the planes at h = first+1..Hp, then h Ts, eps(h) and the drift bound of the sensed
+    vehicles and eps(h) of the obstacles at h = 1..Hp), Ts and Hp."""
+    tables, e = pc.tables, hp - pc.first
+    s_times, s_eps = tables[e:e + hp], tables[e + hp:e + 2 * hp]
+    s_drift, o_eps = tables[e + 2 * hp:e + 3 * hp], tables[e + 3 * hp:]
+    return (pc.radius, ts, s_times, s_eps, s_drift, o_eps, pc.eps_end, pc.braking, pc.decel, pc.jerk, pc.lag,
+            pc.centred)
+
+
+@jit
 def _with_keepouts(rows, keeps, around):
     """``rows`` followed by the keep-out spheres ``keeps`` (steps, centres, distances, kinds)
     linearised around ``around`` (Hp, 3) (``constraints.linearize``: no look-ahead, no source)."""
@@ -134,16 +146,12 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     t0 = _now(clock)
     others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r, obstacles, keeps, passes = planes
     pc, ac = plane_consts, agent_consts
-    first, tables, radius, crossing = pc.first, pc.tables, pc.radius, pc.crossing
+    first, tables, crossing = pc.first, pc.tables, pc.crossing
     ts, mass, compensate, hover, input_bound = ac.ts, ac.mass, ac.compensate, ac.hover, ac.input_bound
     thrust_lower, thrust_upper = ac.thrust_lower, ac.thrust_upper
     hp = plan.shape[0] - 1
-    e = hp - first  # tables: eps(h) of the planes (h = first+1..Hp), then h ts, eps(h) and the drift of the
-    # sensed vehicles and eps(h) of the obstacles (h = 1..Hp)
-    eps, s_times, s_eps = tables[:e], tables[e:e + hp], tables[e + hp:e + 2 * hp]
-    s_drift, o_eps = tables[e + 2 * hp:e + 3 * hp], tables[e + 3 * hp:]
-    row_consts = (radius, ts, s_times, s_eps, s_drift, o_eps, pc.eps_end, pc.braking, pc.decel, pc.jerk, pc.lag,
-                  pc.centred)
+    eps = tables[:hp - first]
+    row_consts = safe_row_constants(pc, ts, hp)
     used, count, normal, offset, hs_lead = separating_rows(others, mine, me, step, hp, first, pc.max_age, eps,
                                                            pc.a_max, pc.dev_ts, pc.cap, crossing)
     hs_step, hs_kind, hs_source, unplanned = plane_layout(others, used, first + 1, hp, sensed)

@@ -1,9 +1,9 @@
-"""One step's avoidance rows of the safe formulation in compiled code, joined in the order
-:meth:`~swarmpc.control.agent.AgentController.constraints` joins them: the separating planes,
-the obstacles' tangent planes (:func:`~.avoidance.obstacle_planes`), the tangent planes of the
-vehicles sensed but not covered by a plane (:func:`~.avoidance.sensed_planes`), and the braking
-rows (:func:`~.avoidance.braking_planes`), through the kernels those functions call, so the rows
-are the same bit for bit. The one-call agent step (:mod:`swarmpc.control.cascade`) uses it.
+"""One step's avoidance rows of the safe formulation after the separating planes, joined in one
+place for both steps (the compiled one, :func:`~.cascade.cascade_step`, and the reference step's
+:meth:`~swarmpc.control.agent.AgentController.constraints`): the obstacles' tangent planes (as
+:func:`~.avoidance.obstacle_planes`), the tangent planes of the vehicles sensed but not covered by
+a plane (as :func:`~.avoidance.sensed_planes`), and the braking rows (as
+:func:`~.avoidance.braking_planes`), through the kernels those functions call.
 
 Rows travel as :class:`~.constraints.HalfSpaces`' fields in order: (step, normal, offset, kind,
 lead, source). Sensed obstacles travel as one (M, 8) array, :func:`stacked_obstacles`.
