@@ -1,6 +1,7 @@
 """``swarmpc campaign``: many random, reproducible scenarios no one tuned for, per formulation and N.
 
 - :mod:`.generator`: the scenario of trial (seed, N, trial) (starts, reference, obstacles).
+- :mod:`.kinds`: ``--kind follow | swap | transitions``; the goal kinds' geometry, success and arrival time.
 - :mod:`.runner`: flying trials and each trial's figures, including the success definition (no
   separation or obstacle violation at any step, and mean distance to the reference over the last
   third below ``1 m + 1.4 r_ag sqrt(N)``); the submit / wait loop every backend shares.
@@ -24,6 +25,8 @@ _HOME = {
     "merge_campaigns": "engine", "resume_campaign": "engine", "run_campaign": "engine",
     "Conditions": "generator", "DEFAULT_DURATION": "generator", "FORMULATIONS": "generator",
     "TrialSpec": "generator", "make_scenario": "generator", "scenario_data": "generator",
+    "GOAL_KINDS": "kinds", "KINDS": "kinds", "KIND_DURATION": "kinds", "arrival_time": "kinds",
+    "goal_scenario_data": "kinds",
     "TIMING_COLUMNS": "runner", "TRIAL_COLUMNS": "runner", "campaign_specs": "runner", "run_trial": "runner",
     "run_trials": "runner", "tail_bound": "runner",
     "Plan": "store", "StoreError": "store",

@@ -23,8 +23,8 @@ from .backends import BACKENDS, BackendError
 EXIT_USAGE = 2
 DEFAULT_AGENTS = "3,5,10,20"
 DEFAULT_TRIALS = 50
-GRID_OPTIONS = ("agents", "trials", "seed", "formulation", "duration", "turbulence", "wind_speed", "delay", "loss",
-                "burst_length", "delay_jitter", "set", "shard", "out")
+GRID_OPTIONS = ("kind", "no_crossing_rule", "agents", "trials", "seed", "formulation", "duration", "turbulence",
+                "wind_speed", "delay", "loss", "burst_length", "delay_jitter", "set", "shard", "out")
 
 
 def _check_links(conditions) -> None:
@@ -68,17 +68,24 @@ def _backend(args) -> tuple[str, str | None]:
 
 def _start(args) -> tuple[list[dict], Path]:
     from .engine import resume_campaign, run_campaign
-    from .generator import DEFAULT_DURATION, FORMULATIONS, Conditions
+    from .generator import FORMULATIONS, Conditions
+    from .kinds import GOAL_KINDS, KIND_DURATION, KINDS
 
     workers, (backend, scheduler) = _workers(args), _backend(args)
     if args.resume is not None:
-        given = [f"--{name.replace('_', '-')}" for name in GRID_OPTIONS if getattr(args, name) is not None]
+        given = [f"--{name.replace('_', '-')}" for name in GRID_OPTIONS if getattr(args, name) not in (None, False)]
         given += ["--force"] if args.force else []
         if given:
             raise UsageError(f"--resume takes the campaign's parameters from its campaign.json; drop {given[0]}")
         out = Path(args.resume)
         return resume_campaign(out, workers=workers, progress=not args.quiet, backend=backend,
                                scheduler=scheduler), out
+    kind = "follow" if args.kind is None else args.kind
+    if kind not in KINDS:
+        raise UsageError(f"--kind {kind!r}: expected one of {', '.join(KINDS)}")
+    if args.no_crossing_rule and kind not in GOAL_KINDS:
+        raise UsageError(f"--no-crossing-rule: only with --kind {' or '.join(GOAL_KINDS)} "
+                         f"({kind} trials do not use the crossing rule)")
     agents = _int_list(DEFAULT_AGENTS if args.agents is None else args.agents, "--agents", 1, 1000)
     trials = _number(args.trials, "--trials", int, 1, DEFAULT_TRIALS)
     seed = _number(args.seed, "--seed", int, 0, 0)
@@ -86,7 +93,7 @@ def _start(args) -> tuple[list[dict], Path]:
     forms = list(dict.fromkeys(f.strip() for f in text.split(",") if f.strip()))
     if not forms or any(f not in FORMULATIONS for f in forms):
         raise UsageError(f"--formulation {text!r}: expected a comma-separated subset of {', '.join(FORMULATIONS)}")
-    duration = _number(args.duration, "--duration", float, 0.0, DEFAULT_DURATION)
+    duration = _number(args.duration, "--duration", float, 0.0, KIND_DURATION[kind])
     if not 0.0 < duration <= 3600.0:
         raise UsageError(f"--duration {args.duration}: expected seconds in (0, 3600]")
     levels = ("none", "light", "moderate", "severe")
@@ -109,7 +116,8 @@ def _start(args) -> tuple[list[dict], Path]:
     out = Path(args.out)
     return run_campaign(out, agents, trials, seed, forms, duration=duration, workers=workers,
                         progress=not args.quiet, conditions=conditions, overrides=overrides, backend=backend,
-                        scheduler=scheduler, shard=shard, force=args.force), out
+                        scheduler=scheduler, shard=shard, force=args.force, kind=kind,
+                        crossing_rule=kind in GOAL_KINDS and not args.no_crossing_rule), out
 
 
 def _merge(args) -> tuple[list[dict], Path]:
@@ -150,8 +158,10 @@ DESCRIPTION = (
     "parallel worker processes or on a Dask cluster. A trial succeeds if no two centres come closer than 2 r_ag, "
     "no agent comes closer than r_ag + r_obs to an obstacle centre, at any step, and the mean distance to the "
     "reference over the last third of the run is below 1 m + 1.4 r_ag sqrt(N) (1.73 / 1.94 / 2.33 / 2.88 m for "
-    "N = 3 / 5 / 10 / 20). Writes trials.csv (each trial as it finishes), summary.csv, summary.png, campaign.json, "
-    "and failures/*.toml (re-run with 'swarmpc run'). A killed campaign continues with --resume DIR; shard "
+    "N = 3 / 5 / 10 / 20). With --kind swap or transitions each agent flies to its own goal instead: success is "
+    "no separation or obstacle violation and every agent within 0.3 m of its goal at the end; the arrival time is "
+    "when all are, and stay, within 0.3 m. Writes trials.csv (each trial as it finishes), summary.csv, "
+    "summary.png, campaign.json, and failures/*.toml (re-run with 'swarmpc run'). A killed campaign continues with --resume DIR; shard "
     "folders (--shard K/M) are joined with 'swarmpc campaign merge DIR... --out DIR'. See docs/campaigns.md.")
 
 
@@ -160,11 +170,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "campaign", help="fly many random reproducible scenarios per formulation and N; trials.csv, summary",
         description=DESCRIPTION)
+    p.add_argument("--kind", default=None, help="what the agents do: follow (default: one shared moving reference "
+                   "past obstacles), swap (a circle of N agents, each to the antipodal point) or transitions "
+                   "(random starts to random goals, >= 1 m apart)")
+    p.add_argument("--no-crossing-rule", action="store_true", default=False,
+                   help="swap, transitions: fly the safe formulation without [avoidance] crossing_rule "
+                   "(on by default for these kinds)")
     p.add_argument("--agents", default=None, help=f"swarm sizes N, comma-separated (default {DEFAULT_AGENTS})")
     p.add_argument("--trials", default=None, help=f"trials per N (default {DEFAULT_TRIALS})")
     p.add_argument("--seed", default=None, help="campaign seed (default 0)")
     p.add_argument("--formulation", default=None, help="comma-separated: paper, safe (default both)")
-    p.add_argument("--duration", default=None, help="simulated seconds per trial (default 12)")
+    p.add_argument("--duration", default=None, help="simulated seconds per trial (default 12 for follow, "
+                   "30 for swap and transitions)")
     p.add_argument("--workers", default=None, help="worker processes (default: os.cpu_count()); with "
                    "--backend dask and no --scheduler, the LocalCluster's workers")
     p.add_argument("--backend", default=None, help="where trials run: local (default: processes on this "

@@ -22,6 +22,7 @@ from ..outputs import check_output_dir, prepare_output_dir
 from ..scenario import scenario_to_toml
 from .backends import Pool, check_backend, open_backend
 from .generator import DEFAULT_DURATION, Conditions, TrialSpec, make_scenario
+from .kinds import GOAL_KINDS, KINDS
 from .runner import run_trial, run_trials
 from .store import (
     Plan, StoreError, TrialLog, code_fingerprint, code_version, key_of, parameters_of, read_meta,
@@ -149,12 +150,19 @@ def run_campaign(out: Path, agents: Sequence[int], trials: int, seed: int, formu
                  duration: float = DEFAULT_DURATION, workers: int = 1, progress: bool = True,
                  conditions: Conditions = Conditions(), overrides: tuple = (), backend: str = "local",
                  scheduler: str | None = None, shard: tuple[int, int] = (1, 1), trial: Trial = run_trial,
-                 force: bool = False) -> list[dict]:
+                 force: bool = False, kind: str = "follow", crossing_rule: bool | None = None) -> list[dict]:
     """Fly every trial of the campaign (of shard ``k/m``: every m-th from the k-th) into ``out``,
     return the summary rows. ``out`` must be new or empty (resume a campaign in it instead), unless
-    ``force``: then it is emptied once the backend is up, just before the first write."""
+    ``force``: then it is emptied once the backend is up, just before the first write. ``kind``: what
+    the agents do (:mod:`.kinds`); ``crossing_rule``: whether a goal kind's safe trials use the
+    crossing rule (default: yes for goal kinds; follow trials never do)."""
+    if kind not in KINDS:
+        raise StoreError(f"--kind {kind!r}: expected one of {', '.join(KINDS)}")
+    crossing = kind in GOAL_KINDS if crossing_rule is None else bool(crossing_rule)
+    if crossing and kind not in GOAL_KINDS:
+        raise StoreError(f"the crossing rule is set by the goal kinds only ({', '.join(GOAL_KINDS)}), not by {kind}")
     plan = Plan(tuple(agents), trials, seed, tuple(formulations), float(duration), conditions, tuple(overrides),
-                tuple(shard))
+                tuple(shard), kind, crossing)
     if _is_campaign(out) and not force:
         raise StoreError(f"--out {out}: already holds a campaign; continue it with --resume {out}, "
                          "or add --force to replace it")
@@ -179,7 +187,12 @@ def resume_campaign(out: Path, workers: int = 1, progress: bool = True, backend:
         raise StoreError(f"--resume {out}: its trials ran other swarmpc code (commit "
                          f"{meta['code'].get('commit') or 'unknown'}); resume with that version or start anew")
     wanted = {spec_key(s) for s in plan.specs()}
-    stray = [key_of(r) for r in read_rows(out / "trials.csv", "--resume") if key_of(r) not in wanted]
+    rows = read_rows(out / "trials.csv", "--resume")
+    stray = [key_of(r) for r in rows if key_of(r) not in wanted]
+    other = next((r["kind"] for r in rows if r["kind"] != plan.kind), None)
+    if other is not None:
+        raise StoreError(f"--resume {out}: trials.csv has {other} trials, "
+                         f"but campaign.json is a {plan.kind} campaign")
     if stray:
         raise StoreError(f"--resume {out}: trials.csv has trial {_label(stray[0])}, "
                          "which is not in this campaign's campaign.json")

@@ -1,4 +1,4 @@
-"""Random but reproducible campaign scenarios.
+"""Random but reproducible campaign scenarios (the ``follow`` kind; ``swap`` and ``transitions``: :mod:`.kinds`).
 
 A trial's scenario depends only on (seed, N, trial): its random numbers come from
 ``numpy.random.default_rng(SeedSequence([seed, N, trial]))``, so any trial can be regenerated and
@@ -113,6 +113,8 @@ class TrialSpec:
     duration: float = DEFAULT_DURATION
     conditions: Conditions = Conditions()
     overrides: tuple[tuple[str, str, object], ...] = ()  # (table, key, value) set in every trial
+    kind: str = "follow"  # what the agents do: "follow", "swap", "transitions" (:mod:`.kinds`)
+    crossing_rule: bool = True  # goal kinds, safe formulation: [avoidance] crossing_rule = true
 
     @property
     def label(self) -> str:
@@ -266,7 +268,13 @@ def sensing_range(reference: dict, radius: float = AGENT_RADIUS) -> float:
 
 def make_scenario(spec: TrialSpec) -> Scenario:
     """The validated scenario of a trial (raises ScenarioError if the generator broke the schema)."""
-    data = scenario_data(spec.seed, spec.agents, spec.trial, spec.duration, spec.formulation, spec.conditions)
+    if spec.kind == "follow":
+        data = scenario_data(spec.seed, spec.agents, spec.trial, spec.duration, spec.formulation, spec.conditions)
+    else:
+        from .kinds import goal_scenario_data
+
+        data = goal_scenario_data(spec.kind, spec.seed, spec.agents, spec.trial, spec.duration, spec.formulation,
+                                  spec.conditions, spec.crossing_rule)
     for table, key, value in spec.overrides:
         data.setdefault(table, {})[key] = value
     return parse_scenario(data, f"campaign trial {spec.label}")

@@ -5,14 +5,16 @@ run gives the same rows as a serial one (timing columns excepted) and :func:`run
 single trial alone. Local workers are forked from the parent after the simulator is imported, so
 every trial of a campaign runs the same code (:mod:`.backends` checks a cluster's workers).
 
-Success of a trial: no step with two centres closer than 2 r_ag, no step with an agent closer than
+Success of a ``follow`` trial: no step with two centres closer than 2 r_ag, no step with an agent closer than
 r_ag + r_obs to an obstacle centre, and the mean distance to the reference over the last third of
 the run (averaged over agents) below ``tail_bound(N) = 1 m + 1.4 r_ag sqrt(N)``. The second term is
 twice the mean distance of the tightest possible cluster, N discs of radius r_ag packed hexagonally
 around the reference point ((2/3) r_ag sqrt(N / 0.9069) ~ 0.70 r_ag sqrt(N)): all agents track one
 reference, so they cannot all sit on it; the 1 m allows for lag behind a moving reference. With
 r_ag = 0.3 m it is 1.73, 1.94, 2.33 and 2.88 m for N = 3, 5, 10 and 20 (a swarm that lost the
-reference, e.g. stuck behind an obstacle, is several metres off within seconds).
+reference, e.g. stuck behind an obstacle, is several metres off within seconds). Success of a
+``swap`` or ``transitions`` trial, and its arrival time: :mod:`.kinds` (``tail_bound`` blank,
+``tail_distance`` the mean distance to the goals over the last third).
 """
 
 from __future__ import annotations
@@ -31,9 +33,11 @@ from .generator import Conditions, TrialSpec, make_scenario
 
 #: trials.csv columns, in order.
 TRIAL_COLUMNS: tuple[str, ...] = (
-    "formulation", "agents", "trial", "seed", "reference", "n_obstacles", "duration_s", "success",
+    "kind", "formulation", "agents", "trial", "seed", "reference", "n_obstacles", "duration_s", "success",
     "min_separation", "min_obstacle_clearance", "separation_violation_steps", "obstacle_violation_steps",
     "chatter_mean_deg", "chatter_p99_deg", "mean_distance", "tail_distance", "tail_bound", "final_distance",
+    # goal kinds (swap, transitions; blank for follow): kinds.goal_columns
+    "arrival_time_s", "final_goal_error_max", "agents_arrived",
     "planar_median_ms", "planar_p99_ms", "slack_used_solves", "planar_holds",
     # guarantee.audit: conditions (A)-(D) and the cause of each violation (pair- or agent-steps)
     "near_slack_solves", "max_tracking_error", "tracking_excess_steps", "plan_mismatch_steps",
@@ -62,15 +66,22 @@ def trial_row(spec: TrialSpec, result) -> dict:
     planar = m["solver"]["planar"]
     sep_steps, obs_steps = int(m["collisions"]), int(m["obstacle_violations"])
     success = sep_steps == 0 and obs_steps == 0 and tail_distance < bound
+    goal: dict = {"arrival_time_s": None, "final_goal_error_max": None, "agents_arrived": None}
+    if spec.kind != "follow":
+        from .kinds import goal_columns
+
+        goal = goal_columns(result, obs_steps)
+        success, bound = goal.pop("success"), None
     return {
-        "formulation": spec.formulation, "agents": spec.agents, "trial": spec.trial, "seed": spec.seed,
+        "kind": spec.kind, "formulation": spec.formulation, "agents": spec.agents, "trial": spec.trial,
+        "seed": spec.seed,
         "reference": sc.reference.type, "n_obstacles": len(sc.obstacles), "duration_s": sc.duration,
         "success": bool(success),
         "min_separation": m["min_separation"], "min_obstacle_clearance": m["min_obstacle_clearance"],
         "separation_violation_steps": sep_steps, "obstacle_violation_steps": obs_steps,
         "chatter_mean_deg": m["chatter_deg_per_step"]["mean"], "chatter_p99_deg": m["chatter_deg_per_step"]["p99"],
         "mean_distance": float(dist.mean()), "tail_distance": tail_distance, "tail_bound": bound,
-        "final_distance": float(dist[-1].mean()),
+        "final_distance": float(dist[-1].mean()), **goal,
         "planar_median_ms": planar["median_ms"], "planar_p99_ms": planar["p99_ms"],
         "slack_used_solves": int(planar["slack_used_steps"]), "planar_holds": int(planar["holds"]),
         **audit_columns(m["guarantee"]),
@@ -101,7 +112,7 @@ def error_row(spec: TrialSpec, exc: BaseException, wall_time_s: float | None = N
         last = traceback.extract_tb(exc.__traceback__)[-1]
         where = f" ({os.path.basename(last.filename)}:{last.lineno})"
     message = " ".join(f"{type(exc).__name__}: {exc}".split())[:500]  # one line, whatever the message
-    row.update(formulation=spec.formulation, agents=spec.agents, trial=spec.trial, seed=spec.seed,
+    row.update(kind=spec.kind, formulation=spec.formulation, agents=spec.agents, trial=spec.trial, seed=spec.seed,
                duration_s=spec.duration, success=False, error=message + where, wall_time_s=wall_time_s)
     try:
         scenario = make_scenario(spec)
@@ -175,7 +186,7 @@ def run_trials(specs: Sequence[TrialSpec], workers: int = 1,
 
 def campaign_specs(agents: Iterable[int], trials: int, seed: int, formulations: Iterable[str],
                    duration: float, conditions: Conditions = Conditions(),
-                   overrides: tuple = ()) -> list[TrialSpec]:
+                   overrides: tuple = (), kind: str = "follow", crossing_rule: bool = True) -> list[TrialSpec]:
     """Every (formulation, N, trial) of a campaign, formulation-major."""
-    return [TrialSpec(f, n, t, seed, duration, conditions, tuple(overrides))
+    return [TrialSpec(f, n, t, seed, duration, conditions, tuple(overrides), kind, crossing_rule)
             for f in formulations for n in agents for t in range(trials)]

@@ -28,6 +28,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from .generator import Conditions, TrialSpec
+from .kinds import KINDS
 from .runner import TRIAL_COLUMNS
 from .summary import format_cell
 
@@ -50,10 +51,13 @@ class Plan:
     conditions: Conditions = Conditions()
     overrides: tuple = ()
     shard: tuple[int, int] = (1, 1)
+    kind: str = "follow"  # :data:`swarmpc.campaign.kinds.KINDS`
+    crossing_rule: bool = False  # goal kinds, safe formulation: [avoidance] crossing_rule = true
 
     def all_specs(self) -> list[TrialSpec]:
         """Every trial of the whole campaign, formulation-major (the order of the final trials.csv)."""
-        return [TrialSpec(f, n, t, self.seed, self.duration, self.conditions, tuple(self.overrides))
+        return [TrialSpec(f, n, t, self.seed, self.duration, self.conditions, tuple(self.overrides), self.kind,
+                          self.crossing_rule)
                 for f in self.formulations for n in self.agents for t in range(self.trials)]
 
     def specs(self) -> list[TrialSpec]:
@@ -63,24 +67,31 @@ class Plan:
 
     def parameters(self) -> dict:
         """The campaign's parameters as JSON (the shard left out: shards of one campaign share them)."""
-        return {"agents": list(self.agents), "trials": self.trials, "seed": self.seed,
+        return {"kind": self.kind, "crossing_rule": self.crossing_rule,
+                "agents": list(self.agents), "trials": self.trials, "seed": self.seed,
                 "formulations": list(self.formulations), "duration_s": self.duration,
                 "conditions": dataclasses.asdict(self.conditions), "overrides": [list(o) for o in self.overrides]}
 
     @classmethod
     def from_meta(cls, meta: dict) -> Plan:
         p = parameters_of(meta)
+        if p["kind"] not in KINDS:
+            raise ValueError(f"kind {p['kind']!r} is not one of {', '.join(KINDS)}")
         return cls(tuple(int(n) for n in p["agents"]), int(p["trials"]), int(p["seed"]), tuple(p["formulations"]),
                    float(p["duration_s"]), Conditions(**p["conditions"]),
-                   tuple(tuple(o) for o in p["overrides"]), tuple(meta.get("shard") or (1, 1)))
+                   tuple(tuple(o) for o in p["overrides"]), tuple(meta.get("shard") or (1, 1)), str(p["kind"]),
+                   bool(p["crossing_rule"]))
 
 
-PARAMETER_KEYS = ("agents", "trials", "seed", "formulations", "duration_s", "conditions", "overrides")
+PARAMETER_KEYS = ("kind", "crossing_rule", "agents", "trials", "seed", "formulations", "duration_s", "conditions",
+                  "overrides")
 
 
 def parameters_of(meta: dict) -> dict:
-    """The parameters recorded in a campaign.json (top-level keys)."""
-    return {k: meta[k] for k in PARAMETER_KEYS}
+    """The parameters recorded in a campaign.json (top-level keys); a record without ``kind`` is a
+    follow campaign (without the crossing rule), as every campaign was before kinds existed."""
+    defaults = {"kind": "follow", "crossing_rule": False}
+    return {k: meta[k] if k in meta or k not in defaults else defaults[k] for k in PARAMETER_KEYS}
 
 
 def key_of(row: dict) -> tuple[str, int, int]:
