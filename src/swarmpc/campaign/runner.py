@@ -5,9 +5,9 @@ run gives the same rows as a serial one (timing columns excepted) and :func:`run
 single trial alone. Local workers are forked from the parent after the simulator is imported, so
 every trial of a campaign runs the same code (:mod:`.backends` checks a cluster's workers).
 
-Success of a ``follow`` trial: no step with two centres closer than 2 r_ag, no step with an agent closer than
-r_ag + r_obs to an obstacle centre, and the mean distance to the reference over the last third of
-the run (averaged over agents) below ``tail_bound(N) = 1 m + 1.4 r_ag sqrt(N)``. The second term is
+Success of a ``follow`` trial: no step with two centres closer than 2 r_ag, no step with an agent
+closer than r_ag + r_obs to an obstacle centre, and the mean distance to the reference over the
+last third of the run (averaged over agents) below ``tail_bound(N) = 1 m + 1.4 r_ag sqrt(N)``. The second term is
 twice the mean distance of the tightest possible cluster, N discs of radius r_ag packed hexagonally
 around the reference point ((2/3) r_ag sqrt(N / 0.9069) ~ 0.70 r_ag sqrt(N)): all agents track one
 reference, so they cannot all sit on it; the 1 m allows for lag behind a moving reference. With
@@ -112,8 +112,8 @@ def error_row(spec: TrialSpec, exc: BaseException, wall_time_s: float | None = N
         last = traceback.extract_tb(exc.__traceback__)[-1]
         where = f" ({os.path.basename(last.filename)}:{last.lineno})"
     message = " ".join(f"{type(exc).__name__}: {exc}".split())[:500]  # one line, whatever the message
-    row.update(kind=spec.kind, formulation=spec.formulation, agents=spec.agents, trial=spec.trial, seed=spec.seed,
-               duration_s=spec.duration, success=False, error=message + where, wall_time_s=wall_time_s)
+    row.update(kind=spec.kind, formulation=spec.formulation, agents=spec.agents, trial=spec.trial,
+               seed=spec.seed, duration_s=spec.duration, success=False, error=message + where, wall_time_s=wall_time_s)
     try:
         scenario = make_scenario(spec)
         row.update(reference=scenario.reference.type, n_obstacles=len(scenario.obstacles), duration_s=scenario.duration)
