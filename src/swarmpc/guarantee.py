@@ -51,7 +51,7 @@ PLANE_TOL = 1e-5  # m: same plane, row met (plans are stored as float32 in a run
 LOOKAHEAD = 2  # the first prediction step the moves can change (rows start there)
 CLOSE = 1.0  # m: pairs this close count in ``plan_mismatch_steps`` and have their planes rebuilt
 NEAR_STEPS = 5  # rows at h <= NEAR_STEPS use the near slack (control/planar.py)
-DEVIATION_CAP = 0.3  # m: cap of the drift bound of a delayed plan pair (coordination/avoidance.py)
+WINDOW_LAST_STEP = 5  # an agent's older plan pairs have rows at h <= this only (kernels/planes.py)
 DEGENERATE = 1e-9  # m: coincident plan points: the normal is (+-1, 0, 0) by index order
 HOLD = 2  # SolverLog.planar_fallback of a step whose inputs were held
 
@@ -69,15 +69,6 @@ def tightening(result: "SimulationResult", h) -> np.ndarray:
     """eps(h) = margin + growth * min(h, growth_steps), m."""
     av = result.scenario.avoidance
     return av.margin + av.margin_growth * np.minimum(h, av.margin_growth_steps)
-
-
-def drift_bound(result: "SimulationResult", age) -> np.ndarray:
-    """How far a vehicle may have drifted from a plan ``age`` steps old: min(0.5 a_max t^2, cap),
-    a_max = |u|_max f_t,max / m (t = age Ts)."""
-    sc = result.scenario
-    a_max = sc.planar_mpc.input_bound * sc.altitude_mpc.thrust_bound / sc.vehicle.mass
-    t = np.asarray(age, dtype=float) * sc.dt
-    return np.minimum(0.5 * a_max * t * t, DEVIATION_CAP)
 
 
 def plan_points(result: "SimulationResult", s: np.ndarray, agent: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -103,13 +94,16 @@ def plan_points(result: "SimulationResult", s: np.ndarray, agent: np.ndarray, ro
 
 
 def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray, h,
-           plan_steps: np.ndarray | None = None) -> tuple:
+           plan_steps: np.ndarray | None = None, s: np.ndarray | None = None) -> tuple:
     """The plane agent i's row with j at prediction step(s) h (an int, or (H,) steps) should lie on,
-    at steps ``k`` (m,), rebuilt from the recorded plans of the step s = plan_steps[k, i, j] (only
-    meaningful where s >= 0): unit normal (m, [H,] 3) pointing to i's side, a point of the plane
-    (m, [H,] 3), and the row's offset (m, [H]). ``plan_steps``: result.plan_steps, if at hand."""
-    ps = result.plan_steps if plan_steps is None else plan_steps
-    s = ps[k, i, j].astype(np.int64)
+    at steps ``k`` (m,), rebuilt from the recorded plans of the step s (m,) (default
+    plan_steps[k, i, j], the newest pair; only meaningful where s >= 0): unit normal (m, [H,] 3)
+    pointing to i's side, a point of the plane (m, [H,] 3), and the row's offset (m, [H]).
+    ``plan_steps``: result.plan_steps, if at hand."""
+    if s is None:
+        ps = result.plan_steps if plan_steps is None else plan_steps
+        s = ps[k, i, j]
+    s = np.asarray(s).astype(np.int64)
     h = np.asarray(h)
     rows = (k - s).reshape((-1,) + (1,) * h.ndim) + h
     own, other = plan_points(result, s, i, rows), plan_points(result, s, j, rows)
@@ -121,38 +115,66 @@ def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarr
     normal = np.where(ok, diff / np.where(ok, norm[..., None], 1.0), fixed)
     radius = result.scenario.vehicle.radius
     point = other + 0.5 * diff  # split in the ratio r_j / (r_i + r_j) of equal radii
-    drift = drift_bound(result, k - 1 - s).reshape((-1,) + (1,) * h.ndim)
-    offset = np.sum(normal * point, axis=-1) + radius + drift + tightening(result, h)
+    offset = np.sum(normal * point, axis=-1) + radius + tightening(result, h)
     return normal, point, offset
 
 
 CHUNK = 20000  # pair-steps rebuilt at a time (memory: CHUNK Hp 3 floats per array)
 
 
+WINDOW_BITS = 16  # the masks of the plan pairs used are int16
+
+
+def common_pairs(k: np.ndarray, i: np.ndarray, j: np.ndarray, plan_steps: np.ndarray,
+                 windows: np.ndarray | None) -> np.ndarray:
+    """At pair-steps (k, i, j) (m,): the step s of the newest plan pair whose planes both agents
+    used (condition (A)), -1 where they used none in common. ``windows``: result.plan_windows
+    (None: only the newest pair of each, as recorded without the window)."""
+    s_i, s_j = plan_steps[k, i, j].astype(np.int64), plan_steps[k, j, i].astype(np.int64)
+    if windows is None:
+        return np.where((s_i >= 0) & (s_i == s_j), s_i, -1)
+    w_i, w_j = windows[k, i, j].astype(np.int64), windows[k, j, i].astype(np.int64)
+    out = np.full(k.shape, -1, dtype=np.int64)
+    for d in range(WINDOW_BITS):  # i's pairs, newest first
+        cand = s_i - d
+        back = s_j - cand
+        both = ((w_i >> d) & 1).astype(bool) & (back >= 0) & (back < WINDOW_BITS)
+        both &= ((w_j >> np.clip(back, 0, WINDOW_BITS - 1)) & 1).astype(bool)
+        out = np.where((out < 0) & both & (s_i >= 0) & (s_j >= 0), cand, out)
+    return out
+
+
 def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarray,
-                 plan_steps: np.ndarray | None = None) -> tuple:
-    """At pair-steps (k, i, j): whether both agents' rows at h = 2 lie on one plane (A), and (m, 2)
-    how many of i's rows with j (h = 2..Hp) its recorded plan P_i^k(h) does not meet, and of j's
-    with i: a near row (h <= NEAR_STEPS) counted where the agent's step was feasible (B), a far
-    row where it used no slack at all. ``plan_steps``: result.plan_steps, if at hand."""
+                 plan_steps: np.ndarray | None = None, windows: np.ndarray | None = None) -> tuple:
+    """At pair-steps (k, i, j): whether both agents' rows at h = 2 lie on one plane (A): the rows of
+    the newest plan pair both used (:func:`common_pairs`), or without one those of their newest
+    pairs (plans that held still give one plane from different steps); and (m, 2) how many of
+    i's rows with j of that pair (h = 2..Hp, or h <= WINDOW_LAST_STEP for a pair older than i's
+    newest) its recorded plan P_i^k(h) does not meet, and of j's with i: a near row
+    (h <= NEAR_STEPS) counted where the agent's step was feasible (B), a far row where it used
+    no slack at all. ``plan_steps``, ``windows``: result.plan_steps and
+    result.plan_windows, if at hand."""
     ps = result.plan_steps if plan_steps is None else plan_steps
     if k.size > CHUNK:
-        parts = [plane_checks(result, k[c:c + CHUNK], i[c:c + CHUNK], j[c:c + CHUNK], ps)
+        parts = [plane_checks(result, k[c:c + CHUNK], i[c:c + CHUNK], j[c:c + CHUNK], ps, windows)
                  for c in range(0, k.size, CHUNK)]
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     near_ok = _feasible(result)
     all_ok = near_ok & (result.solver.planar_slack <= TOL)  # no slack at all: every row met
     hs = np.arange(LOOKAHEAD, result.plans.shape[2])
+    common = common_pairs(k, i, j, ps, windows)
     unmet = np.zeros((k.size, 2), dtype=np.int64)
     at_two = []
     for col, (a, b) in enumerate(((i, j), (j, i))):
-        normal, point, offset = planes(result, k, a, b, hs, ps)  # (m, H, 3), (m, H, 3), (m, H)
+        s = np.where(common >= 0, common, ps[k, a, b])
+        normal, point, offset = planes(result, k, a, b, hs, s=s)  # (m, H, 3), (m, H, 3), (m, H)
         at_two.append((normal[:, 0], point[:, 0]))  # h = 2
         met = np.sum(normal * result.plans[k, a][:, LOOKAHEAD:], axis=-1) - offset >= -PLANE_TOL
         use = (ps[k, a, b] >= 0)[:, None] & np.where(hs <= NEAR_STEPS, near_ok[k, a][:, None], all_ok[k, a][:, None])
+        use &= (s == ps[k, a, b])[:, None] | (hs <= WINDOW_LAST_STEP)  # an older pair: its near rows only
         unmet[:, col] = np.sum(use & ~met, axis=1)
     (n_i, m_i), (n_j, m_j) = at_two
-    same = (ps[k, i, j] >= 0) & (ps[k, j, i] >= 0)
+    same = (ps[k, i, j] >= 0) & (ps[k, j, i] >= 0)  # (without a common pair: the newest pairs' planes may still agree)
     same &= np.linalg.norm(n_i + n_j, axis=1) <= PLANE_TOL
     same &= np.abs(np.einsum("ij,ij->i", n_i, m_i - m_j)) <= PLANE_TOL
     return same, unmet
@@ -187,7 +209,8 @@ def audit(result: "SimulationResult") -> dict:
     unmet = np.zeros((len(checked), 2), dtype=np.int64)
     plan_steps = result.plan_steps  # (made on demand from the sparse record: once)
     if plan_steps is not None and checked.size:
-        same, unmet = plane_checks(result, checked[:, 0], checked[:, 1], checked[:, 2], plan_steps)
+        same, unmet = plane_checks(result, checked[:, 0], checked[:, 1], checked[:, 2], plan_steps,
+                                   result.plan_windows)
     is_close = dist[checked[:, 0], checked[:, 1], checked[:, 2]] < CLOSE if checked.size else np.zeros(0, bool)
     mismatch = int(np.sum(is_close & ~same))
     unmet_rows = int(unmet[is_close].sum())

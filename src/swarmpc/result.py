@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .coordination.messages import PairsUsed
 from .dynamics.state import POS, STATE_NAMES
 from .scenario import Scenario, load_scenario, scenario_to_toml
 
@@ -36,7 +37,9 @@ class PlanPairs:
     kept: per (k, i) how many (``counts``, int16), then the neighbours j (int16) and the plan
     steps s (int32) of every row k * N + i in turn (``offsets`` = the counts' running sum). Rows
     are added step by step with :meth:`add`, into compact ``array`` buffers (as fast as the dense
-    table's item writes; 2 bytes per agent-step and 6 per pair).
+    table's item writes; 2 bytes per agent-step and 6 per pair). With the plan window every pair
+    also has a bit mask of the plan pairs used (``windows``, int16: bit d for the pair of step
+    s - d, bit 0 the newest; ``coordination.avoidance.PairsUsed``; 1 where only the newest was).
     """
 
     def __init__(self, steps: int, n: int) -> None:
@@ -44,19 +47,23 @@ class PlanPairs:
         self._counts = array("h")
         self._j = array("h")
         self._s = array("i")
+        self._w = array("h")
 
     def add(self, k: int, pairs_per_agent: list[dict[int, int]]) -> None:
         """Step k's {neighbour: plan step} of agents 0..N-1 (steps in order, each once)."""
-        js, ss, counts = self._j, self._s, self._counts
+        js, ss, ws, counts = self._j, self._s, self._w, self._counts
         if self.n <= 16:  # per agent: fewer temporaries
             for pairs in pairs_per_agent:
                 if pairs:
                     js.extend(pairs)
                     ss.extend(pairs.values())
+                    window = getattr(pairs, "window", None)
+                    ws.extend([window.get(j, 1) for j in pairs] if window else [1] * len(pairs))
                 counts.append(len(pairs))
         else:  # per step: one list per buffer
             js.fromlist([j for pairs in pairs_per_agent for j in pairs])
             ss.fromlist([s for pairs in pairs_per_agent for s in pairs.values()])
+            ws.fromlist([_window(pairs, j) for pairs in pairs_per_agent for j in pairs])
             counts.fromlist(list(map(len, pairs_per_agent)))
 
     @property
@@ -77,19 +84,24 @@ class PlanPairs:
         return np.frombuffer(self._s, dtype=np.int32).copy() if self._s else np.zeros(0, dtype=np.int32)
 
     @property
+    def windows(self) -> np.ndarray:
+        return np.frombuffer(self._w, dtype=np.int16).copy() if self._w else np.zeros(0, dtype=np.int16)
+
+    @property
     def nbytes(self) -> int:
-        return 2 * len(self._counts) + 2 * len(self._j) + 4 * len(self._s)
+        return 2 * len(self._counts) + 2 * len(self._j) + 4 * len(self._s) + 2 * len(self._w)
 
     def truncated(self, steps: int) -> "PlanPairs":
         """The first ``steps`` steps."""
         rows = steps * self.n
         count = int(self.offsets[rows])
-        return PlanPairs._of(steps, self.n, self._counts[:rows], self._j[:count], self._s[:count])
+        return PlanPairs._of(steps, self.n, self._counts[:rows], self._j[:count], self._s[:count], self._w[:count])
 
     @staticmethod
-    def _of(steps: int, n: int, counts, js, ss) -> "PlanPairs":
+    def _of(steps: int, n: int, counts, js, ss, ws=None) -> "PlanPairs":
         out = PlanPairs(steps, n)
         out._counts, out._j, out._s = array("h", counts), array("h", js), array("i", ss)
+        out._w = array("h", ws if ws is not None else [1] * len(out._s))
         return out
 
     def dense(self) -> np.ndarray:
@@ -102,25 +114,46 @@ class PlanPairs:
         table[k, i, self.neighbours[: rows.size].astype(np.intp)] = self.plan_steps[: rows.size]
         return table
 
+    def dense_windows(self) -> np.ndarray:
+        """The (K+1, N, N) int16 table of the pairs' window masks (0: no plane)."""
+        steps, n = self.steps, self.n
+        table = np.zeros((steps, n, n), dtype=np.int16)
+        counts = self.counts[: steps * n]
+        rows = np.repeat(np.arange(counts.size), counts)
+        k, i = np.divmod(rows, n)
+        table[k, i, self.neighbours[: rows.size].astype(np.intp)] = self.windows[: rows.size]
+        return table
+
     @staticmethod
-    def from_dense(table: np.ndarray) -> "PlanPairs":
+    def from_dense(table: np.ndarray, windows: np.ndarray | None = None) -> "PlanPairs":
+        """From the dense tables of :meth:`dense` and (optionally) :meth:`dense_windows`."""
         steps, n, _ = table.shape
         out = PlanPairs(steps, n)
         for k in range(steps):
-            out.add(k, [{int(j): int(table[k, i, j]) for j in np.flatnonzero(table[k, i] >= 0)} for i in range(n)])
+            rows = []
+            for i in range(n):
+                row = PairsUsed()
+                rows.append(row)
+                for j in np.flatnonzero(table[k, i] >= 0):
+                    row[int(j)] = int(table[k, i, j])
+                    row.window[int(j)] = 1 if windows is None else int(windows[k, i, j])
+            out.add(k, rows)
         return out
 
     def arrays(self) -> dict[str, np.ndarray]:
         """For extras.npz."""
         return {"plan_pairs_counts": self.counts, "plan_pairs_neighbours": self.neighbours,
-                "plan_pairs_steps": self.plan_steps, "plan_pairs_shape": np.array([self.steps, self.n])}
+                "plan_pairs_steps": self.plan_steps, "plan_pairs_windows": self.windows,
+                "plan_pairs_shape": np.array([self.steps, self.n])}
 
     @staticmethod
     def from_arrays(extras) -> "PlanPairs":
         steps, n = (int(v) for v in extras["plan_pairs_shape"])
         return PlanPairs._of(steps, n, extras["plan_pairs_counts"].astype(np.int16).tolist(),
                              extras["plan_pairs_neighbours"].astype(np.int16).tolist(),
-                             extras["plan_pairs_steps"].astype(np.int32).tolist())
+                             extras["plan_pairs_steps"].astype(np.int32).tolist(),
+                             extras["plan_pairs_windows"].astype(np.int16).tolist()
+                             if "plan_pairs_windows" in extras.files else None)
 
 
 @dataclass(frozen=True)
@@ -190,6 +223,12 @@ class SimulationResult:
     def plan_steps(self) -> np.ndarray | None:
         """(K+1, N, N) int32: step of j's plan that i's planes used at step k, -1 none (made on demand)."""
         return None if self.plan_pairs is None else self.plan_pairs.dense()
+
+    @property
+    def plan_windows(self) -> np.ndarray | None:
+        """(K+1, N, N) int16: the plan pairs i's planes with j used at step k, bit d for the pair
+        of step plan_steps[k, i, j] - d (0: none; made on demand)."""
+        return None if self.plan_pairs is None else self.plan_pairs.dense_windows()
 
     @property
     def n_agents(self) -> int:
@@ -283,6 +322,11 @@ class SimulationResult:
         from .viz.figures import plot_result
 
         return plot_result(self, out_dir)
+
+
+def _window(pairs: dict[int, int], j: int) -> int:
+    window = getattr(pairs, "window", None)
+    return window.get(j, 1) if window else 1
 
 
 def _plan_pairs(extras) -> PlanPairs | None:

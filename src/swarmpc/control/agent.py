@@ -27,7 +27,7 @@ from ..coordination.avoidance import (
     separating_planes,
 )
 from ..coordination.constraints import HalfSpaces, KeepOuts
-from ..coordination.messages import PlanMessage, plan_buffer
+from ..coordination.messages import PlanHistory, PlanMessage, plan_buffer
 from ..coordination.sensing import NO_AGENTS, SensedAgents, SensedObstacle
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS, S
@@ -132,7 +132,7 @@ class AgentController:
         self._plan_buffer: np.ndarray | None = None  # self.plan with room for its message's header
         self._unsent = False  # whether _plan_buffer holds a plan not yet sent (message makes it read-only)
         self.last_message: PlanMessage | None = None  # what this agent broadcast last
-        self.history: dict[int, PlanMessage] = {}  # own recent broadcasts, by step
+        self.history: dict[int, PlanMessage] = PlanHistory()  # own recent broadcasts, by step (and plans held)
         self.failed = False
         av, pl = scenario.avoidance, scenario.planar_mpc
         self.tightening = Tightening(av.margin, av.margin_growth, av.margin_growth_steps)

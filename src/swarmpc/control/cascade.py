@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..coordination.avoidance import (CENTRED, MAX_PLAN_AGE, PLANE_FIRST_STEP, _sensed_layout, covered_by,
-                                      stacked_plans, tight_steps)
+                                      plane_rows_used, stacked_plans, tight_steps)
 from ..coordination.messages import plan_buffer
 from ..kernels import daqp_c
 from ..kernels.cascade import cascade_step, out_layout
@@ -120,5 +120,6 @@ class Cascade:
         pl_out = MPCOutcome(out[v[7]], out[v[5]], buffer[3:], out[v[6]].reshape(self.pvel_shape), status,
                             Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p, slack, near)
         plan_steps = covered_by(msgs, made, out[self.size:], count)
-        return ag._commit(thrust, out[v[8]], out[v[9]], buffer, alt_out, pl_out, count * self.rows_per_plan + n_sensed,
+        return ag._commit(thrust, out[v[8]], out[v[9]], buffer, alt_out, pl_out,
+                          plane_rows_used(others, out[self.size:], ag.hp) + n_sensed,
                           n_obstacle, plan_steps, ref_now)

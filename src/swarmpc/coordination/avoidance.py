@@ -14,9 +14,9 @@ from functools import lru_cache
 import numpy as np
 
 from ..kernels.planes import (NO_CROSSING, braking_layout, braking_rows, obstacle_rows, per_step_layout, plane_layout,
-                              sensed_rows, separating_rows)
+                              plane_row_count, sensed_rows, separating_rows)
 from .constraints import HalfSpaces, KeepOuts, Kind
-from .messages import PlanMessage
+from .messages import PairsUsed, PlanMessage
 from ..kernels.safe_rows import obstacle_columns, stacked_obstacles
 from .sensing import NO_AGENTS, SensedAgent, SensedAgents, SensedObstacle  # noqa: F401 (re-exported)
 
@@ -129,8 +129,8 @@ def separating_planes(
     if mine is None:
         return HalfSpaces.empty(), {}
     used, count, normal, offset, lead = separating_rows(
-        others, mine, me, step, horizon, first_step - 1, MAX_PLAN_AGE,
-        tight_steps(tight, first_step, horizon), deviation.a_max, deviation.ts, deviation.cap, crossing,
+        others, mine, me, step, horizon, first_step - 1, MAX_PLAN_AGE, tight_steps(tight, first_step, horizon),
+        deviation.ts, crossing,
     )
     steps, kind, source, _ = plane_layout(others, used, first_step, horizon, _NO_IDS)
     return plane_rows((steps, normal, offset, kind, lead, source), covered_by(msgs, made, used, count))
@@ -158,30 +158,82 @@ def plane_rows(rows: tuple[np.ndarray, ...], covered: dict[int, int]) -> tuple[H
 
 
 def stacked_plans(inbox: dict[int, PlanMessage], own_history: dict[int, PlanMessage]) -> tuple:
-    """What :func:`~.compiled.separating_rows` takes: the received plans (in inbox order) and the
-    own plans of the steps they were made at, each stacked as ``PlanMessage.packed``; also the
-    messages, the own id and {sender: step made}. The own plans are None when none of those steps
-    is in ``own_history``."""
+    """What :func:`~.compiled.separating_rows` takes: the received plans and the own plans of the
+    steps they were made at, each stacked as ``PlanMessage.packed``; also the messages (in the
+    stacked order), the own id and {sender: step of its newest plan}. The own plans are None
+    when none of those steps is in ``own_history``.
+
+    The plan window: with a :class:`~.messages.PlanHistory` as ``own_history`` the received plans
+    are, per sender j, the inbox's (newest first, in inbox order) and then the older plans of j
+    the agent holds, down to the newest step s that it knows both hold the pair of (its own plan
+    of s and j's: j's acknowledgement ``heard`` says j held the own plan of s), or through the
+    whole window (the last MAX_PLAN_AGE + 1 steps) when it knows of none. The newest pair both
+    hold is never older than such an s, so both agents meet its plane whenever both directions
+    of one step's exchange in the window arrived (docs/safety.md, "Lossy links"). With a plain
+    dict: the inbox's plans only."""
     msgs = list(inbox.values())
-    others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
     made = {msg.sender: msg.step for msg in msgs}  # (what is covered, if every plan is used)
-    steps = set(made.values())
-    if len(steps) == 1:  # the usual case: every plan made at s = k-1
-        one = own_history.get(steps.pop())
+    hold = getattr(own_history, "hold", None)
+    if hold is not None and own_history:
+        received = hold(inbox, max(own_history) - MAX_PLAN_AGE)
+        me = next(iter(own_history.values())).sender
+        for msg in list(msgs):
+            plans = received[msg.sender]
+            if len(plans) > 1:
+                floor = known_common(plans, me, own_history)
+                msgs.extend(plans[s] for s in sorted(plans, reverse=True)
+                            if floor <= s < msg.step and s in own_history)
+    others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
+    if len(made) == len(msgs) and len(set(made.values())) == 1:  # the usual case: every plan made at s = k-1
+        one = own_history.get(msgs[0].step)
         own = [one] if one is not None else []
     else:
-        own = [own_history[s] for s in steps if s in own_history]
+        own = [own_history[s] for s in sorted({msg.step for msg in msgs}, reverse=True) if s in own_history]
     if not own:
         return msgs, others, None, -1, made
     mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed  # the kernel pairs by step
     return msgs, others, mine, own[0].sender, made
 
 
+def plane_rows_used(others: np.ndarray, used: np.ndarray, horizon: int) -> int:
+    """How many separating-plane rows the plans ``others`` (stacked) that ``used`` marks (bool or
+    1/0 per plan) gave: Hp - 1 for each sender's newest, the near rows for its older ones."""
+    return plane_row_count(others, np.asarray(used) > 0, PLANE_FIRST_STEP, horizon)
+
+
+def known_common(plans: dict[int, PlanMessage], me: int, own_history: dict[int, PlanMessage]) -> int:
+    """The newest step s whose plan pair agent ``me`` knows its neighbour holds too: ``plans`` are
+    the neighbour's plans it holds, {step: message}; each says (``heard``) the newest own plan the
+    neighbour held when it made it, s, which counts when the agent holds the neighbour's plan of s
+    and its own. -1 when it knows of none (then every pair held is used)."""
+    best = -1
+    for msg in plans.values():
+        heard = msg.heard
+        s = heard.get(me, -1) if heard else -1
+        if s > best and s in plans and s in own_history:
+            best = s
+    return best
+
+
 def covered_by(msgs: list[PlanMessage], made: dict[int, int], used: np.ndarray, count: int) -> dict[int, int]:
-    """{neighbour: step s of the plan pair} of the plans :func:`~.compiled.separating_rows` used."""
+    """{neighbour: step s of the newest plan pair} of the plans :func:`~.compiled.separating_rows`
+    used (a :class:`PairsUsed` with the older pairs used too when ``msgs`` holds several plans
+    of a sender)."""
     if count == len(msgs) and len(made) == len(msgs):
         return made
-    return {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
+    if len(made) == len(msgs):
+        return {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
+    out = PairsUsed()
+    ok = used.tolist()
+    for msg, use in zip(msgs, ok):  # newest first per sender
+        if use and msg.sender not in out:
+            out[msg.sender] = msg.step
+    window = out.window
+    for msg, use in zip(msgs, ok):
+        if use:
+            newest = out[msg.sender]
+            window[msg.sender] = window.get(msg.sender, 0) | (1 << (newest - msg.step))
+    return out
 
 
 def tight_steps(tight: Tightening, first_step: int, horizon: int) -> np.ndarray:

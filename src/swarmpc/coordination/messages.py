@@ -25,6 +25,10 @@ class PlanMessage:
         packed: the plan with a header, as the compiled separating planes read stacked plans:
             row 0 (L, step, sender), row 1 (radius, 0, 0), rows 2..L+1 positions (read-only; made
             from the fields when not given).
+        heard: {neighbour: step of the newest plan of it the sender held when it made this plan},
+            the acknowledgement the plan window uses (``avoidance.stacked_plans``); written when
+            the sender keeps the message in its :class:`PlanHistory`, before it is sent; None when
+            not known (the peer did not say).
     """
 
     sender: int
@@ -34,6 +38,7 @@ class PlanMessage:
     velocity: np.ndarray
     radius: float
     packed: np.ndarray | None = field(default=None, repr=False)
+    heard: dict[int, int] | None = field(default=None, repr=False)
     _at: dict = field(default_factory=dict, init=False, repr=False)  # positions_at's answers
 
     def __post_init__(self) -> None:
@@ -66,7 +71,8 @@ class PlanMessage:
 
     def __reduce__(self):
         """Pickled (sent to a worker process) as its fields, without ``packed`` and the answers."""
-        return PlanMessage, (self.sender, self.step, self.time, self.positions, self.velocity, self.radius)
+        return PlanMessage, (self.sender, self.step, self.time, self.positions, self.velocity, self.radius, None,
+                             self.heard)
 
     def _positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         last = self.positions.shape[0] - 1
@@ -112,3 +118,46 @@ def _packed(msg: PlanMessage) -> np.ndarray:
     out[2:] = pos
     out.setflags(write=False)
     return out
+
+
+class PlanHistory(dict):
+    """An agent's own recent broadcasts, {step: PlanMessage}, and the neighbours' plans it has
+    held in its inbox since (``received``: {sender: {step: PlanMessage}}).
+
+    An inbox shows only each sender's newest plan; the safe formulation's planes need the plan
+    pairs both agents of a pair hold (``avoidance.stacked_plans``), so the plans seen are kept
+    here for as long as the own plan of their step is (the agent drops its own after
+    ``MAX_PLAN_AGE`` + 1 steps). An own message stored here gets its acknowledgement
+    (``PlanMessage.heard``): the newest plan of each neighbour held so far."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.received: dict[int, dict[int, PlanMessage]] = {}
+
+    def __setitem__(self, step: int, message: PlanMessage) -> None:
+        if message.heard is None:  # (the message is not sent yet)
+            object.__setattr__(message, "heard", {j: max(plans) for j, plans in self.received.items()})
+        super().__setitem__(step, message)
+
+    def hold(self, inbox: dict[int, PlanMessage], oldest: int) -> dict[int, dict[int, PlanMessage]]:
+        """Keep the inbox's plans and forget those made before step ``oldest``; returns ``received``."""
+        received = self.received
+        for sender, msg in inbox.items():
+            plans = received.get(sender)
+            if plans is None:
+                plans = received[sender] = {}
+            plans[msg.step] = msg
+            if len(plans) > 1:
+                for step in [s for s in plans if s < oldest and s != msg.step]:
+                    del plans[step]
+        return received
+
+
+class PairsUsed(dict):
+    """{neighbour: step s of the newest plan pair whose planes an agent used}, and in ``window``
+    {neighbour: bit mask of the pairs used, bit d for the pair of step s - d} (bit 0 always set;
+    ``avoidance.covered_by``, recorded by ``result.PlanPairs``)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.window: dict[int, int] = {}

@@ -87,8 +87,8 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     eps, s_times, s_eps = tables[:e], tables[e:e + hp], tables[e + hp:e + 2 * hp]
     s_drift, o_eps = tables[e + 2 * hp:e + 3 * hp], tables[e + 3 * hp:]
     row_consts = (radius, ts, s_times, s_eps, s_drift, o_eps, eps_end, braking, decel, jerk, lag, centred)
-    used, count, normal, offset, hs_lead = separating_rows(others, mine, me, step, hp, first, max_age, eps, a_max,
-                                                           dev_ts, cap, crossing)
+    used, count, normal, offset, hs_lead = separating_rows(others, mine, me, step, hp, first, max_age, eps, dev_ts,
+                                                           crossing)
     hs_step, hs_kind, hs_source, unplanned = plane_layout(others, used, first + 1, hp, sensed)
     t1 = _now(clock)
     # the altitude MPC (AltitudeMPC.gain, step_args and update), its moves zero and its plan the

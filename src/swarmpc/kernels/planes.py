@@ -7,7 +7,7 @@ The NumPy expressions they replace (``avoidance.separating_planes`` before, ``co
     diff   = own - other                                (p m, 3)
     normal = diff / |diff|      (rows with |diff| <= 1e-9: (sign, 0, 0), sign by index order)
     gap    = normal . diff
-    offset = normal . other + gap * share + (r_i + dev(age)) + eps(step)
+    offset = normal . other + gap * share + r_i + eps(step)
 
     normal = (point - center) / |point - center|  (rows <= 1e-9: (1, 0, 0));  offset = normal . center + distance
 
@@ -36,6 +36,11 @@ CLOSING = 0.5
 
 #: separating_rows' ``crossing`` when the rule is off: no turn (cos, sin), no braking model
 NO_CROSSING = (1.0, 0.0, 0.0, 1.0, 0.0)
+
+#: the last prediction step of the rows of a sender's older plan pairs (the plan window): the near
+#: rows (h <= 5, control/planar.py's near slack), which carry the guarantee; the newest pair of
+#: each sender has rows over the whole horizon
+WINDOW_LAST_STEP = 5
 
 
 @jit
@@ -102,15 +107,22 @@ def _layout(packed):
 
 
 @jit
-def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, ts, cap, crossing):
+def separating_rows(others, own, me, step, horizon, first, max_age, eps, ts, crossing):
     """Rows of the separating planes with every usable neighbour plan, at prediction steps
     first+1..horizon (m = horizon - first per neighbour).
 
     others: the neighbours' plans stacked as ``PlanMessage.packed`` (plan a made at step s_a,
     radius r_a, sender j_a); own the same for the own plans kept (agent ``me``). A neighbour is
     used when its plan is at most ``max_age`` steps old (age = step - 1 - s) and the own plan of
-    the same s is there; the rows take both plans at t_{step+h} (extrapolated past their ends), the
-    drift bound dev = min(0.5 a_max (age ts)^2, cap) and eps (m,), the tightening of those steps.
+    the same s is there (several plans of one sender make one plane each: the plan window of
+    ``avoidance.stacked_plans``); the rows take both plans at t_{step+h} (extrapolated past their
+    ends) and eps (m,), the tightening of those steps, whatever the pair's age: both agents of a
+    pair meet the plane of a pair both hold, so its two rows add up to
+    n^T (p_i - p_j) >= r_i + r_j + 2 eps without a margin for the age (docs/safety.md). ``ts``:
+    the control period, s (the braking model's velocities).
+
+    The newest plan used of each sender has rows at every step; its older ones (:func:`_row_counts`)
+    at h <= WINDOW_LAST_STEP only.
 
     ``crossing`` (cos, sin, deceleration, jerk, lag) is the crossing-traffic rule (docs/safety.md):
     every normal is turned by the angle (cos, sin) about the vertical, the same way for both agents
@@ -136,9 +148,13 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
                     pair[a] = b
                     count += 1
                     break
-    normal = np.empty((count * m, 3))
-    offset = np.empty(count * m)
-    lead = np.zeros(count * m)
+    rows = _row_counts(pair >= 0, msg_step, senders, m, WINDOW_LAST_STEP - first)
+    total = 0
+    for a in range(p):
+        total += rows[a]
+    normal = np.empty((total, 3))
+    offset = np.empty(total)
+    lead = np.zeros(total)
     mine = np.empty((q, m, 3))  # the own plans at the rows' times, once per plan step s used
     for b in range(q):
         needed = False
@@ -157,8 +173,7 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
             continue
         ri, rj = own_r[b], msg_r[a]
         share = rj / (ri + rj)
-        t = (step - 1 - msg_step[a]) * ts
-        extra = ri + min(0.5 * a_max * t * t, cap)
+        extra = ri
         sign = 1.0 if me < senders[a] else -1.0
         shift = step - msg_step[a]  # the same for both plans
         end = shift + first + m  # the plans' row at h = horizon
@@ -174,7 +189,7 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
             closing = ((ix - ox) * ((bix - ix) - (box - ox)) + (iy - oy) * ((biy - iy) - (boy - oy)) < -CLOSING * gap
                        and tau <= LOOKAHEAD_MAX and tau_j <= LOOKAHEAD_MAX)
         c, s = (turn_c, turn_s) if closing else (1.0, 0.0)
-        for h in range(m):
+        for h in range(rows[a]):
             ix, iy, iz = mine[b, h, 0], mine[b, h, 1], mine[b, h, 2]
             ox, oy, oz = _plan_point(plans, start[a], length[a], shift + first + h + 1)
             if closing and h == m - 1:  # the terminal braking row
@@ -194,23 +209,50 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, a_max, 
 
 
 @jit
+def _row_counts(used, steps, senders, full, near):
+    """Rows of each plan (p,): ``full`` for the newest plan used of its sender, ``near`` (at most
+    ``full``) for its older ones, 0 for a plan not used."""
+    p = used.shape[0]
+    rows = np.zeros(p, np.intp)
+    for a in range(p):
+        if not used[a]:
+            continue
+        newest = True
+        for b in range(p):
+            if used[b] and senders[b] == senders[a] and steps[b] > steps[a]:
+                newest = False
+                break
+        rows[a] = full if newest else min(near, full)
+    return rows
+
+
+def plane_row_count(others: np.ndarray, used: np.ndarray, first: int, horizon: int) -> int:
+    """How many rows :func:`separating_rows` made from the plans ``others`` it ``used`` (rows at
+    h = first..horizon)."""
+    _, _, steps, _, senders = _layout(others)
+    return int(_row_counts(np.asarray(used, dtype=np.bool_), steps, senders, horizon - first + 1,
+                           WINDOW_LAST_STEP - first + 1).sum())
+
+
+@jit
 def plane_layout(others, used, first, horizon, sensed):
     """The rest of the rows :func:`separating_rows` made from the plans ``others`` it ``used``
     (``avoidance.separating_planes`` and the one-call agent step both take them from here): step
     (first..horizon per plan used), kind (0, AGENT) and source (the plan's sender; the look-ahead
     comes from :func:`separating_rows`); and
     which sensed neighbours (ids ``sensed``) are not among the senders used (a mask)."""
-    _, _, _, _, senders = _layout(others)
+    _, _, msg_step, _, senders = _layout(others)
     m = horizon - first + 1
+    rows = _row_counts(used, msg_step, senders, m, WINDOW_LAST_STEP - first + 1)
     count = 0
     for a in range(used.shape[0]):
-        count += used[a]
-    step, kind = np.empty(count * m, np.int64), np.zeros(count * m, np.int64)
-    source = np.empty(count * m, np.int64)
+        count += rows[a]
+    step, kind = np.empty(count, np.int64), np.zeros(count, np.int64)
+    source = np.empty(count, np.int64)
     row = 0
     for a in range(used.shape[0]):
         if used[a]:
-            for h in range(m):
+            for h in range(rows[a]):
                 step[row], source[row] = first + h, senders[a]
                 row += 1
     unplanned = np.ones(sensed.shape[0], np.bool_)
