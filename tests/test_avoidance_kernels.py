@@ -7,6 +7,8 @@ for entries near zero)."""
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 import pytest
 
@@ -20,7 +22,7 @@ from swarmpc.coordination.avoidance import (
     sensed_agent_keepouts,
     separating_planes,
 )
-from swarmpc.kernels.planes import tangent_rows
+from swarmpc.kernels.planes import WINDOW_LAST_STEP, tangent_rows
 from swarmpc.coordination.constraints import KeepOuts, Kind, linearize
 from swarmpc.coordination.messages import PlanMessage
 from swarmpc.reference import Reference
@@ -65,7 +67,7 @@ def separating_planes_old(step, own_history, inbox, horizon, tight, deviation, f
     own_pos, other = np.concatenate(mine), np.concatenate(theirs)
     own_r, msg_r = np.array(own_r), np.array(msg_r)
     share = msg_r / (own_r + msg_r)
-    extra = own_r + deviation.since(np.array(ages))
+    extra = own_r  # no margin for the pair's age: both agents meet the same plane
     fb = np.zeros_like(own_pos)
     fb[:, 0] = np.repeat(signs, m)
     diff = own_pos - other
@@ -384,8 +386,10 @@ def test_every_safe_row_says_what_it_is_about():
                 assert np.all((src[agent] >= 0) & (src[agent] < n) & (src[agent] != owner[id(mpc)]))
                 assert np.all((src[obstacle] >= 0) & (src[obstacle] < m))
                 assert np.all((src[braking] >= 0) & (src[braking] < 2 * m))
-                keys = set(zip(kind.tolist(), src.tolist(), hs.step.tolist()))
-                assert len(keys) == len(hs)  # one row per (kind, source, step)
+                keys = Counter(zip(kind.tolist(), src.tolist(), hs.step.tolist()))
+                # one row per (kind, source, step), but for the near rows of a neighbour's older
+                # plan pairs (the plan window), which share the newest pair's keys
+                assert all(key[0] == Kind.AGENT and key[2] <= WINDOW_LAST_STEP for key, c in keys.items() if c > 1)
                 assert mpc.n_keys_by_source > 0
     finally:
         PlanarMPC.update = real

@@ -7,9 +7,12 @@ P_j^k(2) in -n^T p >= -n^T m + r_j + eps(2). Obstacles: n^T p >= n^T c + r_obs +
 |n| = 1, tangent to the sphere. So the realised centres at t_{k+2} are at least r_i + r_j apart
 (and r_i + r_obs from every obstacle centre) whenever, at step k:
 
-    (A) plans:      both agents' rows lie on the same plane (with ideal links both build it from
-                    the plans of s = k-1, with a delay d from s = k-1-d; a message lost one way
-                    only breaks it),
+    (A) plans:      both agents' rows lie on the same plane: both used the planes of one plan
+                    pair s, which the plan window makes so whenever there is a step s with
+                    k-1-s <= MAX_PLAN_AGE (5) at which both directions of the pair's exchange
+                    arrived (i holds j's plan of s and j holds i's; ideal links: s = k-1, a delay
+                    d: s = k-1-d); it fails when every exchange of the last six steps was lost
+                    at least one way (or is still in flight),
     (B) feasible:   the near slack of both agents is zero (every row of h <= NEAR_STEPS met) and
                     their x-y MPCs did not hold their inputs (a hold's plan is no solution),
     (C) tracking:   |p_i(t_{k+2}) - P_i^k(2)| <= eps(2) for both agents (the plant followed the
@@ -19,14 +22,15 @@ P_j^k(2) in -n^T p >= -n^T m + r_j + eps(2). Obstacles: n^T p >= n^T c + r_obs +
 
 The planes are not taken from the controllers' bookkeeping: for every pair within ``CLOSE`` (and
 every pair-step a violation points to) this module rebuilds, with NumPy, the plane each agent's
-rows should have come from, out of the recorded plans of the step s it says it used: the plans
-of both agents at t_{k+h} (extrapolated past their ends with the last velocity and acceleration
-held), the unit normal n = (P_i - P_j) / |P_i - P_j|, the point m that splits the segment in the
-ratio of the radii, and the offset n^T m + r_i + dev(k-1-s) + eps(h) (dev: the drift bound of a
-delayed plan pair). (A) holds when agent i's plane and agent j's are one plane (opposite normals,
-a common point); and given (B), agent i's recorded plan must meet its own rows at h = 2..NEAR_STEPS
-(and at every h when it used no slack at all; ``unmet_plane_rows``): a plan that does not is a
-fault of the controller (the tests require none). A violation whose planes were not met is
+rows should have come from, out of the recorded plans of the step s of the newest plan pair
+both say they used (``plan_steps`` and the window masks ``plan_windows``; without a common pair,
+each one's newest): the plans of both agents at t_{k+h} (extrapolated past their ends with the
+last velocity and acceleration held), the unit normal n = (P_i - P_j) / |P_i - P_j|, the point m
+that splits the segment in the ratio of the radii, and the offset n^T m + r_i + eps(h). (A) holds
+when agent i's plane and agent j's are one plane (opposite normals, a common point); and given
+(B), agent i's recorded plan must meet its own rows at h = 2..NEAR_STEPS (and at every h when it
+used no slack at all; ``unmet_plane_rows``): a plan that does not is a fault of the controller
+(the tests require none). A violation whose planes were not met is
 still filed by (A)-(D) (with (A)-(C) met it is "unexplained": a flaw in the code) and also
 counted in ``violations_after_unmet_planes``.
 

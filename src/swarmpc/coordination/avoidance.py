@@ -112,16 +112,19 @@ def separating_planes(
     on-line collision avoidance for dynamic vehicles using buffered Voronoi cells").
 
     With delayed messages (s < k-1) the agent uses its own plan of the same step s from
-    ``own_history`` and adds the distance either agent may have moved away from those plans since,
-    ``deviation.since(k-1-s)``; plans older than MAX_PLAN_AGE are not used (the neighbour is
-    sensed instead). Rows start at ``first_step``: p(1) is fixed by the measured state (forward
-    Euler), so a row there cannot be met by any decision.
+    ``own_history``; with lost ones it also uses the older plan pairs of the plan window
+    (:func:`stacked_plans`; their rows at h <= 5 only), so that both agents of a pair meet the
+    plane of the newest pair both hold. No margin is added for a pair's age: both meet the same
+    plane. Plans older than MAX_PLAN_AGE are not used (the neighbour is sensed instead). Rows
+    start at ``first_step``: p(1) is fixed by the measured state (forward Euler), so a row there
+    cannot be met by any decision.
 
     ``crossing``: the crossing-traffic rule (:func:`crossing_rule`; docs/safety.md, "Crossing
     traffic"): normals turned the same way by both agents, and a terminal braking row.
 
-    Returns the planes and the neighbours they cover, {neighbour: step s of the plan pair used}
-    (``guarantee.py`` checks that both agents of a pair used the same s).
+    Returns the planes and the neighbours they cover, {neighbour: step s of the newest plan pair
+    used} (a :class:`~.messages.PairsUsed` with the older pairs' mask when there are some;
+    ``guarantee.py`` checks that both agents of a pair used one pair s).
     """
     if not inbox or not own_history:
         return HalfSpaces.empty(), {}

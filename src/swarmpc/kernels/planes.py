@@ -131,8 +131,8 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, ts, cro
     tau v shorten the gap by more than CLOSING; both tau at most LOOKAHEAD_MAX) is a terminal braking row: the plane separates the two plans' braking
     points p(Hp) + tau v(Hp) (:func:`_braking_point`) and the row keeps p_i(Hp) + tau_i v_i(Hp)
     on the agent's side (look-ahead tau_i), so a pair's plans end where both can still stop apart. ``NO_CROSSING``: the plain planes.
-    Returns used (p,) bool, how many are used, normal (used m, 3), offset (used m), and each row's
-    look-ahead (used m)."""
+    Returns used (p,) bool, how many are used, normal (rows, 3), offset (rows,), and each row's
+    look-ahead (rows,)."""
     turn_c, turn_s, decel, jerk, lag = crossing
     plans = others
     start, length, msg_step, msg_r, senders = _layout(others)
