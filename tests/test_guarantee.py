@@ -81,9 +81,9 @@ def test_paper_rows_violations_are_filed_under_plans():
 
 
 def test_one_way_losses_show_up_as_plane_mismatches():
-    # half the messages lost: at some steps every one of the last six exchanges of the pair was
-    # lost at least one way, so the two agents hold no plan pair in common
-    lossy = HEAD_ON + "[communication]\nloss = 0.5\nseed = 3\n"
+    # most messages lost: at some steps every exchange of the pair in the plan window was lost
+    # at least one way, so the two agents hold no plan pair in common
+    lossy = HEAD_ON + "[communication]\nloss = 0.8\nseed = 3\n"
     res = Simulation(loads_scenario(lossy)).run()
     g = res.metrics["guarantee"]
     assert g["plan_mismatch_steps"] > 0

@@ -131,7 +131,7 @@ def _message(sender, step, x):
 
 def test_stacked_plans_pair_every_plan_held_and_covered_by_says_which():
     history = PlanHistory()
-    for s in range(3, 10):
+    for s in range(0, 10):
         history[s] = _message(0, s, 0.0)
     for s in (5, 7, 8):  # what agent 0's inbox showed at earlier steps
         history.hold({1: _message(1, s, 2.0)}, 0)
@@ -139,9 +139,10 @@ def test_stacked_plans_pair_every_plan_held_and_covered_by_says_which():
     msgs, others, mine, me, made = stacked_plans(inbox, history)
     assert [m.step for m in msgs] == [9, 8, 7, 5] and made == {1: 9} and me == 0
     eps = np.full(39, 0.01)
-    used, count, normal, offset, _ = separating_rows(others, mine, 0, 12, 40, 1, MAX_PLAN_AGE, eps, 0.02,
+    step = 5 + MAX_PLAN_AGE + 2  # s = 5 is older than MAX_PLAN_AGE, the others not
+    used, count, normal, offset, _ = separating_rows(others, mine, 0, step, 40, 1, MAX_PLAN_AGE, eps, 0.02,
                                                     NO_CROSSING)
-    assert count == 3 and list(used) == [True, True, True, False]  # at step 12, s = 5 is older than MAX_PLAN_AGE
+    assert count == 3 and list(used) == [True, True, True, False]
     # each pair's plane at every row: the own plan (x = 0) keeps its side of x = 1 by r + eps
     assert np.allclose(normal, [-1.0, 0.0, 0.0]) and np.allclose(offset, -1.0 + 0.3 + 0.01)
     covered = covered_by(msgs, made, used, count)

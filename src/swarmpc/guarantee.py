@@ -9,7 +9,7 @@ P_j^k(2) in -n^T p >= -n^T m + r_j + eps(2). Obstacles: n^T p >= n^T c + r_obs +
 
     (A) plans:      both agents' rows lie on the same plane: both used the planes of one plan
                     pair s, which the plan window makes so whenever there is a step s with
-                    k-1-s <= MAX_PLAN_AGE (5) at which both directions of the pair's exchange
+                    k-1-s <= MAX_PLAN_AGE (15) at which both directions of the pair's exchange
                     arrived (i holds j's plan of s and j holds i's; ideal links: s = k-1, a delay
                     d: s = k-1-d); it fails when every exchange of the last six steps was lost
                     at least one way (or is still in flight),
@@ -126,7 +126,7 @@ def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarr
 CHUNK = 20000  # pair-steps rebuilt at a time (memory: CHUNK Hp 3 floats per array)
 
 
-WINDOW_BITS = 16  # the masks of the plan pairs used are int16
+WINDOW_BITS = 16  # the masks of the plan pairs used are uint16 (MAX_PLAN_AGE + 1 <= 16 pairs)
 
 
 def common_pairs(k: np.ndarray, i: np.ndarray, j: np.ndarray, plan_steps: np.ndarray,

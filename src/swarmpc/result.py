@@ -38,7 +38,7 @@ class PlanPairs:
     steps s (int32) of every row k * N + i in turn (``offsets`` = the counts' running sum). Rows
     are added step by step with :meth:`add`, into compact ``array`` buffers (as fast as the dense
     table's item writes; 2 bytes per agent-step and 6 per pair). With the plan window every pair
-    also has a bit mask of the plan pairs used (``windows``, int16: bit d for the pair of step
+    also has a bit mask of the plan pairs used (``windows``, uint16: bit d for the pair of step
     s - d, bit 0 the newest; ``coordination.avoidance.PairsUsed``; 1 where only the newest was).
     """
 
@@ -47,7 +47,7 @@ class PlanPairs:
         self._counts = array("h")
         self._j = array("h")
         self._s = array("i")
-        self._w = array("h")
+        self._w = array("H")
 
     def add(self, k: int, pairs_per_agent: list[dict[int, int]]) -> None:
         """Step k's {neighbour: plan step} of agents 0..N-1 (steps in order, each once)."""
@@ -85,7 +85,7 @@ class PlanPairs:
 
     @property
     def windows(self) -> np.ndarray:
-        return np.frombuffer(self._w, dtype=np.int16).copy() if self._w else np.zeros(0, dtype=np.int16)
+        return np.frombuffer(self._w, dtype=np.uint16).copy() if self._w else np.zeros(0, dtype=np.uint16)
 
     @property
     def nbytes(self) -> int:
@@ -101,7 +101,7 @@ class PlanPairs:
     def _of(steps: int, n: int, counts, js, ss, ws=None) -> "PlanPairs":
         out = PlanPairs(steps, n)
         out._counts, out._j, out._s = array("h", counts), array("h", js), array("i", ss)
-        out._w = array("h", ws if ws is not None else [1] * len(out._s))
+        out._w = array("H", ws if ws is not None else [1] * len(out._s))
         return out
 
     def dense(self) -> np.ndarray:
@@ -115,9 +115,9 @@ class PlanPairs:
         return table
 
     def dense_windows(self) -> np.ndarray:
-        """The (K+1, N, N) int16 table of the pairs' window masks (0: no plane)."""
+        """The (K+1, N, N) uint16 table of the pairs' window masks (0: no plane)."""
         steps, n = self.steps, self.n
-        table = np.zeros((steps, n, n), dtype=np.int16)
+        table = np.zeros((steps, n, n), dtype=np.uint16)
         counts = self.counts[: steps * n]
         rows = np.repeat(np.arange(counts.size), counts)
         k, i = np.divmod(rows, n)
@@ -152,7 +152,7 @@ class PlanPairs:
         return PlanPairs._of(steps, n, extras["plan_pairs_counts"].astype(np.int16).tolist(),
                              extras["plan_pairs_neighbours"].astype(np.int16).tolist(),
                              extras["plan_pairs_steps"].astype(np.int32).tolist(),
-                             extras["plan_pairs_windows"].astype(np.int16).tolist()
+                             extras["plan_pairs_windows"].astype(np.uint16).tolist()
                              if "plan_pairs_windows" in extras.files else None)
 
 
@@ -226,7 +226,7 @@ class SimulationResult:
 
     @property
     def plan_windows(self) -> np.ndarray | None:
-        """(K+1, N, N) int16: the plan pairs i's planes with j used at step k, bit d for the pair
+        """(K+1, N, N) uint16: the plan pairs i's planes with j used at step k, bit d for the pair
         of step plan_steps[k, i, j] - d (0: none; made on demand)."""
         return None if self.plan_pairs is None else self.plan_pairs.dense_windows()
 

@@ -60,7 +60,9 @@ def obstacle_keepouts(
 
 
 #: Plans older than this (control steps) are not used for planes; the neighbour is sensed instead.
-MAX_PLAN_AGE = 5
+#: 15 steps (0.3 s): the plan window's pairs need no margin for their age, and a window this long
+#: still holds a common pair through bursts of lost messages (docs/safety.md, "Lossy links").
+MAX_PLAN_AGE = 15
 
 #: The first prediction step with a separating plane (p(1) is fixed by the measured state).
 PLANE_FIRST_STEP = 2
