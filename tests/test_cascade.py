@@ -12,6 +12,7 @@ import swarmpc
 from swarmpc.bench import truncated
 from swarmpc.control import cascade
 from swarmpc.kernels import mpc_step as compiled_mpc
+from swarmpc.kernels.planes import WINDOW_LAST_STEP
 from swarmpc.scenario import load_scenario, parse_scenario
 
 FIELDS = ("states", "thrust", "virtual", "setpoint", "plans", "reference", "sensed", "plan_steps")
@@ -128,7 +129,11 @@ def test_an_unheard_neighbour_in_range_gets_the_python_paths_sensed_planes():
         commands.append(agent.update(obs, inbox))
         assert compiled is (agent._cascade is not None and agent._cascade.taken)
     fast, slow = commands
-    assert fast.n_agent_rows == slow.n_agent_rows == (agent.hp - 1) + agent.hp  # one plan's planes, one sensed
+    # one neighbour's planes (its newest pair's, and the near rows of each older pair of the plan
+    # window, h = 2..WINDOW_LAST_STEP), one sensed
+    older = sum(bin(w).count("1") - 1 for w in getattr(fast.plan_steps, "window", {}).values())
+    near = WINDOW_LAST_STEP - 1
+    assert fast.n_agent_rows == slow.n_agent_rows == (agent.hp - 1) + older * near + agent.hp
     assert fast.plan_steps == slow.plan_steps and len(fast.plan_steps) == 1
     for name in ("thrust", "virtual", "setpoint", "plan"):
         assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
