@@ -407,7 +407,7 @@ def test_the_sparse_table_is_small_when_few_neighbours_are_heard():
 
     text = many_agents(16, 0.1) + "[communication]\nrange = 1.5\n"
     res = Simulation(loads_scenario(text)).run()
-    dense_bytes = res.plan_steps.nbytes
+    dense_bytes = res.plan_steps.nbytes + res.plan_windows.nbytes  # the dense tables of steps and window masks
     assert res.plan_pairs.nbytes < 0.6 * dense_bytes
 
 
