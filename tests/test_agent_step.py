@@ -16,6 +16,7 @@ from swarmpc.bench import truncated
 from swarmpc.control import cascade, reference_step
 from swarmpc.control.altitude import Fallback
 from swarmpc.kernels import mpc_step
+from swarmpc.kernels.planes import WINDOW_LAST_STEP
 from swarmpc.scenario import load_scenario, parse_scenario
 from solvers import through_solver
 
@@ -152,7 +153,11 @@ def test_an_unheard_neighbour_in_range_gets_tangent_planes_in_both_steps():
         del inbox[int(obs.neighbours.agents[0])]  # a neighbour in range whose plan did not arrive
         commands.append(agent.update(obs, inbox))
     fast, slow = commands
-    assert fast.n_agent_rows == slow.n_agent_rows == (agent.hp - 1) + agent.hp  # one plan's planes, one sensed
+    # one neighbour's planes (its newest pair's, and the near rows of each older pair of the plan
+    # window, h = 2..WINDOW_LAST_STEP), one sensed
+    older = sum(bin(w).count("1") - 1 for w in getattr(fast.plan_steps, "window", {}).values())
+    near = WINDOW_LAST_STEP - 1
+    assert fast.n_agent_rows == slow.n_agent_rows == (agent.hp - 1) + older * near + agent.hp
     assert fast.plan_steps == slow.plan_steps and len(fast.plan_steps) == 1
     for name in ("thrust", "virtual", "setpoint", "plan"):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name)

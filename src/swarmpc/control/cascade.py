@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..coordination.avoidance import (CENTRED, MAX_PLAN_AGE, PLANE_FIRST_STEP, _sensed_layout, covered_by,
-                                      stacked_plans, tight_steps)
+                                      plane_rows_used, stacked_plans, tight_steps)
 from ..coordination.messages import plan_buffer
 from ..kernels import daqp_c
 from ..kernels.cascade import AgentConstants, PlaneConstants, cascade_step, out_layout
@@ -75,8 +75,8 @@ class Cascade:
         # vehicles' tables, eps(h) of the obstacles
         tables = np.concatenate((tight_steps(tight, PLANE_FIRST_STEP, hp), *sensed, tight_steps(tight, 1, hp)))
         self.plane_consts = PlaneConstants(
-            first=PLANE_FIRST_STEP - 1, max_age=MAX_PLAN_AGE, tables=tables, a_max=dev.a_max, dev_ts=dev.ts,
-            cap=dev.cap, radius=vehicle.radius, eps_end=float(tight_steps(tight, hp, hp)[0]),
+            first=PLANE_FIRST_STEP - 1, max_age=MAX_PLAN_AGE, tables=tables, dev_ts=dev.ts,
+            radius=vehicle.radius, eps_end=float(tight_steps(tight, hp, hp)[0]),
             braking=agent.scenario.avoidance.braking_rows, decel=braking.decel, jerk=braking.jerk, lag=braking.lag,
             centred=CENTRED, crossing=agent.crossing)
         compensate = cfg.thrust_compensation
@@ -160,9 +160,9 @@ class Cascade:
                             status, Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p,
                             slack, near)
         plan_steps = covered_by(msgs, made, out[self.size:], count) if msgs else {}
-        return ag._commit(thrust, out[v.applied], out[v.setpoint], buffer, alt_out, pl_out,
-                          count * self.rows_per_plan + n_sensed + n_keep_agent, n_obstacle + n_keep_obstacle,
-                          plan_steps, ref_now)
+        n_agent = plane_rows_used(others, out[self.size:], ag.hp) + n_sensed + n_keep_agent
+        return ag._commit(thrust, out[v.applied], out[v.setpoint], buffer, alt_out, pl_out, n_agent,
+                          n_obstacle + n_keep_obstacle, plan_steps, ref_now)
 
 
 def _read_only(plans: np.ndarray) -> np.ndarray:

@@ -30,11 +30,11 @@ _MONOTONIC = 1  # CLOCK_MONOTONIC (Linux), as time.perf_counter
 #: first: the first prediction step with a separating plane, minus one; max_age: the oldest plan
 #: used, steps; tables: eps(h) of the planes (h = first+1..Hp), then h Ts, eps(h) and the drift
 #: bound of the sensed vehicles and eps(h) of the obstacles (h = 1..Hp), m and s, in one array;
-#: a_max (m/s^2), dev_ts (s), cap (m): the drift bound 0.5 a_max t^2 <= cap; radius: r_ag, m;
+#: dev_ts: Ts of the plans' steps, s; radius: r_ag, m;
 #: eps_end: eps(Hp), m; braking: whether obstacles get braking rows; decel (m/s^2), jerk (m/s^3),
 #: lag (s): the braking model; centred: m, the centring tolerance of the braking rows;
 #: crossing: the crossing-traffic rule (cos, sin, decel, jerk, lag), ``planes.NO_CROSSING`` off.
-PlaneConstants = namedtuple("PlaneConstants", "first max_age tables a_max dev_ts cap radius eps_end braking decel "
+PlaneConstants = namedtuple("PlaneConstants", "first max_age tables dev_ts radius eps_end braking decel "
                                               "jerk lag centred crossing")
 
 #: What :func:`cascade_step` needs of the agent that does not change: beta_scale = -Ts/m (s/kg);
@@ -153,7 +153,7 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     eps = tables[:hp - first]
     row_consts = safe_row_constants(pc, ts, hp)
     used, count, normal, offset, hs_lead = separating_rows(others, mine, me, step, hp, first, pc.max_age, eps,
-                                                           pc.a_max, pc.dev_ts, pc.cap, crossing)
+                                                           pc.dev_ts, crossing)
     hs_step, hs_kind, hs_source, unplanned = plane_layout(others, used, first + 1, hp, sensed)
     t1 = _now(clock)
     # the altitude MPC (AltitudeMPC.gain, step_args and update), its moves zero and its plan the
@@ -180,7 +180,7 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     # the x-y MPC (AgentController._planar_inputs, _fit_horizon, _linearization_points, PlanarMPC.update)
     rx, ry = virtual_from_attitude(phi, theta, psi)
     u_meas = np.empty(2)
-    scale = thrust_prev / hover if compensate else 1.0  # (x 1.0 is exact: the Python path's bits)
+    scale = thrust_prev / hover if compensate else 1.0  # (x 1.0 is exact: the reference step's bits)
     u_meas[0], u_meas[1] = rx * scale, ry * scale
     z_plan = np.empty(hp)
     for i in range(hp):
