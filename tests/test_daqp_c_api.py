@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_mpc import RecordingSolver, assert_same_solution, random_altitude_like_qp, random_planar_like_qp, solve_with_quadprog
+from solvers import RecordingSolver, assert_same_solution, solve_with_quadprog
+from test_qp_agreement import random_altitude_like_qp, random_planar_like_qp
 
 import swarmpc
 from swarmpc.bench import truncated

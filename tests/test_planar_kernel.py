@@ -166,7 +166,7 @@ def test_assembled_qp_equals_the_numpy_pieces(name, consistency, speed):
 def test_dropped_rows_change_no_optimum():
     """The rows the presolve drops are met by every x in the box, and the QP with all rows has
     the same optimum (quadprog, an independent solver, on the full QP; DAQP on the reduced one)."""
-    from test_mpc import solve_with_quadprog
+    from solvers import solve_with_quadprog
 
     sc = load_scenario("case1")
     mpc = PlanarMPC(sc.planar_mpc, sc.avoidance, sc.dt, TABLE_I, DAQPSolver(warm_start=False))
