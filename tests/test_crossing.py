@@ -41,7 +41,11 @@ def test_ten_agent_swap_keeps_separation_and_arrives(jitter):
     sc, res = swap(10, 4.0, 12.0, jitter)
     sep = closest_pair_per_step(res.positions)
     assert sep.min() >= 2.0 * sc.vehicle.radius, (sep.min(), int(np.argmin(sep)))
-    assert res.metrics["guarantee"]["near_infeasible_steps"] == 0  # condition (B) at every step
+    g = res.metrics["guarantee"]
+    assert g["near_infeasible_steps"] == 0  # condition (B) at every step
+    # the audit rebuilds the turned planes of the closing pairs and finds every row met (with the
+    # plain planes it would count rows the agents never had as unmet)
+    assert g["planes_checked"] > 100 and g["unmet_plane_rows"] == 0, g
     when = arrival_time(sc, res)
     assert when is not None and when < 11.0, when
 

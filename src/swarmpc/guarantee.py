@@ -11,7 +11,7 @@ P_j^k(2) in -n^T p >= -n^T m + r_j + eps(2). Obstacles: n^T p >= n^T c + r_obs +
                     pair s, which the plan window makes so whenever there is a step s with
                     k-1-s <= MAX_PLAN_AGE (15) at which both directions of the pair's exchange
                     arrived (i holds j's plan of s and j holds i's; ideal links: s = k-1, a delay
-                    d: s = k-1-d); it fails when every exchange of the last six steps was lost
+                    d: s = k-1-d); it fails when every exchange of the last 16 steps was lost
                     at least one way (or is still in flight),
     (B) feasible:   the near slack of both agents is zero (every row of h <= NEAR_STEPS met) and
                     their x-y MPCs did not hold their inputs (a hold's plan is no solution),
@@ -26,7 +26,9 @@ rows should have come from, out of the recorded plans of the step s of the newes
 both say they used (``plan_steps`` and the window masks ``plan_windows``; without a common pair,
 each one's newest): the plans of both agents at t_{k+h} (extrapolated past their ends with the
 last velocity and acceleration held), the unit normal n = (P_i - P_j) / |P_i - P_j|, the point m
-that splits the segment in the ratio of the radii, and the offset n^T m + r_i + eps(h). (A) holds
+that splits the segment in the ratio of the radii, and the offset n^T m + r_i + eps(h); with the
+crossing rule the normals of a pair whose plan ends close in (:func:`closing_pairs`) are turned
+as the controllers turn them, and their terminal braking row at h = Hp is not rebuilt. (A) holds
 when agent i's plane and agent j's are one plane (opposite normals, a common point); and given
 (B), agent i's recorded plan must meet its own rows at h = 2..NEAR_STEPS (and at every h when it
 used no slack at all; ``unmet_plane_rows``): a plan that does not is a fault of the controller
@@ -45,6 +47,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .coordination.avoidance import CROSSING_TURN
+from .coordination.braking import Braking
+from .kernels.planes import CLOSING, LOOKAHEAD_MAX
 from .metrics import pair_distances
 
 if TYPE_CHECKING:
@@ -102,7 +107,8 @@ def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarr
     """The plane agent i's row with j at prediction step(s) h (an int, or (H,) steps) should lie on,
     at steps ``k`` (m,), rebuilt from the recorded plans of the step s (m,) (default
     plan_steps[k, i, j], the newest pair; only meaningful where s >= 0): unit normal (m, [H,] 3)
-    pointing to i's side, a point of the plane (m, [H,] 3), and the row's offset (m, [H]).
+    pointing to i's side (turned where the crossing rule marks the pair closing), a point of the
+    plane (m, [H,] 3), the row's offset (m, [H]) and whether the pair is closing (m,).
     ``plan_steps``: result.plan_steps, if at hand."""
     if s is None:
         ps = result.plan_steps if plan_steps is None else plan_steps
@@ -117,10 +123,53 @@ def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarr
     fixed = np.zeros_like(diff)
     fixed[..., 0] = np.where(i < j, 1.0, -1.0).reshape((-1,) + (1,) * h.ndim)
     normal = np.where(ok, diff / np.where(ok, norm[..., None], 1.0), fixed)
+    closing = closing_pairs(result, k, s, i, j)
+    if closing.any():  # the crossing rule's right-hand turn about the vertical, the same for both agents
+        c, t = np.cos(CROSSING_TURN), np.sin(CROSSING_TURN)
+        nx, ny = normal[closing, ..., 0], normal[closing, ..., 1]
+        normal[closing, ..., 0], normal[closing, ..., 1] = c * nx - t * ny, t * nx + c * ny
     radius = result.scenario.vehicle.radius
     point = other + 0.5 * diff  # split in the ratio r_j / (r_i + r_j) of equal radii
     offset = np.sum(normal * point, axis=-1) + radius + tightening(result, h)
-    return normal, point, offset
+    return normal, point, offset, closing
+
+
+def braking_points(result: "SimulationResult", s: np.ndarray, agent: np.ndarray, end: np.ndarray,
+                   braking: Braking) -> tuple:
+    """The braking points p + tau v of the plans agent ``agent`` (m,) made at step ``s`` (m,) at
+    their rows ``end`` (m,) (v the horizontal velocity over the last step, tau = d_stop / |v|,
+    0 below 1 mm/s; as ``kernels.planes._braking_point``): (m, 3) points and (m,) tau, s."""
+    ts = result.scenario.dt
+    pts = plan_points(result, s, agent, end[:, None] + np.arange(-2, 1))  # (m, 3 rows, 3)
+    v, before = (pts[:, 2, :2] - pts[:, 1, :2]) / ts, (pts[:, 1, :2] - pts[:, 0, :2]) / ts
+    speed = np.hypot(v[:, 0], v[:, 1])
+    moving = speed >= 1e-3
+    speed_or_one = np.where(moving, speed, 1.0)
+    accel = np.sum((v - before) * v, axis=1) / (ts * speed_or_one)  # along the motion
+    tau = np.where(moving, braking.distance(speed, accel) / speed_or_one, 0.0)
+    point = pts[:, 2].copy()
+    point[:, :2] += tau[:, None] * v
+    return point, tau
+
+
+def closing_pairs(result: "SimulationResult", k: np.ndarray, s: np.ndarray, i: np.ndarray,
+                  j: np.ndarray) -> np.ndarray:
+    """(m,) whether the crossing rule (``[avoidance] crossing_rule``; docs/safety.md) marks the
+    pairs (i, j) at steps ``k`` with the plan pair of step ``s`` as closing in: the braking
+    displacements tau v of the two plans' ends at t_{k+Hp} shorten their horizontal gap by more
+    than CLOSING, both tau <= LOOKAHEAD_MAX. Such a pair's planes are turned by CROSSING_TURN and
+    its row at h = Hp is a terminal braking row. Recomputed from the recorded plans (the kernel's
+    ``separating_rows`` decides the same from the messages)."""
+    sc = result.scenario
+    if not sc.avoidance.crossing_rule:
+        return np.zeros(k.shape, dtype=bool)
+    braking = Braking.of(sc.planar_mpc, sc.vehicle.gravity, sc.dt)
+    end = (k - s) + sc.planar_mpc.prediction_horizon
+    (b_i, tau_i), (b_j, tau_j) = braking_points(result, s, i, end, braking), braking_points(result, s, j, end, braking)
+    p_i, p_j = plan_points(result, s, i, end[:, None])[:, 0], plan_points(result, s, j, end[:, None])[:, 0]
+    gap = (p_i - p_j)[:, :2]
+    shrink = np.sum(gap * ((b_i - p_i) - (b_j - p_j))[:, :2], axis=1)
+    return (shrink < -CLOSING * np.hypot(gap[:, 0], gap[:, 1])) & (tau_i <= LOOKAHEAD_MAX) & (tau_j <= LOOKAHEAD_MAX)
 
 
 CHUNK = 20000  # pair-steps rebuilt at a time (memory: CHUNK Hp 3 floats per array)
@@ -171,11 +220,14 @@ def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np
     at_two = []
     for col, (a, b) in enumerate(((i, j), (j, i))):
         s = np.where(common >= 0, common, ps[k, a, b])
-        normal, point, offset = planes(result, k, a, b, hs, s=s)  # (m, H, 3), (m, H, 3), (m, H)
+        normal, point, offset, closing = planes(result, k, a, b, hs, s=s)  # (m, H, 3), (m, H, 3), (m, H), (m,)
         at_two.append((normal[:, 0], point[:, 0]))  # h = 2
         met = np.sum(normal * result.plans[k, a][:, LOOKAHEAD:], axis=-1) - offset >= -PLANE_TOL
         use = (ps[k, a, b] >= 0)[:, None] & np.where(hs <= NEAR_STEPS, near_ok[k, a][:, None], all_ok[k, a][:, None])
         use &= (s == ps[k, a, b])[:, None] | (hs <= WINDOW_LAST_STEP)  # an older pair: its near rows only
+        # a closing pair's terminal braking row holds p(Hp) + tau v(Hp) with the MPC's velocity,
+        # which the recorded positions do not give: it is not rebuilt (a far row: no part of (A)-(D))
+        use &= ~(closing[:, None] & (hs == hs[-1]))
         unmet[:, col] = np.sum(use & ~met, axis=1)
     (n_i, m_i), (n_j, m_j) = at_two
     same = (ps[k, i, j] >= 0) & (ps[k, j, i] >= 0)  # (without a common pair: the newest pairs' planes may still agree)

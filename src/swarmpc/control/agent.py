@@ -96,10 +96,6 @@ class AvoidanceRows(NamedTuple):
     n_obstacle: int
 
 
-#: Braking rows assume this fraction of the hover thrust (the altitude MPC may lower the thrust).
-BRAKING_THRUST = 0.75
-
-
 class AgentController:
     """The distributed controller of agent ``agent_id``."""
 
@@ -133,10 +129,7 @@ class AgentController:
         self.tightening = Tightening(av.margin, av.margin_growth, av.margin_growth_steps)
         a_max = pl.input_bound * scenario.altitude_mpc.thrust_bound / vehicle.mass
         self.deviation = DeviationBound(a_max, self.ts)
-        g = vehicle.gravity
-        self.braking = Braking(
-            decel=BRAKING_THRUST * pl.input_bound * g, jerk=g * pl.delta_bound / self.ts, lag=pl.attitude_lag
-        )
+        self.braking = Braking.of(pl, vehicle.gravity, self.ts)
         self.crossing = crossing_rule(self.braking) if av.crossing_rule else NO_CROSSING  # [avoidance] crossing_rule
         self._cascade = Cascade(self)  # the step with DAQP's C path
         self._reference = ReferenceStep(self)  # the step with any other solver object

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..kernels.planes import (NO_CROSSING, braking_layout, braking_rows, obstacle_rows, per_step_layout, plane_layout,
                               plane_row_count, sensed_rows, separating_rows)
+from .braking import Braking  # noqa: F401 (re-exported)
 from .constraints import HalfSpaces, KeepOuts, Kind
 from .messages import PairsUsed, PlanMessage
 from ..kernels.safe_rows import obstacle_columns, stacked_obstacles
@@ -325,28 +326,6 @@ def obstacle_planes(
     normal, offset = obstacle_rows(centers, velocities, radii, radius, ts, tight_steps(tight, 1, horizon), around)
     step, kind, lead, source = per_step_layout(horizon, index, int(Kind.OBSTACLE))
     return HalfSpaces(step, normal, offset, kind, lead, source)
-
-
-@dataclass(frozen=True)
-class Braking:
-    """A bound on the horizontal distance a vehicle needs to stop, m.
-
-    decel: deceleration the input bound allows, a_b = |u|_max f_t / m (m/s^2, taken at a thrust
-    below hover). jerk: how fast the acceleration can turn, g |Δu|_max / Ts (m/s^3). lag: the
-    attitude loop's lag, s. From speed v and acceleration a (>= 0 along the motion) the vehicle
-    first turns its acceleration round, t_r = lag + (a + a_b) / jerk, covering at most
-    v t_r + a t_r^2 / 2 and reaching v_1 = v + a t_r, then brakes over v_1^2 / (2 a_b).
-    """
-
-    decel: float
-    jerk: float
-    lag: float
-
-    def distance(self, speed: float, accel: float) -> float:
-        a = max(accel, 0.0)
-        t_r = self.lag + (a + self.decel) / self.jerk
-        v1 = speed + a * t_r
-        return speed * t_r + 0.5 * a * t_r * t_r + v1 * v1 / (2.0 * self.decel)
 
 
 #: m: braking segments passing closer than this to an obstacle centre's vertical pass on the left.
