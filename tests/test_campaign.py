@@ -173,6 +173,12 @@ def test_failure_file_is_the_trial_scenario(tmp_path):
     (["--workers", "0"], "--workers"),
     (["--duration", "0"], "--duration"),
     (["--seed", "-1"], "--seed"),
+    (["--kind", "orbit"], "--kind"),
+    (["--kind", ""], "--kind"),
+    (["--kind", "swap,follow"], "--kind"),
+    (["--no-crossing-rule"], "--no-crossing-rule"),  # follow trials never use it
+    (["--kind", "follow", "--no-crossing-rule"], "--no-crossing-rule"),
+    (["--kind", "swap", "--duration", "-3"], "--duration"),
 ])
 def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, args, needle):
     out = tmp_path / "out"

@@ -229,24 +229,6 @@ def test_no_crossing_rule_is_recorded_and_flown(tmp_path):
     assert read_csv(out / "trials.csv")[0]["kind"] == "transitions"
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--kind", "orbit"], "--kind"),
-    (["--kind", ""], "--kind"),
-    (["--kind", "swap,follow"], "--kind"),
-    (["--no-crossing-rule"], "--no-crossing-rule"),  # follow trials never use it
-    (["--kind", "follow", "--no-crossing-rule"], "--no-crossing-rule"),
-    (["--kind", "swap", "--duration", "-3"], "--duration"),
-])
-def test_bad_kind_options_exit_2_with_one_line(tmp_path, capsys, args, needle):
-    out = tmp_path / "out"
-    rc = main(["campaign", "--agents", "2", "--trials", "1", "--quiet", "--out", str(out), *args])
-    captured = capsys.readouterr()
-    assert rc == 2
-    assert captured.err.startswith("swarmpc: error: ") and captured.err.count("\n") == 1
-    assert needle in captured.err and "Traceback" not in captured.err
-    assert captured.out == "" and not out.exists()
-
-
 def test_goal_kinds_default_to_30_seconds(tmp_path, monkeypatch):
     import argparse
 

@@ -17,20 +17,11 @@ from swarmpc.kernels.planes import NO_CROSSING, separating_rows
 from swarmpc.metrics import pair_distances
 from swarmpc.result import PlanPairs
 from swarmpc.scenario import loads_scenario
+from test_guarantee import HEAD_ON as GUARANTEE_HEAD_ON
 
-HEAD_ON = """name = "pair"
-duration = 3.0
-[reference]
-type = "line"
-start = [0.0, 0.0, -1.0]
-velocity = [0.0, 0.0, 0.0]
-[[agents]]
-start = [-2.0, 0.0, -1.0]
-[[agents]]
-start = [2.0, 0.02, -1.0]
-[communication]
-loss = 0.5
-"""
+#: the head-on pair of test_guarantee, 3 s, agent 1 a little off the line, half the messages lost
+HEAD_ON = (GUARANTEE_HEAD_ON.replace("duration = 4.0", "duration = 3.0")
+           .replace("start = [2.0, 0.0, -1.0]", "start = [2.0, 0.02, -1.0]") + "[communication]\nloss = 0.5\n")
 
 #: agent 0's messages to agent 1 are lost at these publish rounds modulo PERIOD (none the other way)
 PERIOD, LOST = 3, (0, 1)
@@ -45,12 +36,20 @@ class OneWayLoss(LinkModelTransport):
         return out
 
 
+class NewestPairOnly(dict):
+    """An own history that holds no received plans (no ``hold``): each neighbour's newest plan
+    pair only, and no acknowledgements."""
+
+    def heard(self) -> dict[int, int]:
+        return {}
+
+
 def _fly(window: bool):
     sc = loads_scenario(HEAD_ON)
     sim = Simulation(sc, transport=OneWayLoss(2, sc.communication))
-    if not window:  # the newest plan pair only: a plain dict keeps no received plans
+    if not window:
         for agent in sim.agents:
-            agent.history = dict(agent.history)
+            agent.history = NewestPairOnly(agent.history)
     return sim.run()
 
 
@@ -124,9 +123,9 @@ def test_a_violation_without_a_common_pair_is_filed_under_plans(flights):
     assert sep["total"] == 1 and sep["plans"] == 1
 
 
-def _message(sender, step, x):
+def _message(sender, step, x, heard=None):
     positions = np.tile([x, 0.0, -1.0], (41, 1))
-    return PlanMessage(sender, step, 0.02 * step, positions, np.zeros(3), 0.3)
+    return PlanMessage(sender, step, 0.02 * step, positions, np.zeros(3), 0.3, heard=heard)
 
 
 def test_stacked_plans_pair_every_plan_held_and_covered_by_says_which():
@@ -151,9 +150,7 @@ def test_stacked_plans_pair_every_plan_held_and_covered_by_says_which():
     msgs, *_ = stacked_plans(inbox, dict(history))
     assert [m.step for m in msgs] == [9]
     # the neighbour's plan of 8 says it held the own plan of 7: pairs older than 7 are not needed
-    acked = _message(1, 8, 2.0)
-    object.__setattr__(acked, "heard", {0: 7})
-    history.hold({1: acked}, 0)
+    history.hold({1: _message(1, 8, 2.0, heard={0: 7})}, 0)
     msgs, *_ = stacked_plans(inbox, history)
     assert [m.step for m in msgs] == [9, 8, 7]
 
@@ -163,9 +160,10 @@ def test_plan_history_forgets_plans_older_than_asked_and_acknowledges():
     for s in range(6):
         history.hold({2: _message(2, s, 1.0)}, s - 2)
     assert sorted(history.received[2]) == [3, 4, 5]
-    own = _message(0, 6, 0.0)
-    history[6] = own  # kept before it is sent: it says which plans it was made with
-    assert own.heard == {2: 5}
+    assert history.heard() == {2: 5}  # what an own message made now acknowledges
+    history.hold({2: _message(2, 7, 1.0)}, 0)
+    history.hold({2: _message(2, 6, 1.0)}, 0)  # a late plan: held in step order
+    assert list(history.received[2]) == [3, 4, 5, 6, 7] and history.heard() == {2: 7}
 
 
 def test_plan_pair_windows_round_trip():

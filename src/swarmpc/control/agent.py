@@ -212,8 +212,9 @@ class AgentController:
         if self._unsent:  # the plan update made, not yet sent
             self._unsent = False
             return self._remember(PlanMessage.in_buffer(self.id, obs.step, obs.time, self._plan_buffer, vel,
-                                                        self.vehicle.radius))
-        return self._remember(PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius))
+                                                        self.vehicle.radius, self.history.heard()))
+        return self._remember(PlanMessage(self.id, obs.step, obs.time, self.plan, vel, self.vehicle.radius,
+                                          heard=self.history.heard()))
 
     def _inertial_velocity(self, obs: Observation) -> np.ndarray:
         """v_I of the observation: as reported, or computed once (``update`` and ``message`` share it)."""
@@ -238,7 +239,8 @@ class AgentController:
         first separating planes are feasible.
         """
         self.plan = np.tile(state[POS], (self.hp + 1, 1))
-        return self._remember(PlanMessage(self.id, -1, -self.ts, self.plan, np.zeros(3), self.vehicle.radius))
+        return self._remember(PlanMessage(self.id, -1, -self.ts, self.plan, np.zeros(3), self.vehicle.radius,
+                                          heard=self.history.heard()))
 
     def attitude_torque(self, state: np.ndarray) -> np.ndarray:
         """Inner loop: torques (3,) for the current set-point."""

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..coordination.avoidance import (CENTRED, MAX_PLAN_AGE, PLANE_FIRST_STEP, _sensed_layout, covered_by,
-                                      plane_rows_used, stacked_plans, tight_steps)
+                                      stacked_plans, tight_steps)
 from ..coordination.messages import plan_buffer
 from ..kernels import daqp_c
 from ..kernels.cascade import AgentConstants, PlaneConstants, cascade_step, out_layout
@@ -141,7 +141,7 @@ class Cascade:
                 others, mine = _read_only(others), NO_PLANS if held is None else _read_only(held)
         alt_slot, ws = self._workspace(a_step, p_step, len(msgs), len(sensed), len(obstacles), keeps[0].shape[0])
         out, buffer = np.empty(self.size + len(msgs)), plan_buffer(ag.hp + 1)
-        (count, n_sensed, n_obstacle, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near,
+        (count, n_planes, n_sensed, n_obstacle, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near,
          grown, t_planes, t_alt, t_pl) = cascade_step(
             (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius, obstacles,
              keeps, passes),
@@ -160,7 +160,7 @@ class Cascade:
                             status, Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p,
                             slack, near)
         plan_steps = covered_by(msgs, made, out[self.size:], count) if msgs else {}
-        n_agent = plane_rows_used(others, out[self.size:], ag.hp) + n_sensed + n_keep_agent
+        n_agent = n_planes + n_sensed + n_keep_agent
         return ag._commit(thrust, out[v.applied], out[v.setpoint], buffer, alt_out, pl_out, n_agent,
                           n_obstacle + n_keep_obstacle, plan_steps, ref_now)
 

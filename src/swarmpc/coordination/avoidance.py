@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..kernels.planes import (NO_CROSSING, braking_layout, braking_rows, obstacle_rows, per_step_layout, plane_layout,
-                              plane_row_count, sensed_rows, separating_rows)
+                              sensed_rows, separating_rows)
 from .braking import Braking  # noqa: F401 (re-exported)
 from .constraints import HalfSpaces, KeepOuts, Kind
 from .messages import PairsUsed, PlanMessage
@@ -175,66 +175,73 @@ def stacked_plans(inbox: dict[int, PlanMessage], own_history: dict[int, PlanMess
     dict: the inbox's plans only."""
     msgs = list(inbox.values())
     made = {msg.sender: msg.step for msg in msgs}  # (what is covered, if every plan is used)
+    steps = None  # the steps of the plans stacked, if several
     hold = getattr(own_history, "hold", None)
     if hold is not None and own_history:
-        received = hold(inbox, max(own_history) - MAX_PLAN_AGE)
-        me = next(iter(own_history.values())).sender
-        for msg in list(msgs):
+        newest_own = max(own_history)
+        received = hold(inbox, newest_own - MAX_PLAN_AGE)
+        me = own_history[newest_own].sender
+        older = []
+        for msg in msgs:
             plans = received[msg.sender]
             if len(plans) > 1:
-                floor = known_common(plans, me, own_history)
-                msgs.extend(plans[s] for s in sorted(plans, reverse=True)
-                            if floor <= s < msg.step and s in own_history)
+                floor, newest = known_common(plans, me, own_history), msg.step
+                for s in reversed(plans):  # newest first
+                    if s < floor:
+                        break
+                    if s < newest and s in own_history:
+                        older.append(plans[s])
+        if older:
+            msgs += older
+            steps = {msg.step for msg in msgs}
     others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
-    if len(made) == len(msgs) and len(set(made.values())) == 1:  # the usual case: every plan made at s = k-1
+    if steps is None and len(set(made.values())) == 1:  # the usual case: every plan made at s = k-1
         one = own_history.get(msgs[0].step)
         own = [one] if one is not None else []
     else:
-        own = [own_history[s] for s in sorted({msg.step for msg in msgs}, reverse=True) if s in own_history]
+        steps = steps or {msg.step for msg in msgs}
+        own = [own_history[s] for s in sorted(steps, reverse=True) if s in own_history]
     if not own:
         return msgs, others, None, -1, made
     mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed  # the kernel pairs by step
     return msgs, others, mine, own[0].sender, made
 
 
-def plane_rows_used(others: np.ndarray, used: np.ndarray, horizon: int) -> int:
-    """How many separating-plane rows the plans ``others`` (stacked) that ``used`` marks (bool or
-    1/0 per plan) gave: Hp - 1 for each sender's newest, the near rows for its older ones."""
-    return plane_row_count(others, np.asarray(used) > 0, PLANE_FIRST_STEP, horizon)
-
-
 def known_common(plans: dict[int, PlanMessage], me: int, own_history: dict[int, PlanMessage]) -> int:
     """The newest step s whose plan pair agent ``me`` knows its neighbour holds too: ``plans`` are
     the neighbour's plans it holds, {step: message}; each says (``heard``) the newest own plan the
     neighbour held when it made it, s, which counts when the agent holds the neighbour's plan of s
-    and its own. -1 when it knows of none (then every pair held is used)."""
-    best = -1
-    for msg in plans.values():
+    and its own. -1 when it knows of none (then every pair held is used). The newest plan whose
+    acknowledgement counts gives it: a sender's acknowledgements do not decrease from plan to
+    plan (and an older step than the newest known is still a pair both hold: more rows, as safe)."""
+    for msg in reversed(plans.values()):  # newest first
         heard = msg.heard
         s = heard.get(me, -1) if heard else -1
-        if s > best and s in plans and s in own_history:
-            best = s
-    return best
+        if s >= 0 and s in plans and s in own_history:
+            return s
+    return -1
 
 
 def covered_by(msgs: list[PlanMessage], made: dict[int, int], used: np.ndarray, count: int) -> dict[int, int]:
     """{neighbour: step s of the newest plan pair} of the plans :func:`~.compiled.separating_rows`
     used (a :class:`PairsUsed` with the older pairs used too when ``msgs`` holds several plans
     of a sender)."""
-    if count == len(msgs) and len(made) == len(msgs):
+    n_new = len(made)  # the inbox's plans come first, one per sender, then the older ones
+    if count == len(msgs) and n_new == len(msgs):
         return made
-    if len(made) == len(msgs):
-        return {msg.sender: msg.step for msg, ok in zip(msgs, used.tolist()) if ok}
-    out = PairsUsed()
     ok = used.tolist()
-    for msg, use in zip(msgs, ok):  # newest first per sender
-        if use and msg.sender not in out:
-            out[msg.sender] = msg.step
+    if n_new == len(msgs):
+        return {msg.sender: msg.step for msg, use in zip(msgs, ok) if use}
+    out = PairsUsed()
     window = out.window
-    for msg, use in zip(msgs, ok):
+    for msg, use in zip(msgs, ok):  # newest first per sender
         if use:
-            newest = out[msg.sender]
-            window[msg.sender] = window.get(msg.sender, 0) | (1 << (newest - msg.step))
+            sender = msg.sender
+            newest = out.get(sender)
+            if newest is None:
+                out[sender], window[sender] = msg.step, 1
+            else:
+                window[sender] |= 1 << (newest - msg.step)
     return out
 
 

@@ -26,9 +26,8 @@ class PlanMessage:
             row 0 (L, step, sender), row 1 (radius, 0, 0), rows 2..L+1 positions (read-only; made
             from the fields when not given).
         heard: {neighbour: step of the newest plan of it the sender held when it made this plan},
-            the acknowledgement the plan window uses (``avoidance.stacked_plans``); written when
-            the sender keeps the message in its :class:`PlanHistory`, before it is sent; None when
-            not known (the peer did not say).
+            the acknowledgement the plan window uses (``avoidance.stacked_plans``;
+            :meth:`PlanHistory.heard`); None when not known (the peer did not say).
     """
 
     sender: int
@@ -47,12 +46,12 @@ class PlanMessage:
 
     @classmethod
     def in_buffer(cls, sender: int, step: int, time: float, buffer: np.ndarray, velocity: np.ndarray,
-                  radius: float) -> "PlanMessage":
+                  radius: float, heard: dict[int, int] | None = None) -> "PlanMessage":
         """The message whose positions are ``buffer[2:]`` (made with :func:`plan_buffer`): its header
         is written into rows 0-1 and the buffer becomes ``packed`` (read-only), without a copy."""
         _write_header(buffer, step, sender, radius)
         buffer.setflags(write=False)
-        return cls(sender, step, time, buffer[2:], velocity, radius, buffer)
+        return cls(sender, step, time, buffer[2:], velocity, radius, buffer, heard)
 
     def positions_at(self, step: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         """Predicted positions for steps ``step+1 .. step+horizon`` as (horizon, 3), and a mask
@@ -122,34 +121,36 @@ def _packed(msg: PlanMessage) -> np.ndarray:
 
 class PlanHistory(dict):
     """An agent's own recent broadcasts, {step: PlanMessage}, and the neighbours' plans it has
-    held in its inbox since (``received``: {sender: {step: PlanMessage}}).
+    held in its inbox since (``received``: {sender: {step: PlanMessage}}, each in step order).
 
     An inbox shows only each sender's newest plan; the safe formulation's planes need the plan
     pairs both agents of a pair hold (``avoidance.stacked_plans``), so the plans seen are kept
     here for as long as the own plan of their step is (the agent drops its own after
-    ``MAX_PLAN_AGE`` + 1 steps). An own message stored here gets its acknowledgement
+    ``MAX_PLAN_AGE`` + 1 steps). :meth:`heard` is the acknowledgement an own message carries
     (``PlanMessage.heard``): the newest plan of each neighbour held so far."""
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.received: dict[int, dict[int, PlanMessage]] = {}
 
-    def __setitem__(self, step: int, message: PlanMessage) -> None:
-        if message.heard is None:  # (the message is not sent yet)
-            object.__setattr__(message, "heard", {j: max(plans) for j, plans in self.received.items()})
-        super().__setitem__(step, message)
+    def heard(self) -> dict[int, int]:
+        """{neighbour: step of its newest plan held}."""
+        return {j: next(reversed(plans)) for j, plans in self.received.items() if plans}
 
     def hold(self, inbox: dict[int, PlanMessage], oldest: int) -> dict[int, dict[int, PlanMessage]]:
         """Keep the inbox's plans and forget those made before step ``oldest``; returns ``received``."""
         received = self.received
         for sender, msg in inbox.items():
-            plans = received.get(sender)
+            step, plans = msg.step, received.get(sender)
             if plans is None:
-                plans = received[sender] = {}
-            plans[msg.step] = msg
-            if len(plans) > 1:
-                for step in [s for s in plans if s < oldest and s != msg.step]:
-                    del plans[step]
+                received[sender] = {step: msg}
+                continue
+            late = step not in plans and step < next(reversed(plans))
+            plans[step] = msg
+            if late:  # keep the step order
+                received[sender] = plans = dict(sorted(plans.items()))
+            while len(plans) > 1 and next(iter(plans)) < oldest:  # the oldest first
+                del plans[next(iter(plans))]
         return received
 
 

@@ -138,7 +138,8 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     Writes the step's vectors into ``out`` (:func:`out_layout`, then which received plans the
     planes used, 1 or 0 each) and the agent's new plan into ``buffer`` (Hp+3, 3) at rows 2..
     (:func:`~swarmpc.coordination.messages.plan_buffer`). Returns (the number of plans used, of
-    sensed vehicles not covered by them (their tangent planes added), the altitude step's status
+    separating-plane rows they gave, of sensed vehicles not covered by them (their tangent planes
+    added), the altitude step's status
     codes (:func:`~.qp_problem.status_code`: first, last solve), solves, iterations and DAQP
     time, the x-y step's status code, iterations and DAQP time, f_t(k), the slack and near slack
     used, the rows the x-y buffer was grown to or 0, and the seconds taken by the planes, the
@@ -236,7 +237,7 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     t3 = _now(clock)
     for a in range(used.shape[0]):
         out[o_used + a] = 1.0 if used[a] else 0.0
-    return (count, n_sensed_rows, n_obstacle_rows, status_code(flag0, finite0), status_code(flag, finite), solves,
+    return (count, normal.shape[0], n_sensed_rows, n_obstacle_rows, status_code(flag0, finite0), status_code(flag, finite), solves,
             iters_a, c_alt, status_code(flag_p, finite_p), iters_p, c_pl, thrust, slack, near, grown,
             t1 - t0 + t_sensed, t2 - t1, t3 - t2 - t_sensed)
 

@@ -226,14 +226,6 @@ def _row_counts(used, steps, senders, full, near):
     return rows
 
 
-def plane_row_count(others: np.ndarray, used: np.ndarray, first: int, horizon: int) -> int:
-    """How many rows :func:`separating_rows` made from the plans ``others`` it ``used`` (rows at
-    h = first..horizon)."""
-    _, _, steps, _, senders = _layout(others)
-    return int(_row_counts(np.asarray(used, dtype=np.bool_), steps, senders, horizon - first + 1,
-                           WINDOW_LAST_STEP - first + 1).sum())
-
-
 @jit
 def plane_layout(others, used, first, horizon, sensed):
     """The rest of the rows :func:`separating_rows` made from the plans ``others`` it ``used``
