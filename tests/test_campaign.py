@@ -210,6 +210,23 @@ def test_conditions_add_wind_and_imperfect_links_without_changing_geometry(tmp_p
                                   "delay_steps": 1, "loss": 0.2, "burst_length": 1.0, "delay_jitter_steps": 0}
 
 
+@pytest.mark.parametrize("kind", ["follow", "swap"])
+def test_safe_trials_in_gusts_get_the_tightening_sized_for_them(kind):
+    from swarmpc.campaign import Conditions
+    from swarmpc.scenario.schema import GUST_MARGIN_GROWTH, SAFE_MARGIN_GROWTH
+
+    def growth(formulation, turbulence, overrides=()):
+        spec = TrialSpec(formulation, 4, 0, 0, 5.0, Conditions(turbulence), tuple(overrides), kind=kind)
+        return make_scenario(spec).avoidance.margin_growth
+
+    assert growth("safe", "none") == SAFE_MARGIN_GROWTH
+    assert [growth("safe", level) for level in ("light", "moderate", "severe")] == \
+        [GUST_MARGIN_GROWTH[level] for level in ("light", "moderate", "severe")]
+    assert SAFE_MARGIN_GROWTH < GUST_MARGIN_GROWTH["light"] <= GUST_MARGIN_GROWTH["moderate"] < GUST_MARGIN_GROWTH["severe"]
+    assert growth("paper", "moderate") == 0.0  # the paper's method as published: no tightening
+    assert growth("safe", "moderate", [("avoidance", "margin_growth", 0.001)]) == 0.001  # --set wins
+
+
 @pytest.mark.parametrize("flag,value", [("--turbulence", "gale"), ("--loss", "1.0"), ("--delay", "-1")])
 def test_bad_conditions_exit_2(tmp_path, capsys, flag, value):
     rc = main(["campaign", "--agents", "2", "--trials", "1", flag, value, "--out", str(tmp_path / "x")])

@@ -40,7 +40,7 @@ import numpy as np
 
 from ..reference import Reference
 from ..scenario import Scenario, parse_scenario
-from ..scenario.schema import LineReference, SpiralReference, VehicleConfig
+from ..scenario.schema import GUST_MARGIN_GROWTH, LineReference, SpiralReference, VehicleConfig
 
 REFERENCE_KINDS = ("line", "spiral")
 FORMULATIONS = ("paper", "safe")
@@ -275,6 +275,8 @@ def make_scenario(spec: TrialSpec) -> Scenario:
 
         data = goal_scenario_data(spec.kind, spec.seed, spec.agents, spec.trial, spec.duration, spec.formulation,
                                   spec.conditions, spec.crossing_rule)
+    if spec.formulation == "safe" and spec.conditions.turbulence != "none":  # the tightening sized for the gusts
+        data["avoidance"]["margin_growth"] = GUST_MARGIN_GROWTH[spec.conditions.turbulence]
     for table, key, value in spec.overrides:
         data.setdefault(table, {})[key] = value
     return parse_scenario(data, f"campaign trial {spec.label}")

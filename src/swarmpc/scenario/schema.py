@@ -142,6 +142,11 @@ class FailureConfig(Strict):
 SAFE_MARGIN = 0.01  # m, eps(1) of the safe formulation's tightening
 SAFE_MARGIN_GROWTH = 0.0025  # m per prediction step
 
+#: m per prediction step: the safe formulation's tightening growth sized for Dryden gusts of each
+#: level (docs/safety.md, "Gusts"). The controllers do not know the wind: this is a setting for the
+#: conditions expected ([avoidance] margin_growth), which the campaign picks for its --turbulence.
+GUST_MARGIN_GROWTH = {"none": SAFE_MARGIN_GROWTH, "light": 0.0075, "moderate": 0.0075, "severe": 0.015}
+
 
 class AvoidanceConfig(Strict):
     """Collision (eq. 20) and obstacle (eq. 21) avoidance.
