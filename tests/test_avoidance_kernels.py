@@ -23,7 +23,8 @@ from swarmpc.coordination.avoidance import (
     sensed_agent_keepouts,
     separating_planes,
 )
-from swarmpc.kernels.planes import WINDOW_LAST_STEP, tangent_rows
+from swarmpc.kernels.planes import WINDOW_LAST_STEP
+from swarmpc.kernels.spheres import tangent_rows
 from swarmpc.coordination.constraints import KeepOuts, Kind, linearize
 from swarmpc.coordination.messages import PlanMessage
 from swarmpc.reference import Reference

@@ -28,7 +28,8 @@ each one's newest): the plans of both agents at t_{k+h} (extrapolated past their
 last velocity and acceleration held), the unit normal n = (P_i - P_j) / |P_i - P_j|, the point m
 that splits the segment in the ratio of the radii, and the offset n^T m + r_i + eps(h); with the
 crossing rule the normals of a pair whose plan ends close in (:func:`closing_pairs`) are turned
-as the controllers turn them, and their terminal braking row at h = Hp is not rebuilt. (A) holds
+as the controllers turn them, their terminal braking row at h = Hp is not rebuilt, and every
+pair's far rows carry its far gap (:func:`far_gaps`). (A) holds
 when agent i's plane and agent j's are one plane (opposite normals, a common point); and given
 (B), agent i's recorded plan must meet its own rows at h = 2..NEAR_STEPS (and at every h when it
 used no slack at all; ``unmet_plane_rows``): a plan that does not is a fault of the controller
@@ -49,7 +50,7 @@ import numpy as np
 
 from .coordination.avoidance import CROSSING_TURN
 from .coordination.braking import Braking
-from .kernels.planes import CLOSING, LOOKAHEAD_MAX
+from .kernels.planes import CLOSING, FAR_GAP_RAMP, LOOKAHEAD_MAX
 from .metrics import pair_distances
 
 if TYPE_CHECKING:
@@ -108,7 +109,8 @@ def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarr
     at steps ``k`` (m,), rebuilt from the recorded plans of the step s (m,) (default
     plan_steps[k, i, j], the newest pair; only meaningful where s >= 0): unit normal (m, [H,] 3)
     pointing to i's side (turned where the crossing rule marks the pair closing), a point of the
-    plane (m, [H,] 3), the row's offset (m, [H]) and whether the pair is closing (m,).
+    plane (m, [H,] 3), the row's offset (m, [H]), whether the pair is closing (m,) and its far
+    gap (m,).
     ``plan_steps``: result.plan_steps, if at hand."""
     if s is None:
         ps = result.plan_steps if plan_steps is None else plan_steps
@@ -131,7 +133,30 @@ def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarr
     radius = result.scenario.vehicle.radius
     point = other + 0.5 * diff  # split in the ratio r_j / (r_i + r_j) of equal radii
     offset = np.sum(normal * point, axis=-1) + radius + tightening(result, h)
-    return normal, point, offset, closing
+    gap = np.zeros(k.shape)
+    if result.scenario.avoidance.crossing_rule:  # the far gap of a pair that closes in
+        gap = far_gaps(result, k, s, i, j)
+        ramp = np.clip(h - WINDOW_LAST_STEP, 0, FAR_GAP_RAMP) / FAR_GAP_RAMP
+        offset = offset + gap.reshape((-1,) + (1,) * h.ndim) * ramp
+    return normal, point, offset, closing, gap
+
+
+def far_gaps(result: "SimulationResult", k: np.ndarray, s: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """(m,) the crossing rule's far gap of the pairs (i, j) at steps ``k`` with the plan pair of
+    step ``s``, m: the braking distance (``Braking.distance``, no acceleration) from half the
+    pair's closing speed at the plans' ends t_{k+Hp}, 0 for pairs that do not close in (as
+    ``kernels.planes._far_gap``)."""
+    sc = result.scenario
+    braking = Braking.of(sc.planar_mpc, sc.vehicle.gravity, sc.dt)
+    end = (k - s) + sc.planar_mpc.prediction_horizon
+    rows = end[:, None] + np.arange(-1, 1)
+    p_i, p_j = plan_points(result, s, i, rows)[..., :2], plan_points(result, s, j, rows)[..., :2]
+    d = p_i[:, 1] - p_j[:, 1]
+    dist = np.hypot(d[:, 0], d[:, 1])
+    rel = (p_i[:, 1] - p_i[:, 0]) - (p_j[:, 1] - p_j[:, 0])
+    closing = -np.sum(d * rel, axis=1) / (np.where(dist > DEGENERATE, dist, 1.0) * sc.dt)
+    v = 0.5 * np.where((dist > DEGENERATE) & (closing > 0.0), closing, 0.0)
+    return np.where(v > 0.0, braking.distance(v, 0.0), 0.0)
 
 
 def braking_points(result: "SimulationResult", s: np.ndarray, agent: np.ndarray, end: np.ndarray,
@@ -220,14 +245,15 @@ def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np
     at_two = []
     for col, (a, b) in enumerate(((i, j), (j, i))):
         s = np.where(common >= 0, common, ps[k, a, b])
-        normal, point, offset, closing = planes(result, k, a, b, hs, s=s)  # (m, H, 3), (m, H, 3), (m, H), (m,)
+        normal, point, offset, closing, _ = planes(result, k, a, b, hs, s=s)  # (m, H, 3), (m, H, 3), (m, H), (m,)
         at_two.append((normal[:, 0], point[:, 0]))  # h = 2
         met = np.sum(normal * result.plans[k, a][:, LOOKAHEAD:], axis=-1) - offset >= -PLANE_TOL
         use = (ps[k, a, b] >= 0)[:, None] & np.where(hs <= NEAR_STEPS, near_ok[k, a][:, None], all_ok[k, a][:, None])
         use &= (s == ps[k, a, b])[:, None] | (hs <= WINDOW_LAST_STEP)  # an older pair: its near rows only
-        # a closing pair's terminal braking row holds p(Hp) + tau v(Hp) with the MPC's velocity,
-        # which the recorded positions do not give: it is not rebuilt (a far row: no part of (A)-(D))
-        use &= ~(closing[:, None] & (hs == hs[-1]))
+        # with the crossing rule the rows at h = Hp have the braking slack (control/planar.py), which
+        # the solver log does not hold, and a closing pair's holds p(Hp) + tau v(Hp) with the MPC's
+        # velocity, which the recorded positions do not give: not rebuilt (far rows: no part of (A)-(D))
+        use &= ~((closing[:, None] | result.scenario.avoidance.crossing_rule) & (hs == hs[-1]))
         unmet[:, col] = np.sum(use & ~met, axis=1)
     (n_i, m_i), (n_j, m_j) = at_two
     same = (ps[k, i, j] >= 0) & (ps[k, j, i] >= 0)  # (without a common pair: the newest pairs' planes may still agree)

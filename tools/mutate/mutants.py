@@ -55,7 +55,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "radius-halved", "the separating planes keep r_ag / 2 instead of r_ag from the plane",
         "src/swarmpc/kernels/planes.py",
-        (("extra = ri + min(0.5 * a_max * t * t, cap)", "extra = 0.5 * ri + min(0.5 * a_max * t * t, cap)"),),
+        (("        extra = ri\n", "        extra = 0.5 * ri\n"),),
         SAFETY_TESTS,
     ),
     Mutant(
@@ -108,7 +108,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "audit-plane-offset-untightened", "the audit rebuilds the rows without eps(h)",
         "src/swarmpc/guarantee.py",
-        (("+ radius + drift + tightening(result, h)", "+ radius + drift"),),
+        (("+ radius + tightening(result, h)", "+ radius"),),
         ("tests/test_guarantee.py",),
     ),
     Mutant(

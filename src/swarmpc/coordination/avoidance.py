@@ -13,8 +13,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..kernels.planes import (NO_CROSSING, braking_layout, braking_rows, obstacle_rows, per_step_layout, plane_layout,
-                              sensed_rows, separating_rows)
+from ..kernels.planes import NO_CROSSING, plane_layout, separating_rows
+from ..kernels.spheres import braking_layout, braking_rows, obstacle_rows, per_step_layout, sensed_rows
 from .braking import Braking  # noqa: F401 (re-exported)
 from .constraints import HalfSpaces, KeepOuts, Kind
 from .messages import PairsUsed, PlanMessage
@@ -358,7 +358,7 @@ def braking_planes(
     The look-ahead tau is fixed per step, so the row stays linear; it is re-estimated every step.
     The plane is tangent to the sphere at the point nearest to the segment's point closest to the
     centre: a segment passing through the sphere gets a plane along it, which steers sideways.
-    The arithmetic is compiled (``compiled.braking_rows``; the look-ahead as :meth:`Braking.distance`).
+    The arithmetic is compiled (``kernels.spheres.braking_rows``; the look-ahead as :meth:`Braking.distance`).
     """
     if not sensed:
         return HalfSpaces.empty()

@@ -15,7 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..kernels.planes import tangent_rows
+from ..kernels.spheres import tangent_rows
 
 
 class Kind(IntEnum):

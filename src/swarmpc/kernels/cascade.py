@@ -14,7 +14,8 @@ from ..dynamics.state import POS, S
 from . import altitude_rows, daqp_c, planar_rows
 from .mpc_step import _optimal, altitude_step, planar_step, row_buffers
 from .planar_rows import planar_plan_into
-from .planes import plane_layout, separating_rows, tangent_rows
+from .planes import plane_layout, separating_rows
+from .spheres import tangent_rows
 from .qp_status import status_code
 from .safe_rows import _append, safe_rows
 from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
@@ -122,7 +123,7 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     sensed vehicles (ids, positions, velocities, radius), the sensed obstacles
     (:func:`~swarmpc.kernels.safe_rows.stacked_obstacles`), and keep-out spheres to be linearised
     around the own previous plan (the paper formulation's eqs. 20-21: steps, centres, distances,
-    kinds; :func:`~swarmpc.kernels.planes.tangent_rows`) with the number of passes (1 + the
+    kinds; :func:`~swarmpc.kernels.spheres.tangent_rows`) with the number of passes (1 + the
     re-linearisations around each pass's plan); ``plane_consts``: what does not
     change (the planes' and :func:`~swarmpc.kernels.safe_rows.safe_rows`' constants, the
     tables in one array); ``alt_consts``,

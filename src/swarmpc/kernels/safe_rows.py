@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from . import jit
 
-from .planes import braking_layout, braking_rows, obstacle_rows, per_step_layout, sensed_rows
+from .spheres import braking_layout, braking_rows, obstacle_rows, per_step_layout, sensed_rows
 from ..coordination.constraints import Kind
 
 _AGENT, _OBSTACLE, _BRAKING = int(Kind.AGENT), int(Kind.OBSTACLE), int(Kind.BRAKING)
