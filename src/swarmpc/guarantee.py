@@ -109,8 +109,7 @@ def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarr
     at steps ``k`` (m,), rebuilt from the recorded plans of the step s (m,) (default
     plan_steps[k, i, j], the newest pair; only meaningful where s >= 0): unit normal (m, [H,] 3)
     pointing to i's side (turned where the crossing rule marks the pair closing), a point of the
-    plane (m, [H,] 3), the row's offset (m, [H]), whether the pair is closing (m,) and its far
-    gap (m,).
+    plane (m, [H,] 3), and the row's offset (m, [H]).
     ``plan_steps``: result.plan_steps, if at hand."""
     if s is None:
         ps = result.plan_steps if plan_steps is None else plan_steps
@@ -133,12 +132,10 @@ def planes(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np.ndarr
     radius = result.scenario.vehicle.radius
     point = other + 0.5 * diff  # split in the ratio r_j / (r_i + r_j) of equal radii
     offset = np.sum(normal * point, axis=-1) + radius + tightening(result, h)
-    gap = np.zeros(k.shape)
     if result.scenario.avoidance.crossing_rule:  # the far gap of a pair that closes in
-        gap = far_gaps(result, k, s, i, j)
         ramp = np.clip(h - WINDOW_LAST_STEP, 0, FAR_GAP_RAMP) / FAR_GAP_RAMP
-        offset = offset + gap.reshape((-1,) + (1,) * h.ndim) * ramp
-    return normal, point, offset, closing, gap
+        offset = offset + far_gaps(result, k, s, i, j).reshape((-1,) + (1,) * h.ndim) * ramp
+    return normal, point, offset
 
 
 def far_gaps(result: "SimulationResult", k: np.ndarray, s: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -245,7 +242,7 @@ def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np
     at_two = []
     for col, (a, b) in enumerate(((i, j), (j, i))):
         s = np.where(common >= 0, common, ps[k, a, b])
-        normal, point, offset, closing, _ = planes(result, k, a, b, hs, s=s)  # (m, H, 3), (m, H, 3), (m, H), (m,)
+        normal, point, offset = planes(result, k, a, b, hs, s=s)  # (m, H, 3), (m, H, 3), (m, H)
         at_two.append((normal[:, 0], point[:, 0]))  # h = 2
         met = np.sum(normal * result.plans[k, a][:, LOOKAHEAD:], axis=-1) - offset >= -PLANE_TOL
         use = (ps[k, a, b] >= 0)[:, None] & np.where(hs <= NEAR_STEPS, near_ok[k, a][:, None], all_ok[k, a][:, None])
@@ -253,7 +250,8 @@ def plane_checks(result: "SimulationResult", k: np.ndarray, i: np.ndarray, j: np
         # with the crossing rule the rows at h = Hp have the braking slack (control/planar.py), which
         # the solver log does not hold, and a closing pair's holds p(Hp) + tau v(Hp) with the MPC's
         # velocity, which the recorded positions do not give: not rebuilt (far rows: no part of (A)-(D))
-        use &= ~((closing[:, None] | result.scenario.avoidance.crossing_rule) & (hs == hs[-1]))
+        if result.scenario.avoidance.crossing_rule:
+            use &= hs < hs[-1]
         unmet[:, col] = np.sum(use & ~met, axis=1)
     (n_i, m_i), (n_j, m_j) = at_two
     same = (ps[k, i, j] >= 0) & (ps[k, j, i] >= 0)  # (without a common pair: the newest pairs' planes may still agree)

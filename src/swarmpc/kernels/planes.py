@@ -215,7 +215,7 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, ts, cro
                        and tau <= LOOKAHEAD_MAX and tau_j <= LOOKAHEAD_MAX)
         c, s = (turn_c, turn_s) if closing else (1.0, 0.0)
         far_gap = 0.0
-        if decel > 0.0:
+        if decel > 0.0 and rows[a] > WINDOW_LAST_STEP - first:  # (an older pair's near rows have none)
             far_gap = _far_gap(own, own_start[b], own_length[b], plans, start[a], length[a], end, ts, decel, jerk,
                                lag)
         for h in range(rows[a]):
