@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from swarmpc import Simulation
-from swarmpc.coordination.avoidance import MAX_PLAN_AGE, PairsUsed, covered_by, stacked_plans
-from swarmpc.coordination.messages import PlanHistory, PlanMessage
+from swarmpc.coordination.messages import PairsUsed, PlanMessage
+from swarmpc.coordination.window import MAX_PLAN_AGE, PlanHistory, PlanWindow, pairs_used
 from swarmpc.coordination.transport import LinkModelTransport
 from swarmpc.guarantee import LOOKAHEAD, audit, common_pairs
 from swarmpc.kernels.planes import NO_CROSSING, separating_rows
@@ -36,20 +36,11 @@ class OneWayLoss(LinkModelTransport):
         return out
 
 
-class NewestPairOnly(dict):
-    """An own history that holds no received plans (no ``hold``): each neighbour's newest plan
-    pair only, and no acknowledgements."""
-
-    def heard(self) -> dict[int, int]:
-        return {}
-
-
 def _fly(window: bool):
     sc = loads_scenario(HEAD_ON)
     sim = Simulation(sc, transport=OneWayLoss(2, sc.communication))
-    if not window:
-        for agent in sim.agents:
-            agent.history = NewestPairOnly(agent.history)
+    for agent in sim.agents:  # without the window: each neighbour's newest plan pair only, no acknowledgements
+        agent.history.window.keep = window
     return sim.run()
 
 
@@ -128,15 +119,22 @@ def _message(sender, step, x, heard=None):
     return PlanMessage(sender, step, 0.02 * step, positions, np.zeros(3), 0.3, heard=heard)
 
 
-def test_stacked_plans_pair_every_plan_held_and_covered_by_says_which():
-    history = PlanHistory()
-    for s in range(0, 10):
-        history[s] = _message(0, s, 0.0)
+def _history(steps) -> PlanHistory:
+    """Agent 0's own broadcasts of ``steps`` (at x = 0), with a window for 3 agents."""
+    history = PlanHistory(PlanWindow(0, 3, 41))
+    for s in steps:
+        history.remember(_message(0, s, 0.0))
+    return history
+
+
+def test_the_window_pairs_every_plan_held_and_says_which_pairs_were_used():
+    history = _history(range(0, 10))
+    window = history.window
     for s in (5, 7, 8):  # what agent 0's inbox showed at earlier steps
-        history.hold({1: _message(1, s, 2.0)}, 0)
+        window.hold({1: _message(1, s, 2.0)}, 0)
     inbox = {1: _message(1, 9, 2.0)}
-    msgs, others, mine, me, made = stacked_plans(inbox, history)
-    assert [m.step for m in msgs] == [9, 8, 7, 5] and made == {1: 9} and me == 0
+    others, mine = window.pairs(inbox)
+    assert _steps(others) == [9, 8, 7, 5] and _steps(mine) == [9, 8, 7, 5]
     eps = np.full(39, 0.01)
     step = 5 + MAX_PLAN_AGE + 2  # s = 5 is older than MAX_PLAN_AGE, the others not
     used, count, normal, offset, _ = separating_rows(others, mine, 0, step, 40, 1, MAX_PLAN_AGE, eps, 0.02,
@@ -144,26 +142,49 @@ def test_stacked_plans_pair_every_plan_held_and_covered_by_says_which():
     assert count == 3 and list(used) == [True, True, True, False]
     # each pair's plane at every row: the own plan (x = 0) keeps its side of x = 1 by r + eps
     assert np.allclose(normal, [-1.0, 0.0, 0.0]) and np.allclose(offset, -1.0 + 0.3 + 0.01)
-    covered = covered_by(msgs, made, used, count)
+    covered = pairs_used(others, used, 1)
     assert isinstance(covered, PairsUsed) and covered == {1: 9} and covered.window == {1: 0b111}
-    # a plain dict keeps nothing: the inbox's plan only
-    msgs, *_ = stacked_plans(inbox, dict(history))
-    assert [m.step for m in msgs] == [9]
+    # without the window: the inbox's plan only
+    window.keep = False
+    assert _steps(window.pairs(inbox)[0]) == [9]
+    window.keep = True
     # the neighbour's plan of 8 says it held the own plan of 7: pairs older than 7 are not needed
-    history.hold({1: _message(1, 8, 2.0, heard={0: 7})}, 0)
-    msgs, *_ = stacked_plans(inbox, history)
-    assert [m.step for m in msgs] == [9, 8, 7]
+    window.hold({1: _message(1, 8, 2.0, heard={0: 7})}, 0)
+    assert _steps(window.pairs(inbox)[0]) == [9, 8, 7]
 
 
-def test_plan_history_forgets_plans_older_than_asked_and_acknowledges():
-    history = PlanHistory()
+def _steps(packed: np.ndarray) -> list[int]:
+    """The steps of the plans stacked in ``packed`` (``PlanMessage.packed`` one after another)."""
+    out, row = [], 0
+    while row < packed.shape[0]:
+        out.append(int(packed[row, 1]))
+        row += int(packed[row, 0]) + 2
+    return out
+
+
+def test_the_window_holds_late_plans_and_acknowledges_the_newest():
+    window = _history([]).window
     for s in range(6):
-        history.hold({2: _message(2, s, 1.0)}, s - 2)
-    assert sorted(history.received[2]) == [3, 4, 5]
-    assert history.heard() == {2: 5}  # what an own message made now acknowledges
-    history.hold({2: _message(2, 7, 1.0)}, 0)
-    history.hold({2: _message(2, 6, 1.0)}, 0)  # a late plan: held in step order
-    assert list(history.received[2]) == [3, 4, 5, 6, 7] and history.heard() == {2: 7}
+        window.hold({2: _message(2, s, 1.0)}, s - 2)
+    assert window.held_steps(2) == [0, 1, 2, 3, 4, 5] and window.heard() == {2: 5}  # what an own message acknowledges
+    window.hold({2: _message(2, 7, 1.0)}, 0)
+    window.hold({2: _message(2, 6, 1.0)}, 0)  # a late plan: held in step order
+    assert window.held_steps(2) == [0, 1, 2, 3, 4, 5, 6, 7] and window.heard() == {2: 7}
+
+
+def test_the_window_makes_room_for_more_senders_and_forgets_silent_ones():
+    window = PlanHistory(PlanWindow(0, 40, 41)).window
+    rows = window.held[0].shape[0]
+    inbox = {j: _message(j, 3, float(j)) for j in range(1, 30)}
+    window.hold(inbox, 0)  # more senders than rows: the arrays grow, nothing is lost
+    assert window.held[0].shape[0] > rows and all(window.held_steps(j) == [3] for j in range(1, 30))
+    before = window.held[0].shape[0]
+    window.hold({j: _message(j, 40, float(j)) for j in range(30, 40)}, 30)  # silent since step 3: rows reused
+    assert window.held[0].shape[0] == before and all(window.held_steps(j) == [40] for j in range(30, 40))
+    forgotten = [j for j in range(1, 30) if not window.held_steps(j)]
+    assert len(forgotten) == 10 - (before - 29) and all(window.held_steps(j) == [3] for j in range(1, 30)
+                                                         if j not in forgotten)
+    assert set(window.heard()) == set(range(1, 40)) - set(forgotten)
 
 
 def test_plan_pair_windows_round_trip():

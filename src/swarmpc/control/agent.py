@@ -12,7 +12,6 @@ from typing import NamedTuple
 import numpy as np
 
 from ..coordination.avoidance import (
-    MAX_PLAN_AGE,
     Braking,
     DeviationBound,
     Tightening,
@@ -24,7 +23,8 @@ from ..coordination.avoidance import (
     separating_planes,
 )
 from ..coordination.constraints import HalfSpaces, KeepOuts
-from ..coordination.messages import PlanHistory, PlanMessage
+from ..coordination.messages import PlanMessage
+from ..coordination.window import PlanHistory, PlanWindow
 from ..dynamics.rigid_body import euler_rates, inertial_velocities
 from ..dynamics.state import ANG, POS
 from ..dynamics.vehicle import Vehicle
@@ -123,7 +123,8 @@ class AgentController:
         self._plan_buffer: np.ndarray | None = None  # self.plan with room for its message's header
         self._unsent = False  # whether _plan_buffer holds a plan not yet sent (message makes it read-only)
         self.last_message: PlanMessage | None = None  # what this agent broadcast last
-        self.history: dict[int, PlanMessage] = PlanHistory()  # own recent broadcasts, by step (and plans held)
+        # own recent broadcasts, by step, and the plans held (the plan window)
+        self.history = PlanHistory(PlanWindow(agent_id, len(scenario.agents), self.hp + 1))
         self.failed = False
         av, pl = scenario.avoidance, scenario.planar_mpc
         self.tightening = Tightening(av.margin, av.margin_growth, av.margin_growth_steps)
@@ -228,8 +229,7 @@ class AgentController:
     def _remember(self, message: PlanMessage) -> PlanMessage:
         """Keep the broadcast (and the last few) for planes built from delayed neighbour plans."""
         self.last_message = message
-        self.history[message.step] = message
-        self.history.pop(message.step - MAX_PLAN_AGE - 2, None)
+        self.history.remember(message)
         return message
 
     def initial_message(self, state: np.ndarray) -> PlanMessage:

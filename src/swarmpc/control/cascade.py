@@ -8,8 +8,9 @@ vehicles' and the braking rows, :func:`~swarmpc.kernels.safe_rows.safe_rows`; or
 formulation's keep-out spheres, made here by :meth:`~.agent.AgentController.paper_keepouts`,
 linearised around the previous plan and re-linearised around each pass's plan), the altitude
 step, the thrust, the x-y inputs, the x-y step, the input applied, the set-point and the new plan,
-written where its message is made. What is left in Python is stacking the received plans and
-making the outcome and command objects, from views of one output buffer: a numba call pays
+written where its message is made; the plan window's choice of plan pairs is made in the call
+too (:func:`~swarmpc.kernels.window.window_pairs`). What is left in Python is stacking the
+inbox's plans and making the outcome and command objects, from views of one output buffer: a numba call pays
 ~0.35 µs for each array it returns, ~0.1 µs for each it is passed (``benchmarks/call_cost.py``).
 
 A solver other than DAQP's C path (SLSQP, the paper's SQP; an object that records its problems)
@@ -23,11 +24,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..coordination.avoidance import (CENTRED, MAX_PLAN_AGE, PLANE_FIRST_STEP, _sensed_layout, covered_by,
-                                      stacked_plans, tight_steps)
+from ..coordination.avoidance import CENTRED, PLANE_FIRST_STEP, _sensed_layout, tight_steps
 from ..coordination.messages import plan_buffer
+from ..coordination.window import MAX_PLAN_AGE, covered
 from ..kernels import daqp_c
 from ..kernels.cascade import AgentConstants, PlaneConstants, cascade_step, out_layout
+from ..kernels.planes import WINDOW_LAST_STEP
 from ..coordination.sensing import NO_AGENTS
 from ..kernels.safe_rows import NO_OBSTACLES, stacked_obstacles
 from ..scenario.schema import Formulation
@@ -35,9 +37,10 @@ from .altitude import Fallback, MPCOutcome
 from .qp_problem import STATUS_BY_CODE, QPStatus
 
 
-#: no plans (stacked as ``PlanMessage.packed``), read-only as a message's
+#: no plans (stacked as ``PlanMessage.packed``), read-only as a message's; nothing acknowledged
 NO_PLANS = np.zeros((0, 3))
 NO_PLANS.setflags(write=False)
+NO_ACKS = np.zeros(0, dtype=np.int64)
 #: no keep-out spheres: steps, centres, distances, kinds (:class:`~..coordination.constraints.KeepOuts`)
 NO_KEEPOUTS = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64))
 
@@ -69,7 +72,8 @@ class Cascade:
         alt, pl = agent.altitude, agent.planar
         dev, cfg, vehicle, tight, hp, braking = (agent.deviation, agent.scenario.planar_mpc, agent.vehicle,
                                                  agent.tightening, agent.hp, agent.braking)
-        self.rows_per_plan = hp - PLANE_FIRST_STEP + 1
+        # plane rows per sender, at most: its newest pair's over the horizon, its older pairs' near rows
+        self.rows_per_sender = hp - PLANE_FIRST_STEP + 1 + MAX_PLAN_AGE * (WINDOW_LAST_STEP - PLANE_FIRST_STEP + 1)
         sensed = _sensed_layout(hp, agent.ts, tight, dev)  # sensed_planes'
         # one array (numba converts each array argument on every call): eps(h) of the planes, the sensed
         # vehicles' tables, eps(h) of the obstacles
@@ -85,25 +89,25 @@ class Cascade:
             ts=agent.ts, mass=vehicle.mass, compensate=compensate, hover=vehicle.hover_thrust,
             input_bound=float(cfg.input_bound))
         o = out_layout(alt.hc, agent.hp_z, pl.n, hp)
-        self.size = o.used
+        self.size = o.size
         self.views = OutViews(
             alt_moves=slice(o.moves, o.apos), alt_positions=slice(o.apos, o.avel), alt_velocities=slice(o.avel, o.x),
             thrust=slice(o.thrust, o.u), x=slice(o.x, o.pvel), xy_moves=slice(o.x, o.x + 2 * pl.hc),
             xy_velocities=slice(o.pvel, o.thrust), u=slice(o.u, o.applied),
             applied=slice(o.applied, o.setpoint) if compensate else slice(o.u, o.applied),
-            setpoint=slice(o.setpoint, o.used))
+            setpoint=slice(o.setpoint, o.size))
         self.pvel_shape = (hp, 2)
         self._fixed_rows = pl.rows_before_presolve(0)  # x-y rows besides the planes (before the presolve)
         self._ws = None  # (rows, the solvers' generations, altitude slot, workspace): _workspace's
         self.last_split = (0.0, 0.0, 0.0)  # seconds: planes, altitude MPC, x-y MPC (for the bench's probe)
 
-    def _workspace(self, a_step, p_step, n_plans: int, n_sensed: int, n_obstacles: int, n_keep: int) -> tuple:
-        """The altitude MPC's warm-start slot and the solver's workspace for the planes of
-        ``n_plans`` plans, of up to ``n_sensed`` sensed vehicles and of ``n_obstacles`` obstacles
+    def _workspace(self, a_step, p_step, n_senders: int, n_sensed: int, n_obstacles: int, n_keep: int) -> tuple:
+        """The altitude MPC's warm-start slot and the solver's workspace for the planes of the
+        plan pairs of ``n_senders`` senders, of up to ``n_sensed`` sensed vehicles and of ``n_obstacles`` obstacles
         (with their braking rows) and ``n_keep`` keep-outs, as the MPCs' steps make them (altitude first, as the Python
         path asks); kept while the solver makes no other workspace and the rows fit."""
         hp = self.agent.hp
-        total = self._fixed_rows + n_plans * self.rows_per_plan + n_sensed * hp + n_obstacles * (hp + 2) + n_keep
+        total = self._fixed_rows + n_senders * self.rows_per_sender + n_sensed * hp + n_obstacles * (hp + 2) + n_keep
         kept = self._ws
         made = (a_step.call.generation, p_step.call.generation)
         if kept is not None and total <= kept[0] and kept[1] == made:
@@ -125,7 +129,7 @@ class Cascade:
         ag = self.agent
         alt, pl = ag.altitude, ag.planar
         a_step, p_step = alt._compiled, pl._compiled
-        msgs, others, mine, me, made = [], NO_PLANS, NO_PLANS, ag.id, {}
+        inbox_plans, acks, n_inbox, window = NO_PLANS, NO_ACKS, 0, ag.history.window
         sensed, obstacles, keeps, passes = NO_AGENTS, NO_OBSTACLES, NO_KEEPOUTS, 1
         n_keep_agent = n_keep_obstacle = 0
         if ag.failed:  # silent and holding its position: no rows
@@ -137,16 +141,21 @@ class Cascade:
         else:  # separating planes from the plan pairs held, the sensed vehicles and obstacles
             sensed, obstacles = obs.neighbours, stacked_obstacles(obs.obstacles)
             if inbox and ag.history:
-                msgs, others, held, me, made = stacked_plans(inbox, ag.history)
-                others, mine = _read_only(others), NO_PLANS if held is None else _read_only(held)
-        alt_slot, ws = self._workspace(a_step, p_step, len(msgs), len(sensed), len(obstacles), keeps[0].shape[0])
-        out, buffer = np.empty(self.size + len(msgs)), plan_buffer(ag.hp + 1)
-        (count, n_planes, n_sensed, n_obstacle, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust, slack, near,
-         grown, t_planes, t_alt, t_pl) = cascade_step(
-            (others, mine, me, obs.step, sensed.agents, sensed.positions, sensed.velocities, sensed.radius, obstacles,
-             keeps, passes),
-            self.plane_consts, alt._consts, a_step.scratch, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
-            ag.plan, ref_p, ref_v, ag.planar_u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, self.clock)
+                inbox_plans, acks = window.inbox_arrays(inbox)
+                n_inbox = len(inbox)
+        alt_slot, ws = self._workspace(a_step, p_step, n_inbox, len(sensed), len(obstacles),
+                                       keeps[0].shape[0])
+        out, buffer, pairs = np.empty(self.size), plan_buffer(ag.hp + 1), np.empty(3 * n_inbox, dtype=np.int64)
+        while True:
+            (count, n_planes, n_sensed, n_obstacle, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust,
+             slack, near, grown, older, t_planes, t_alt, t_pl) = cascade_step(
+                (inbox_plans, acks, window.held, window.newest_own, window.keep, ag.id, obs.step, sensed.agents,
+                 sensed.positions, sensed.velocities, sensed.radius, obstacles, keeps, passes),
+                self.plane_consts, alt._consts, a_step.scratch, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
+                ag.plan, ref_p, ref_v, ag.planar_u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, pairs, self.clock)
+            if count >= 0:
+                break
+            window.grow(inbox)  # more senders than the window has rows for: nothing was done
         if grown:
             p_step._fit(grown)
         self.last_split = (t_planes, t_alt, t_pl)
@@ -159,18 +168,10 @@ class Cascade:
         pl_out = MPCOutcome(out[v.u], out[v.xy_moves], buffer[3:], out[v.xy_velocities].reshape(self.pvel_shape),
                             status, Fallback.NONE if status is QPStatus.OPTIMAL else Fallback.HOLD, t_pl, iters_p,
                             slack, near)
-        plan_steps = covered_by(msgs, made, out[self.size:], count) if msgs else {}
+        plan_steps = covered(pairs, older) if n_inbox else {}
         n_agent = n_planes + n_sensed + n_keep_agent
         return ag._commit(thrust, out[v.applied], out[v.setpoint], buffer, alt_out, pl_out, n_agent,
                           n_obstacle + n_keep_obstacle, plan_steps, ref_now)
-
-
-def _read_only(plans: np.ndarray) -> np.ndarray:
-    """Stacked plans as the compiled step takes them: read-only, as one message's ``packed`` is
-    (one array type: numba compiles the step once per type of its arguments)."""
-    if plans.flags.writeable:
-        plans.setflags(write=False)
-    return plans
 
 
 def _writable(rows: np.ndarray) -> np.ndarray:

@@ -17,7 +17,8 @@ from ..kernels.planes import NO_CROSSING, plane_layout, separating_rows
 from ..kernels.spheres import braking_layout, braking_rows, obstacle_rows, per_step_layout, sensed_rows
 from .braking import Braking  # noqa: F401 (re-exported)
 from .constraints import HalfSpaces, KeepOuts, Kind
-from .messages import PairsUsed, PlanMessage
+from .messages import PairsUsed, PlanMessage  # noqa: F401 (re-exported)
+from .window import MAX_PLAN_AGE, PlanHistory, pairs_used
 from ..kernels.safe_rows import obstacle_columns, stacked_obstacles
 from .sensing import NO_AGENTS, SensedAgent, SensedAgents, SensedObstacle  # noqa: F401 (re-exported)
 
@@ -59,11 +60,6 @@ def obstacle_keepouts(
         )
     return KeepOuts.concat(parts)
 
-
-#: Plans older than this (control steps) are not used for planes; the neighbour is sensed instead.
-#: 15 steps (0.3 s): the plan window's pairs need no margin for their age, and a window this long
-#: still holds a common pair through bursts of lost messages (docs/safety.md, "Lossy links").
-MAX_PLAN_AGE = 15
 
 #: The first prediction step with a separating plane (p(1) is fixed by the measured state).
 PLANE_FIRST_STEP = 2
@@ -112,7 +108,8 @@ def separating_planes(
 
     With delayed messages (s < k-1) the agent uses its own plan of the same step s from
     ``own_history``; with lost ones it also uses the older plan pairs of the plan window
-    (:func:`stacked_plans`; their rows at h <= 5 only), so that both agents of a pair meet the
+    (:class:`~.window.PlanWindow`; their rows at h <= 5 only; a plain dict as ``own_history``:
+    the inbox's pairs only), so that both agents of a pair meet the
     plane of the newest pair both hold. No margin is added for a pair's age: both meet the same
     plane. Plans older than MAX_PLAN_AGE are not used (the neighbour is sensed instead). Rows
     start at ``first_step``: p(1) is fixed by the measured state (forward Euler), so a row there
@@ -127,15 +124,16 @@ def separating_planes(
     """
     if not inbox or not own_history:
         return HalfSpaces.empty(), {}
-    msgs, others, mine, me, made = stacked_plans(inbox, own_history)
-    if mine is None:
+    window = own_history.window if isinstance(own_history, PlanHistory) else PlanHistory.of(own_history).window
+    others, mine = window.pairs(inbox)
+    if not mine.shape[0]:
         return HalfSpaces.empty(), {}
     used, count, normal, offset, lead = separating_rows(
-        others, mine, me, step, horizon, first_step - 1, MAX_PLAN_AGE, tight_steps(tight, first_step, horizon),
+        others, mine, window.me, step, horizon, first_step - 1, MAX_PLAN_AGE, tight_steps(tight, first_step, horizon),
         deviation.ts, crossing,
     )
     steps, kind, source, _ = plane_layout(others, used, first_step, horizon, _NO_IDS)
-    return plane_rows((steps, normal, offset, kind, lead, source), covered_by(msgs, made, used, count))
+    return plane_rows((steps, normal, offset, kind, lead, source), pairs_used(others, used, len(inbox)))
 
 
 _NO_IDS = np.zeros(0, dtype=np.intp)  # no sensed neighbours to check coverage of
@@ -157,92 +155,6 @@ def plane_rows(rows: tuple[np.ndarray, ...], covered: dict[int, int]) -> tuple[H
     if not covered:
         return HalfSpaces.empty(), covered
     return HalfSpaces(*rows), covered
-
-
-def stacked_plans(inbox: dict[int, PlanMessage], own_history: dict[int, PlanMessage]) -> tuple:
-    """What :func:`~.compiled.separating_rows` takes: the received plans and the own plans of the
-    steps they were made at, each stacked as ``PlanMessage.packed``; also the messages (in the
-    stacked order), the own id and {sender: step of its newest plan}. The own plans are None
-    when none of those steps is in ``own_history``.
-
-    The plan window: with a :class:`~.messages.PlanHistory` as ``own_history`` the received plans
-    are, per sender j, the inbox's (newest first, in inbox order) and then the older plans of j
-    the agent holds, down to the newest step s that it knows both hold the pair of (its own plan
-    of s and j's: j's acknowledgement ``heard`` says j held the own plan of s), or through the
-    whole window (the last MAX_PLAN_AGE + 1 steps) when it knows of none. The newest pair both
-    hold is never older than such an s, so both agents meet its plane whenever both directions
-    of one step's exchange in the window arrived (docs/safety.md, "Lossy links"). With a plain
-    dict: the inbox's plans only."""
-    msgs = list(inbox.values())
-    made = {msg.sender: msg.step for msg in msgs}  # (what is covered, if every plan is used)
-    steps = None  # the steps of the plans stacked, if several
-    hold = getattr(own_history, "hold", None)
-    if hold is not None and own_history:
-        newest_own = max(own_history)
-        received = hold(inbox, newest_own - MAX_PLAN_AGE)
-        me = own_history[newest_own].sender
-        older = []
-        for msg in msgs:
-            plans = received[msg.sender]
-            if len(plans) > 1:
-                floor, newest = known_common(plans, me, own_history), msg.step
-                for s in reversed(plans):  # newest first
-                    if s < floor:
-                        break
-                    if s < newest and s in own_history:
-                        older.append(plans[s])
-        if older:
-            msgs += older
-            steps = {msg.step for msg in msgs}
-    others = np.concatenate([msg.packed for msg in msgs]) if len(msgs) > 1 else msgs[0].packed
-    if steps is None and len(set(made.values())) == 1:  # the usual case: every plan made at s = k-1
-        one = own_history.get(msgs[0].step)
-        own = [one] if one is not None else []
-    else:
-        steps = steps or {msg.step for msg in msgs}
-        own = [own_history[s] for s in sorted(steps, reverse=True) if s in own_history]
-    if not own:
-        return msgs, others, None, -1, made
-    mine = np.concatenate([o.packed for o in own]) if len(own) > 1 else own[0].packed  # the kernel pairs by step
-    return msgs, others, mine, own[0].sender, made
-
-
-def known_common(plans: dict[int, PlanMessage], me: int, own_history: dict[int, PlanMessage]) -> int:
-    """The newest step s whose plan pair agent ``me`` knows its neighbour holds too: ``plans`` are
-    the neighbour's plans it holds, {step: message}; each says (``heard``) the newest own plan the
-    neighbour held when it made it, s, which counts when the agent holds the neighbour's plan of s
-    and its own. -1 when it knows of none (then every pair held is used). The newest plan whose
-    acknowledgement counts gives it: a sender's acknowledgements do not decrease from plan to
-    plan (and an older step than the newest known is still a pair both hold: more rows, as safe)."""
-    for msg in reversed(plans.values()):  # newest first
-        heard = msg.heard
-        s = heard.get(me, -1) if heard else -1
-        if s >= 0 and s in plans and s in own_history:
-            return s
-    return -1
-
-
-def covered_by(msgs: list[PlanMessage], made: dict[int, int], used: np.ndarray, count: int) -> dict[int, int]:
-    """{neighbour: step s of the newest plan pair} of the plans :func:`~.compiled.separating_rows`
-    used (a :class:`PairsUsed` with the older pairs used too when ``msgs`` holds several plans
-    of a sender)."""
-    n_new = len(made)  # the inbox's plans come first, one per sender, then the older ones
-    if count == len(msgs) and n_new == len(msgs):
-        return made
-    ok = used.tolist()
-    if n_new == len(msgs):
-        return {msg.sender: msg.step for msg, use in zip(msgs, ok) if use}
-    out = PairsUsed()
-    window = out.window
-    for msg, use in zip(msgs, ok):  # newest first per sender
-        if use:
-            sender = msg.sender
-            newest = out.get(sender)
-            if newest is None:
-                out[sender], window[sender] = msg.step, 1
-            else:
-                window[sender] |= 1 << (newest - msg.step)
-    return out
 
 
 @lru_cache(maxsize=256)

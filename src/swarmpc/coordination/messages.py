@@ -26,8 +26,8 @@ class PlanMessage:
             row 0 (L, step, sender), row 1 (radius, 0, 0), rows 2..L+1 positions (read-only; made
             from the fields when not given).
         heard: {neighbour: step of the newest plan of it the sender held when it made this plan},
-            the acknowledgement the plan window uses (``avoidance.stacked_plans``;
-            :meth:`PlanHistory.heard`); None when not known (the peer did not say).
+            the acknowledgement the plan window uses (:mod:`.window`; ``PlanHistory.heard``);
+            None when not known (the peer did not say).
     """
 
     sender: int
@@ -119,45 +119,10 @@ def _packed(msg: PlanMessage) -> np.ndarray:
     return out
 
 
-class PlanHistory(dict):
-    """An agent's own recent broadcasts, {step: PlanMessage}, and the neighbours' plans it has
-    held in its inbox since (``received``: {sender: {step: PlanMessage}}, each in step order).
-
-    An inbox shows only each sender's newest plan; the safe formulation's planes need the plan
-    pairs both agents of a pair hold (``avoidance.stacked_plans``), so the plans seen are kept
-    here for as long as the own plan of their step is (the agent drops its own after
-    ``MAX_PLAN_AGE`` + 1 steps). :meth:`heard` is the acknowledgement an own message carries
-    (``PlanMessage.heard``): the newest plan of each neighbour held so far."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.received: dict[int, dict[int, PlanMessage]] = {}
-
-    def heard(self) -> dict[int, int]:
-        """{neighbour: step of its newest plan held}."""
-        return {j: next(reversed(plans)) for j, plans in self.received.items() if plans}
-
-    def hold(self, inbox: dict[int, PlanMessage], oldest: int) -> dict[int, dict[int, PlanMessage]]:
-        """Keep the inbox's plans and forget those made before step ``oldest``; returns ``received``."""
-        received = self.received
-        for sender, msg in inbox.items():
-            step, plans = msg.step, received.get(sender)
-            if plans is None:
-                received[sender] = {step: msg}
-                continue
-            late = step not in plans and step < next(reversed(plans))
-            plans[step] = msg
-            if late:  # keep the step order
-                received[sender] = plans = dict(sorted(plans.items()))
-            while len(plans) > 1 and next(iter(plans)) < oldest:  # the oldest first
-                del plans[next(iter(plans))]
-        return received
-
-
 class PairsUsed(dict):
     """{neighbour: step s of the newest plan pair whose planes an agent used}, and in ``window``
     {neighbour: bit mask of the pairs used, bit d for the pair of step s - d} (bit 0 always set;
-    ``avoidance.covered_by``, recorded by ``result.PlanPairs``)."""
+    ``window.pairs_used``, recorded by ``result.PlanPairs``)."""
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)

@@ -16,6 +16,7 @@ from .mpc_step import _optimal, altitude_step, planar_step, row_buffers
 from .planar_rows import planar_plan_into
 from .planes import plane_layout, separating_rows
 from .spheres import tangent_rows
+from .window import pairs_used, window_pairs
 from .qp_status import status_code
 from .safe_rows import _append, safe_rows
 from .setpoints import attitude_setpoint, from_hover_units, virtual_from_attitude
@@ -45,7 +46,7 @@ AgentConstants = namedtuple("AgentConstants", "beta_scale thrust_lower thrust_up
                                               "input_bound")
 
 #: Where :func:`cascade_step` writes into its ``out`` buffer (offsets; :func:`out_layout`).
-OutLayout = namedtuple("OutLayout", "moves apos avel x pvel thrust u applied setpoint used")
+OutLayout = namedtuple("OutLayout", "moves apos avel x pvel thrust u applied setpoint size")
 
 
 @jit
@@ -59,8 +60,7 @@ def out_layout(hc_z, hp_z, n, hp):
     """Where :func:`cascade_step` writes into its ``out`` buffer: the offsets of the altitude moves
     (Hc_z,), its positions and velocities (Hp_z,), the x-y decision x (n,), the x-y velocities
     (Hp, 2), f_t(k) (1,), the x-y input u(k) (2,), the input applied (2,) and the attitude
-    set-point (3,), then (``used``) where the flags of the plans used start: the size of the
-    fixed part (an :data:`OutLayout`)."""
+    set-point (3,), and (``size``) the size of the buffer (an :data:`OutLayout`)."""
     o_apos = hc_z
     o_avel = o_apos + hp_z
     o_x = o_avel + hp_z
@@ -115,11 +115,13 @@ def _planar_pass(args, gain, z_plan, ws, x, pos, pvel, pl_fixed, grown):
 
 @jit
 def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_consts, state, vel, thrust_prev, plan,
-                 ref_p, ref_v, u_prev, pl_fixed, slack_at, ws, out, buffer, clock):
+                 ref_p, ref_v, u_prev, pl_fixed, slack_at, ws, out, buffer, pairs, clock):
     """The step of :meth:`~.agent.AgentController.update` in the safe formulation (module docstring).
 
-    ``planes``: what the rows are made from this step: :func:`~swarmpc.kernels.planes.
-    separating_rows`' plans (the received ones stacked, the own ones, the own id, the step), the
+    ``planes``: what the rows are made from this step: the inbox's plans (stacked as
+    ``PlanMessage.packed``), what each acknowledges, the plan window's arrays, the newest own
+    step and whether the window keeps older plans (:func:`~.window.window_pairs`, which holds
+    the inbox's plans and chooses the pairs), the own id, the step, the
     sensed vehicles (ids, positions, velocities, radius), the sensed obstacles
     (:func:`~swarmpc.kernels.safe_rows.stacked_obstacles`), and keep-out spheres to be linearised
     around the own previous plan (the paper formulation's eqs. 20-21: steps, centres, distances,
@@ -136,18 +138,23 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     ``pl_fixed``: :func:`~.compiled_mpc.planar_step`'s constants and buffers; ``slack_at``:
     :func:`~.planar_rows.planar_input`'s.
 
-    Writes the step's vectors into ``out`` (:func:`out_layout`, then which received plans the
-    planes used, 1 or 0 each) and the agent's new plan into ``buffer`` (Hp+3, 3) at rows 2..
+    Writes the step's vectors into ``out`` (:func:`out_layout`), which plan pairs the planes used
+    into ``pairs`` (three per inbox plan: :func:`~.window.pairs_used`) and the agent's new plan into ``buffer`` (Hp+3, 3) at rows 2..
     (:func:`~swarmpc.coordination.messages.plan_buffer`). Returns (the number of plans used, of
     separating-plane rows they gave, of sensed vehicles not covered by them (their tangent planes
     added), the altitude step's status
     codes (:func:`~.qp_problem.status_code`: first, last solve), solves, iterations and DAQP
     time, the x-y step's status code, iterations and DAQP time, f_t(k), the slack and near slack
-    used, the rows the x-y buffer was grown to or 0, and the seconds taken by the planes, the
-    altitude MPC and the x-y MPC)."""
+    used, the rows the x-y buffer was grown to or 0, whether older plan pairs than the inbox's
+    were stacked, and the seconds taken by the planes, the altitude MPC and the x-y MPC; the
+    number of plans used is -1, and nothing else is done, when the plan window needs more rows)."""
     t0 = _now(clock)
-    others, mine, me, step, sensed, sensed_p, sensed_v, sensed_r, obstacles, keeps, passes = planes
+    inbox, inbox_acks, held, newest_own, keep, me, step, sensed, sensed_p, sensed_v, sensed_r, obstacles, keeps, \
+        passes = planes
     pc, ac = plane_consts, agent_consts
+    ok, others, mine = window_pairs(inbox, inbox_acks, held, newest_own, pc.max_age, keep)
+    if not ok:  # the window needs more rows: nothing done
+        return (-1, 0, 0, 0, 0, 0, 0, 0, 0.0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0, False, 0.0, 0.0, 0.0)
     first, tables, crossing = pc.first, pc.tables, pc.crossing
     ts, mass, compensate, hover, input_bound = ac.ts, ac.mass, ac.compensate, ac.hover, ac.input_bound
     thrust_lower, thrust_upper = ac.thrust_lower, ac.thrust_upper
@@ -167,7 +174,7 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     hc, n = sp_xy.shape[1], pl_c.lb.shape[0]
     o = out_layout(hc_z, hp_z, n, hp)
     o_moves, o_apos, o_avel, o_x, o_pvel, o_thrust = o.moves, o.apos, o.avel, o.x, o.pvel, o.thrust
-    o_u, o_applied, o_set, o_used = o.u, o.applied, o.setpoint, o.used
+    o_u, o_applied, o_set = o.u, o.applied, o.setpoint
     moves, a_pos, a_vel = out[o_moves:o_apos], out[o_apos:o_avel], out[o_avel:o_x]
     phi, theta, psi = state[_PHI], state[_THETA], state[_PSI]
     beta = altitude_rows.adaptive_gain(ac.beta_scale, phi, theta)
@@ -236,9 +243,18 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     out[o_set + 2] = 0.0  # psi_d = 0 (paper, Sec. IV-A)
     buffer[2] = state[_P0:_P1]
     t3 = _now(clock)
-    for a in range(used.shape[0]):
-        out[o_used + a] = 1.0 if used[a] else 0.0
+    older = pairs_used(others, used, _plan_count(inbox), pairs)
     return (count, normal.shape[0], n_sensed_rows, n_obstacle_rows, status_code(flag0, finite0), status_code(flag, finite), solves,
-            iters_a, c_alt, status_code(flag_p, finite_p), iters_p, c_pl, thrust, slack, near, grown,
+            iters_a, c_alt, status_code(flag_p, finite_p), iters_p, c_pl, thrust, slack, near, grown, older,
             t1 - t0 + t_sensed, t2 - t1, t3 - t2 - t_sensed)
+
+
+@jit
+def _plan_count(packed):
+    """How many plans are stacked in ``packed`` (``PlanMessage.packed`` one after another)."""
+    count, row = 0, 0
+    while row < packed.shape[0]:
+        count += 1
+        row += int(packed[row, 0]) + 2
+    return count
 

@@ -140,7 +140,7 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, ts, cro
     radius r_a, sender j_a); own the same for the own plans kept (agent ``me``). A neighbour is
     used when its plan is at most ``max_age`` steps old (age = step - 1 - s) and the own plan of
     the same s is there (several plans of one sender make one plane each: the plan window of
-    ``avoidance.stacked_plans``); the rows take both plans at t_{step+h} (extrapolated past their
+    :func:`~.window.window_pairs`); the rows take both plans at t_{step+h} (extrapolated past their
     ends) and eps (m,), the tightening of those steps, whatever the pair's age: both agents of a
     pair meet the plane of a pair both hold, so its two rows add up to
     n^T (p_i - p_j) >= r_i + r_j + 2 eps without a margin for the age (docs/safety.md). ``ts``:
