@@ -26,6 +26,19 @@ def test_a_run_too_big_for_memory_is_refused_with_the_estimate(tmp_path, capsys,
     assert_usage_error(*cli(capsys, "validate", path), "GB")
 
 
+def test_the_estimate_counts_the_plan_windows_the_controllers_make():
+    from swarmpc import Simulation
+    from swarmpc.coordination.window import DEPTH
+    from swarmpc.resources import WINDOW_SLOTS, estimate
+
+    assert WINDOW_SLOTS == DEPTH
+    sc = loads_scenario(many_agents(12, 0.1))
+    sim = Simulation(sc)
+    sim.run()
+    held = sum(a.history.window.held[0].nbytes + a.history.window.own.nbytes for a in sim.agents)
+    assert held <= estimate(sc).controller_bytes
+
+
 def test_no_plans_records_less_and_can_fit_a_run_under_the_limit(monkeypatch, capsys, tmp_path):
     from swarmpc import resources
     from swarmpc.resources import estimate

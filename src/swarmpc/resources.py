@@ -10,7 +10,9 @@ per agent and step, the 12 states, reference, thrust, virtual inputs and set-poi
 the plan (Hp + 1 rows of 3 float64; 3 rows with ``--no-plans``), one sensing flag per obstacle,
 the solver records (44 bytes), and the plan pairs (2 bytes, and 6 per neighbour heard, at most N - 1;
 none with ``--no-plans``). The metrics compare every pair of agents at every step (float64
-temporaries of ~56 N^2 bytes per step).
+temporaries of ~56 N^2 bytes per step). The controllers' plan windows
+(``coordination.window.PlanWindow``) hold, per agent, ``WINDOW_SLOTS`` plans of every neighbour
+heard and of its own (Hp + 3 rows of 3 float64 each), in rows made 8 at a time as neighbours appear.
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ MAX_SCENARIO_BYTES = 10 * 1024 * 1024
 
 _PER_AGENT_STEP = 8 * (12 + 3 + 1 + 2 + 3) + 44  # states, reference, thrust, virtual, set-point; solver log
 _PAIRWISE_PER_STEP = 56  # bytes per agent pair and step in the metrics' temporaries
+#: plans a plan window keeps per sender (``coordination.window.DEPTH``; not imported: this module
+#: imports no numba)
+WINDOW_SLOTS = 18
 # rough wall time per agent-step, s (DAQP, RK4 plant, 2-core Xeon): base + per neighbour heard
 _STEP_BASE, _STEP_PER_NEIGHBOUR, _RK45_EXTRA, _SLSQP_FACTOR, _START = 90e-6, 2e-6, 70e-6, 12.0, 1.5
 
@@ -34,17 +39,19 @@ _STEP_BASE, _STEP_PER_NEIGHBOUR, _RK45_EXTRA, _SLSQP_FACTOR, _START = 90e-6, 2e-
 @dataclass(frozen=True)
 class Estimate:
     """steps: control steps K. recording_bytes: arrays kept for the whole run.
-    metrics_bytes: transient peak of the end-of-run metrics. wall_time_s: rough, this machine class."""
+    metrics_bytes: transient peak of the end-of-run metrics. wall_time_s: rough, this machine class.
+    controller_bytes: the controllers' plan windows."""
 
     steps: int
     agents: int
     recording_bytes: int
     metrics_bytes: int
     wall_time_s: float
+    controller_bytes: int = 0
 
     @property
     def peak_bytes(self) -> int:
-        return self.recording_bytes + self.metrics_bytes
+        return self.recording_bytes + self.metrics_bytes + self.controller_bytes
 
 
 def estimate(scenario: Scenario, *, plans: bool = True) -> Estimate:
@@ -60,12 +67,16 @@ def estimate(scenario: Scenario, *, plans: bool = True) -> Estimate:
     comm = scenario.communication
     if comm is not None and comm.range < 1e6:
         heard = min(neighbours, 40)  # a limited range: a few dozen neighbours at most, typically
+    window_rows = max(-(-heard // 8) * 8, min(max(neighbours, 1), 8))  # as PlanWindow makes them
+    plan_bytes = (scenario.planar_mpc.prediction_horizon + 3) * 3 * 8
+    controllers = n * (window_rows + 1) * WINDOW_SLOTS * plan_bytes
     per_step = _STEP_BASE + _STEP_PER_NEIGHBOUR * heard
     if scenario.simulation.integrator.value == "rk45":
         per_step += _RK45_EXTRA
     if scenario.simulation.solver.value == "slsqp":
         per_step *= _SLSQP_FACTOR
-    return Estimate(scenario.steps, n, int(recording), int(metrics), _START + records * n * per_step)
+    return Estimate(scenario.steps, n, int(recording), int(metrics), _START + records * n * per_step,
+                    int(controllers))
 
 
 def machine_memory() -> int | None:

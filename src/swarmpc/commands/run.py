@@ -75,7 +75,8 @@ def check_resources(scenario: Scenario, plans: bool):
             hint = f"add --no-plans (then ~{human_bytes(less.peak_bytes)}), or " + hint
     raise UsageError(f"{scenario.name}: the run would need ~{human_bytes(est.peak_bytes)} of memory "
                      f"({est.agents} agents x {est.steps + 1} steps: recording ~{human_bytes(est.recording_bytes)}, "
-                     f"metrics at the end ~{human_bytes(est.metrics_bytes)}), more than the limit of "
+                     f"metrics at the end ~{human_bytes(est.metrics_bytes)}, the controllers' plan windows "
+                     f"~{human_bytes(est.controller_bytes)}), more than the limit of "
                      f"{human_bytes(limit)} (half of this machine's memory); {hint}")
 
 
@@ -95,7 +96,8 @@ def describe(scenario: Scenario, est, origin: str) -> str:
         f"({sc.duration:g} s); preset {sc.preset.value}, formulation {sc.avoidance.formulation.value}, "
         f"solver {sc.simulation.solver.value}, plant {sc.simulation.integrator.value}",
         f"  memory: recording ~{human_bytes(est.recording_bytes)}, metrics at the end ~"
-        f"{human_bytes(est.metrics_bytes)} more (limit {human_bytes(memory_limit())})",
+        f"{human_bytes(est.metrics_bytes)} more, plan windows ~{human_bytes(est.controller_bytes)} "
+        f"(limit {human_bytes(memory_limit())})",
         f"  wall time: ~{human_seconds(est.wall_time_s)} (rough estimate for a 2-core x86 machine)",
     ]
     lines += [f"  warning: {w}" for w in scenario_warnings(sc)]

@@ -24,6 +24,9 @@ MAX_PLAN_AGE = 15
 #: step older than the window that acknowledgements may name, and one step of a sender ahead
 DEPTH = MAX_PLAN_AGE + 3
 
+#: the window's rows (one per sender) are made in multiples of this many (a row holds DEPTH plans)
+ROWS_STEP = 8
+
 
 class PlanWindow:
     """The plans one agent holds (arrays described in :mod:`swarmpc.kernels.window`).
@@ -40,7 +43,7 @@ class PlanWindow:
         self.own = np.zeros((DEPTH, self.rows, 3))
         self.own_steps = np.full(DEPTH, kernel.EMPTY, dtype=np.int64)
         self.row_of = np.full(agents, -1, dtype=np.int64)
-        self._allocate(min(max(agents - 1, 1), 8))
+        self._allocate(min(max(agents - 1, 1), ROWS_STEP))
 
     def _allocate(self, count: int) -> None:
         """Room for ``count`` senders, the plans held kept."""
@@ -56,11 +59,14 @@ class PlanWindow:
         self.held = (plans, steps, acks, info, self.row_of, self.own, self.own_steps)
 
     def grow(self, inbox: dict[int, PlanMessage]) -> None:
-        """More rows (twice as many), and room for the inbox's senders' indices."""
+        """Rows for the inbox's senders that have none (in steps of ``ROWS_STEP``), and room for
+        their indices."""
         top = max(inbox) + 1
         if top > self.row_of.shape[0]:
             self.row_of = np.concatenate((self.row_of, np.full(top - self.row_of.shape[0], -1, dtype=np.int64)))
-        self._allocate(2 * self.held[0].shape[0])
+        missing = sum(1 for j in inbox if self.row_of[j] < 0)
+        count = self.held[0].shape[0] + max(missing, 1)
+        self._allocate(-(-count // ROWS_STEP) * ROWS_STEP)
 
     def remember(self, message: PlanMessage) -> None:
         """An own broadcast."""
