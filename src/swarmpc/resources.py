@@ -67,7 +67,7 @@ def estimate(scenario: Scenario, *, plans: bool = True) -> Estimate:
     comm = scenario.communication
     if comm is not None and comm.range < 1e6:
         heard = min(neighbours, 40)  # a limited range: a few dozen neighbours at most, typically
-    window_rows = max(-(-heard // 8) * 8, min(max(neighbours, 1), 8))  # as PlanWindow makes them
+    window_rows = max(-(-heard // 8) * 8, min(max(neighbours, 1), 8))  # as PlanWindow makes them (+ its own)
     plan_bytes = (scenario.planar_mpc.prediction_horizon + 3) * 3 * 8
     controllers = n * (window_rows + 1) * WINDOW_SLOTS * plan_bytes
     per_step = _STEP_BASE + _STEP_PER_NEIGHBOUR * heard

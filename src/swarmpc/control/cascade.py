@@ -88,6 +88,7 @@ class Cascade:
             beta_scale=alt._beta_scale, thrust_lower=float(alt._thrust_lower), thrust_upper=float(alt._thrust_bound),
             ts=agent.ts, mass=vehicle.mass, compensate=compensate, hover=vehicle.hover_thrust,
             input_bound=float(cfg.input_bound))
+        self._plane_tuple, self._agent_tuple = tuple(self.plane_consts), tuple(self.agent_consts)  # (cascade_step's)
         o = out_layout(alt.hc, agent.hp_z, pl.n, hp)
         self.size = o.size
         self.views = OutViews(
@@ -149,9 +150,9 @@ class Cascade:
         while True:
             (count, n_planes, n_sensed, n_obstacle, first, last, solves, iters_a, c_alt, s_pl, iters_p, c_pl, thrust,
              slack, near, grown, older, t_planes, t_alt, t_pl) = cascade_step(
-                (inbox_plans, acks, window.held, window.newest_own, window.keep, ag.id, obs.step, sensed.agents,
+                (inbox_plans, acks, window.held, window.keep, ag.id, obs.step, sensed.agents,
                  sensed.positions, sensed.velocities, sensed.radius, obstacles, keeps, passes),
-                self.plane_consts, alt._consts, a_step.scratch, alt_slot, self.agent_consts, obs.state, vel, ag.thrust,
+                self._plane_tuple, alt._consts, a_step.scratch, alt_slot, self._agent_tuple, obs.state, vel, ag.thrust,
                 ag.plan, ref_p, ref_v, ag.planar_u_prev, p_step._fixed, pl.slack_at, ws, out, buffer, pairs, self.clock)
             if count >= 0:
                 break

@@ -39,24 +39,28 @@ class PlanWindow:
     def __init__(self, me: int, agents: int, plan_rows: int, keep: bool = True) -> None:
         self.me, self.keep = me, keep
         self.rows = plan_rows + 2  # with PlanMessage.packed's header
-        self.newest_own = kernel.EMPTY  # the step of the newest own plan
-        self.own = np.zeros((DEPTH, self.rows, 3))
-        self.own_steps = np.full(DEPTH, kernel.EMPTY, dtype=np.int64)
-        self.row_of = np.full(agents, -1, dtype=np.int64)
-        self._allocate(min(max(agents - 1, 1), ROWS_STEP))
+        self.row_of = np.full(max(agents, me + 1), -1, dtype=np.int64)
+        self.row_of[me] = kernel.OWN
+        self._allocate(1 + min(max(agents - 1, 1), ROWS_STEP))
 
     def _allocate(self, count: int) -> None:
-        """Room for ``count`` senders, the plans held kept."""
+        """Room for ``count`` rows (the own plans' and one per sender), the plans held kept."""
         old = getattr(self, "held", None)
         plans = np.zeros((count, DEPTH, self.rows, 3))
         steps = np.full((count, DEPTH), kernel.EMPTY, dtype=np.int64)
         acks = np.full((count, DEPTH), -1, dtype=np.int64)
         info = np.full((count, 2), kernel.EMPTY, dtype=np.int64)
         info[:, kernel.SENDER] = -1
+        info[kernel.OWN, kernel.SENDER] = self.me
         if old is not None:
             n = old[0].shape[0]
             plans[:n], steps[:n], acks[:n], info[:n] = old[:4]
-        self.held = (plans, steps, acks, info, self.row_of, self.own, self.own_steps)
+        self.held = (plans, steps, acks, info, self.row_of)
+
+    @property
+    def newest_own(self) -> int:
+        """The step of the newest own plan kept."""
+        return int(self.held[3][kernel.OWN, kernel.NEWEST])
 
     def grow(self, inbox: dict[int, PlanMessage]) -> None:
         """Rows for the inbox's senders that have none (in steps of ``ROWS_STEP``), and room for
@@ -65,16 +69,12 @@ class PlanWindow:
         if top > self.row_of.shape[0]:
             self.row_of = np.concatenate((self.row_of, np.full(top - self.row_of.shape[0], -1, dtype=np.int64)))
         missing = sum(1 for j in inbox if self.row_of[j] < 0)
-        count = self.held[0].shape[0] + max(missing, 1)
-        self._allocate(-(-count // ROWS_STEP) * ROWS_STEP)
+        count = self.held[0].shape[0] - 1 + max(missing, 1)
+        self._allocate(1 + -(-count // ROWS_STEP) * ROWS_STEP)
 
     def remember(self, message: PlanMessage) -> None:
-        """An own broadcast."""
-        if message.packed.shape[0] != self.rows:
-            return
-        slot = message.step % DEPTH
-        self.own[slot], self.own_steps[slot] = message.packed, message.step
-        self.newest_own = max(self.newest_own, message.step)
+        """An own broadcast (kept unless it is of another length than the window's plans)."""
+        kernel.remember(message.packed, self.held)
 
     def inbox_arrays(self, inbox: dict[int, PlanMessage]) -> tuple[np.ndarray, np.ndarray]:
         """The inbox's plans stacked as ``PlanMessage.packed`` (read-only) and what each acknowledges
@@ -95,7 +95,7 @@ class PlanWindow:
         (:func:`~swarmpc.kernels.window.window_pairs`, which holds the inbox's plans first)."""
         packed, acks = self.inbox_arrays(inbox)
         while True:
-            ok, others, mine = kernel.window_pairs(packed, acks, self.held, self.newest_own, MAX_PLAN_AGE, self.keep)
+            ok, others, mine = kernel.window_pairs(packed, acks, self.held, MAX_PLAN_AGE, self.keep)
             if ok:
                 return others, mine
             self.grow(inbox)
@@ -121,6 +121,7 @@ class PlanWindow:
             return {}
         heard = dict(self.held[3].tolist())  # each row's (sender, newest step); free rows: sender -1
         heard.pop(-1, None)
+        heard.pop(self.me, None)  # (the own row)
         return heard
 
 

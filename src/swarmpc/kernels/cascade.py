@@ -119,15 +119,16 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     """The step of :meth:`~.agent.AgentController.update` in the safe formulation (module docstring).
 
     ``planes``: what the rows are made from this step: the inbox's plans (stacked as
-    ``PlanMessage.packed``), what each acknowledges, the plan window's arrays, the newest own
-    step and whether the window keeps older plans (:func:`~.window.window_pairs`, which holds
+    ``PlanMessage.packed``), what each acknowledges, the plan window's arrays and whether the
+    window keeps older plans (:func:`~.window.window_pairs`, which holds
     the inbox's plans and chooses the pairs), the own id, the step, the
     sensed vehicles (ids, positions, velocities, radius), the sensed obstacles
     (:func:`~swarmpc.kernels.safe_rows.stacked_obstacles`), and keep-out spheres to be linearised
     around the own previous plan (the paper formulation's eqs. 20-21: steps, centres, distances,
     kinds; :func:`~swarmpc.kernels.spheres.tangent_rows`) with the number of passes (1 + the
     re-linearisations around each pass's plan); ``plane_consts``: what does not
-    change (the planes' and :func:`~swarmpc.kernels.safe_rows.safe_rows`' constants, the
+    change, a :data:`PlaneConstants` as a plain tuple (numba checks a named tuple's type on each
+    call ~0.5 µs slower; likewise ``agent_consts``) (the planes' and :func:`~swarmpc.kernels.safe_rows.safe_rows`' constants, the
     tables in one array); ``alt_consts``,
     ``alt_scratch``: :func:`~.compiled_mpc.altitude_step`'s constants and buffer, its DAQP
     workspace being ``ws`` (the x-y MPC's: one solver) with the altitude's warm-start slot
@@ -149,10 +150,10 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     were stacked, and the seconds taken by the planes, the altitude MPC and the x-y MPC; the
     number of plans used is -1, and nothing else is done, when the plan window needs more rows)."""
     t0 = _now(clock)
-    inbox, inbox_acks, held, newest_own, keep, me, step, sensed, sensed_p, sensed_v, sensed_r, obstacles, keeps, \
+    inbox, inbox_acks, held, keep, me, step, sensed, sensed_p, sensed_v, sensed_r, obstacles, keeps, \
         passes = planes
-    pc, ac = plane_consts, agent_consts
-    ok, others, mine = window_pairs(inbox, inbox_acks, held, newest_own, pc.max_age, keep)
+    pc, ac = PlaneConstants(*plane_consts), AgentConstants(*agent_consts)  # (passed as plain tuples)
+    ok, others, mine = window_pairs(inbox, inbox_acks, held, pc.max_age, keep)
     if not ok:  # the window needs more rows: nothing done
         return (-1, 0, 0, 0, 0, 0, 0, 0, 0.0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0, False, 0.0, 0.0, 0.0)
     first, tables, crossing = pc.first, pc.tables, pc.crossing

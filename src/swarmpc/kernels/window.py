@@ -1,15 +1,14 @@
 """The plan window's arithmetic (:class:`~swarmpc.coordination.window.PlanWindow` owns the arrays):
 holding the plans an agent receives and choosing the plan pairs its separating planes use.
 
-The arrays (``held``, a tuple): ``plans`` (R, D, P, 3), the neighbours' plans as
-``PlanMessage.packed`` (P = Hp + 3 rows: header and positions) by row r (one per sender) and
-slot s % D (D = :data:`~swarmpc.coordination.window.DEPTH` steps); ``steps`` (R, D), the step
-of the plan in each slot (:data:`EMPTY`: none); ``acks`` (R, D), what each plan acknowledges of
-the own plans (``PlanMessage.heard`` of the receiver: the step of its newest plan the sender
-held, -1 when not known); ``info`` (R, 2), each row's sender (column :data:`SENDER`, -1: a free
-row) and the step of its newest plan held (:data:`NEWEST`); ``row_of`` (N,), the row of each
-sender (-1: none); ``own`` (D, P, 3) and ``own_steps`` (D,), the own plans
-broadcast, by slot s % D.
+The arrays (``held``, a tuple): ``plans`` (R, D, P, 3), plans as ``PlanMessage.packed``
+(P = Hp + 3 rows: header and positions) by row r and slot s % D (D =
+:data:`~swarmpc.coordination.window.DEPTH` steps): row :data:`OWN` the agent's own broadcasts,
+the others one per sender; ``steps`` (R, D), the step of the plan in each slot (:data:`EMPTY`:
+none); ``acks`` (R, D), what each received plan acknowledges of the own plans (``PlanMessage.heard``
+of the receiver: the step of its newest plan the sender held, -1 when not known); ``info``
+(R, 2), each row's sender (column :data:`SENDER`, -1: a free row) and the step of its newest plan
+(:data:`NEWEST`); ``row_of`` (N,), the row of each sender (-1: none).
 """
 
 from __future__ import annotations
@@ -23,6 +22,9 @@ EMPTY = -(1 << 62)
 
 #: the columns of ``info``: a row's sender, the step of its newest plan held
 SENDER, NEWEST = 0, 1
+
+#: the row of the own plans
+OWN = 0
 
 
 @jit
@@ -51,11 +53,11 @@ def _row_for(sender, held, oldest):
     if row_of[sender] >= 0:
         return row_of[sender]
     found = -1
-    for r in range(info.shape[0]):
+    for r in range(OWN + 1, info.shape[0]):
         if info[r, SENDER] < 0:
             found = r
             break
-    for r in range(info.shape[0] if found < 0 else 0):
+    for r in range(OWN + 1, info.shape[0] if found < 0 else 0):
         if info[r, NEWEST] < oldest:  # (every plan of the row is older)
             row_of[info[r, SENDER]] = -1
             found = r
@@ -82,8 +84,8 @@ def _hold(inbox, first, step, inbox_acks, held, oldest):
     depth, rows = steps.shape[1], plans.shape[2]
     for a in range(first.shape[0]):
         start = first[a]
-        if int(inbox[start, 0]) + 2 != rows:  # a plan of another length: used from the inbox only
-            continue
+        if int(inbox[start, 0]) + 2 != rows or int(inbox[start, 2]) == info[OWN, SENDER]:
+            continue  # a plan of another length (used from the inbox only), or an own one
         r = _row_for(int(inbox[start, 2]), held, oldest)
         if r < 0:
             return False
@@ -97,8 +99,9 @@ def _hold(inbox, first, step, inbox_acks, held, oldest):
 
 
 @jit
-def _own_held(own_steps, s, newest_own, max_age):
-    return s >= newest_own - max_age - 1 and own_steps[s % own_steps.shape[0]] == s
+def _own_held(steps, s, newest_own, max_age):
+    """Whether the own plan of step s is held (the own plans of the last ``max_age`` + 2 steps)."""
+    return s >= newest_own - max_age - 1 and steps[OWN, s % steps.shape[1]] == s
 
 
 @jit
@@ -107,7 +110,7 @@ def _known_common(r, newest, held, oldest, newest_own, max_age):
     step ``newest``) holds too: the newest plan held whose acknowledgement names an own plan of s
     that the agent holds, and whose own plan of s it holds; -1 when it knows of none (then every
     pair held is used). A sender's acknowledgements do not decrease from plan to plan."""
-    steps, acks, own_steps = held[1], held[2], held[6]
+    steps, acks = held[1], held[2]
     depth = steps.shape[1]
     for t in range(newest, min(oldest, newest) - 1, -1):  # the plans held, newest first
         if steps[r, t % depth] != t:
@@ -115,13 +118,13 @@ def _known_common(r, newest, held, oldest, newest_own, max_age):
         s = acks[r, t % depth]
         if s < 0 or steps[r, s % depth] != s or (s < oldest and s != newest):
             continue
-        if _own_held(own_steps, s, newest_own, max_age):
+        if _own_held(steps, s, newest_own, max_age):
             return s
     return -1
 
 
 @jit
-def window_pairs(inbox, inbox_acks, held, newest_own, max_age, keep):
+def window_pairs(inbox, inbox_acks, held, max_age, keep):
     """What :func:`~.planes.separating_rows` takes: the received plans (the inbox's, then the older
     plans of each sender the window holds, newest first) and the own plans of their steps, each
     stacked as ``PlanMessage.packed``; and whether every sender found a row (else nothing is
@@ -133,8 +136,9 @@ def window_pairs(inbox, inbox_acks, held, newest_own, max_age, keep):
     it knows of none: the newest pair both hold is never older than such an s, so both agents
     meet its plane whenever both directions of one step's exchange in the window arrived
     (docs/safety.md, "Lossy links"). Without ``keep``: the inbox's plans only."""
-    plans, steps, own, own_steps, row_of = held[0], held[1], held[5], held[6], held[4]
+    plans, steps, info, row_of = held[0], held[1], held[3], held[4]
     depth, rows = steps.shape[1], plans.shape[2]
+    newest_own = info[OWN, NEWEST]
     oldest = newest_own - max_age
     first, step = _plans_in(inbox)
     if keep and not _hold(inbox, first, step, inbox_acks, held, oldest):
@@ -151,19 +155,19 @@ def window_pairs(inbox, inbox_acks, held, newest_own, max_age, keep):
         r = row_of[sender]
         floor[a] = max(_known_common(r, step[a], held, oldest, newest_own, max_age), oldest)
         for t in range(step[a] - 1, floor[a] - 1, -1):
-            count += steps[r, t % depth] == t and _own_held(own_steps, t, newest_own, max_age)
+            count += steps[r, t % depth] == t and _own_held(steps, t, newest_own, max_age)
     others = np.empty((inbox.shape[0] + count * rows, 3))
     others[:inbox.shape[0]] = inbox
     at = inbox.shape[0]
     wanted = np.zeros(depth, np.bool_)  # the own plans of the steps used (by slot)
     for a in range(n):
-        if _own_held(own_steps, step[a], newest_own, max_age):
+        if _own_held(steps, step[a], newest_own, max_age):
             wanted[step[a] % depth] = True
         if floor[a] > step[a]:
             continue
         r = row_of[int(inbox[first[a], 2])]
         for t in range(step[a] - 1, floor[a] - 1, -1):
-            if steps[r, t % depth] == t and _own_held(own_steps, t, newest_own, max_age):
+            if steps[r, t % depth] == t and _own_held(steps, t, newest_own, max_age):
                 others[at:at + rows] = plans[r, t % depth]
                 at += rows
                 wanted[t % depth] = True
@@ -173,10 +177,25 @@ def window_pairs(inbox, inbox_acks, held, newest_own, max_age, keep):
     mine = np.empty((n_own * rows, 3))
     at = 0
     for s in range(newest_own, newest_own - depth, -1):  # newest first
-        if wanted[s % depth] and own_steps[s % depth] == s:
-            mine[at:at + rows] = own[s % depth]
+        if wanted[s % depth] and steps[OWN, s % depth] == s:
+            mine[at:at + rows] = plans[OWN, s % depth]
             at += rows
     return True, others, mine[:at]
+
+
+@jit
+def remember(packed, held):
+    """Keep an own broadcast (``PlanMessage.packed``) in row :data:`OWN`; False when it is of
+    another length than the window's plans."""
+    plans, steps, info = held[0], held[1], held[3]
+    if packed.shape[0] != plans.shape[2]:
+        return False
+    s = int(packed[0, 1])
+    slot = s % steps.shape[1]
+    plans[OWN, slot] = packed
+    steps[OWN, slot] = s
+    info[OWN, NEWEST] = max(info[OWN, NEWEST], s)
+    return True
 
 
 @jit
