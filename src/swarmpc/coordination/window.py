@@ -130,7 +130,7 @@ def pairs_used(others: np.ndarray, used: np.ndarray, n_inbox: int) -> dict[int, 
     stacked by :meth:`PlanWindow.pairs` (the inbox's first) and which of them the planes used; a
     :class:`~.messages.PairsUsed` with the older pairs used when older plans were stacked."""
     out = np.empty(3 * n_inbox, dtype=np.int64)
-    older = kernel.pairs_used(others, used, n_inbox, out)
+    older = kernel.pairs_used(others, used, out)
     return covered(out, older)
 
 

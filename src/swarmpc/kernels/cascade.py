@@ -244,18 +244,8 @@ def cascade_step(planes, plane_consts, alt_consts, alt_scratch, alt_slot, agent_
     out[o_set + 2] = 0.0  # psi_d = 0 (paper, Sec. IV-A)
     buffer[2] = state[_P0:_P1]
     t3 = _now(clock)
-    older = pairs_used(others, used, _plan_count(inbox), pairs)
+    older = pairs_used(others, used, pairs)
     return (count, normal.shape[0], n_sensed_rows, n_obstacle_rows, status_code(flag0, finite0), status_code(flag, finite), solves,
             iters_a, c_alt, status_code(flag_p, finite_p), iters_p, c_pl, thrust, slack, near, grown, older,
             t1 - t0 + t_sensed, t2 - t1, t3 - t2 - t_sensed)
-
-
-@jit
-def _plan_count(packed):
-    """How many plans are stacked in ``packed`` (``PlanMessage.packed`` one after another)."""
-    count, row = 0, 0
-    while row < packed.shape[0]:
-        count += 1
-        row += int(packed[row, 0]) + 2
-    return count
 

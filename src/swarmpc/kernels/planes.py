@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 from . import jit
+from .window import plans_in
 
 #: rows shorter than this are degenerate (the direction is replaced by a fixed one)
 TINY = 1e-9
@@ -116,18 +117,13 @@ def _extrapolated(plans, i, k, e, c):
 def _layout(packed):
     """The plans stacked in ``packed`` (``PlanMessage.packed`` one after another): each one's first
     position row, length, step, radius and sender."""
-    count, row = 0, 0
-    while row < packed.shape[0]:
-        count += 1
-        row += int(packed[row, 0]) + 2
-    start, length, step = np.empty(count, np.intp), np.empty(count, np.intp), np.empty(count, np.intp)
+    first, step = plans_in(packed)
+    count = first.shape[0]
+    start, length = np.empty(count, np.intp), np.empty(count, np.intp)
     radius, sender = np.empty(count), np.empty(count, np.intp)
-    row = 0
     for a in range(count):
-        length[a], step[a], sender[a], radius[a] = int(packed[row, 0]), int(packed[row, 1]), int(packed[row, 2]), \
-            packed[row + 1, 0]
-        start[a] = row + 2
-        row += length[a] + 2
+        row = first[a]
+        length[a], sender[a], radius[a], start[a] = int(packed[row, 0]), int(packed[row, 2]), packed[row + 1, 0], row + 2
     return start, length, step, radius, sender
 
 

@@ -28,7 +28,7 @@ OWN = 0
 
 
 @jit
-def _plans_in(packed):
+def plans_in(packed):
     """The plans stacked in ``packed`` (``PlanMessage.packed`` one after another): each one's first
     row (its header) and step."""
     count, row = 0, 0
@@ -74,7 +74,7 @@ def hold(inbox, inbox_acks, held, oldest):
     """Keep the inbox's plans (``inbox``: stacked as ``PlanMessage.packed``; ``inbox_acks``: what
     each acknowledges of the own plans) in the window's arrays ``held``. False when a sender
     found no free row (the caller grows the arrays and calls again: what was written is kept)."""
-    first, step = _plans_in(inbox)
+    first, step = plans_in(inbox)
     return _hold(inbox, first, step, inbox_acks, held, oldest)
 
 
@@ -140,7 +140,7 @@ def window_pairs(inbox, inbox_acks, held, max_age, keep):
     depth, rows = steps.shape[1], plans.shape[2]
     newest_own = info[OWN, NEWEST]
     oldest = newest_own - max_age
-    first, step = _plans_in(inbox)
+    first, step = plans_in(inbox)
     if keep and not _hold(inbox, first, step, inbox_acks, held, oldest):
         return False, inbox[:0], inbox[:0]
     n = first.shape[0]
@@ -199,11 +199,13 @@ def remember(packed, held):
 
 
 @jit
-def pairs_used(others, used, n_inbox, out):
-    """Which plan pairs the planes used, per inbox plan a (its sender): ``out[3a:3a+3]`` (int) =
+def pairs_used(others, used, out):
+    """Which plan pairs the planes used, per inbox plan a (the first ``out.shape[0] // 3`` plans
+    of ``others``, one per sender): ``out[3a:3a+3]`` (int) =
     (sender, step s of the newest pair used, bit mask of the pairs used: bit d for the pair of
     s - d; 0 when none was). Returns whether older plans than the inbox's were stacked."""
-    first, step = _plans_in(others)
+    first, step = plans_in(others)
+    n_inbox = out.shape[0] // 3
     for a in range(n_inbox):
         out[3 * a], out[3 * a + 1], out[3 * a + 2] = int(others[first[a], 2]), 0, 0
     for a in range(first.shape[0]):
