@@ -35,7 +35,7 @@ def test_the_estimate_counts_the_plan_windows_the_controllers_make():
     sc = loads_scenario(many_agents(12, 0.1))
     sim = Simulation(sc)
     sim.run()
-    held = sum(a.history.window.held[0].nbytes for a in sim.agents)
+    held = sum(a.history.window.arrays.plans.nbytes for a in sim.agents)
     assert held <= estimate(sc).controller_bytes
 
 

@@ -174,13 +174,13 @@ def test_the_window_holds_late_plans_and_acknowledges_the_newest():
 
 def test_the_window_makes_room_for_more_senders_and_forgets_silent_ones():
     window = PlanHistory(PlanWindow(0, 40, 41)).window
-    rows = window.held[0].shape[0]
+    rows = window.arrays.plans.shape[0]
     inbox = {j: _message(j, 3, float(j)) for j in range(1, 30)}
     window.hold(inbox, 0)  # more senders than rows (one is the own plans'): the arrays grow, nothing is lost
-    assert window.held[0].shape[0] > rows and all(window.held_steps(j) == [3] for j in range(1, 30))
-    before = window.held[0].shape[0]
+    assert window.arrays.plans.shape[0] > rows and all(window.held_steps(j) == [3] for j in range(1, 30))
+    before = window.arrays.plans.shape[0]
     window.hold({j: _message(j, 40, float(j)) for j in range(30, 40)}, 30)  # silent since step 3: rows reused
-    assert window.held[0].shape[0] == before and all(window.held_steps(j) == [40] for j in range(30, 40))
+    assert window.arrays.plans.shape[0] == before and all(window.held_steps(j) == [40] for j in range(30, 40))
     forgotten = [j for j in range(1, 30) if not window.held_steps(j)]
     assert len(forgotten) == 10 - (before - 1 - 29) and all(window.held_steps(j) == [3] for j in range(1, 30)
                                                          if j not in forgotten)

@@ -29,7 +29,8 @@ ROWS_STEP = 8
 
 
 class PlanWindow:
-    """The plans one agent holds (arrays described in :mod:`swarmpc.kernels.window`).
+    """The plans one agent holds: ``arrays`` (a :data:`~swarmpc.kernels.window.WindowArrays`,
+    described in :mod:`swarmpc.kernels.window`), ``held`` the same as the kernels take them.
 
     ``me``: the agent's index; ``agents``: how many agents there are (the senders' indices);
     ``plan_rows``: rows of a plan (Hp + 1); ``keep``: whether older plans are held at all (False:
@@ -45,7 +46,7 @@ class PlanWindow:
 
     def _allocate(self, count: int) -> None:
         """Room for ``count`` rows (the own plans' and one per sender), the plans held kept."""
-        old = getattr(self, "held", None)
+        old = getattr(self, "arrays", None)
         plans = np.zeros((count, DEPTH, self.rows, 3))
         steps = np.full((count, DEPTH), kernel.EMPTY, dtype=np.int64)
         acks = np.full((count, DEPTH), -1, dtype=np.int64)
@@ -53,14 +54,15 @@ class PlanWindow:
         info[:, kernel.SENDER] = -1
         info[kernel.OWN, kernel.SENDER] = self.me
         if old is not None:
-            n = old[0].shape[0]
-            plans[:n], steps[:n], acks[:n], info[:n] = old[:4]
-        self.held = (plans, steps, acks, info, self.row_of)
+            n = old.plans.shape[0]
+            plans[:n], steps[:n], acks[:n], info[:n] = old.plans, old.steps, old.acks, old.info
+        self.arrays = kernel.WindowArrays(plans, steps, acks, info, self.row_of)
+        self.held = tuple(self.arrays)  # as the kernels take them
 
     @property
     def newest_own(self) -> int:
         """The step of the newest own plan kept."""
-        return int(self.held[3][kernel.OWN, kernel.NEWEST])
+        return int(self.arrays.info[kernel.OWN, kernel.NEWEST])
 
     def grow(self, inbox: dict[int, PlanMessage]) -> None:
         """Rows for the inbox's senders that have none (in steps of ``ROWS_STEP``), and room for
@@ -69,7 +71,7 @@ class PlanWindow:
         if top > self.row_of.shape[0]:
             self.row_of = np.concatenate((self.row_of, np.full(top - self.row_of.shape[0], -1, dtype=np.int64)))
         missing = sum(1 for j in inbox if self.row_of[j] < 0)
-        count = self.held[0].shape[0] - 1 + max(missing, 1)
+        count = self.arrays.plans.shape[0] - 1 + max(missing, 1)
         self._allocate(1 + -(-count // ROWS_STEP) * ROWS_STEP)
 
     def remember(self, message: PlanMessage) -> None:
@@ -111,7 +113,7 @@ class PlanWindow:
         r = self.row_of[sender] if sender < self.row_of.shape[0] else -1
         if r < 0:
             return []
-        steps = self.held[1][r]
+        steps = self.arrays.steps[r]
         return sorted(int(s) for s in steps if s != kernel.EMPTY)
 
     def heard(self) -> dict[int, int]:
@@ -119,7 +121,7 @@ class PlanWindow:
         (``PlanMessage.heard``)."""
         if not self.keep:
             return {}
-        heard = dict(self.held[3].tolist())  # each row's (sender, newest step); free rows: sender -1
+        heard = dict(self.arrays.info.tolist())  # each row's (sender, newest step); free rows: sender -1
         heard.pop(-1, None)
         heard.pop(self.me, None)  # (the own row)
         return heard

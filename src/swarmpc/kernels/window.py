@@ -1,7 +1,7 @@
 """The plan window's arithmetic (:class:`~swarmpc.coordination.window.PlanWindow` owns the arrays):
 holding the plans an agent receives and choosing the plan pairs its separating planes use.
 
-The arrays (``held``, a tuple): ``plans`` (R, D, P, 3), plans as ``PlanMessage.packed``
+The arrays (``held``, a tuple in the order of :data:`WindowArrays`): ``plans`` (R, D, P, 3), plans as ``PlanMessage.packed``
 (P = Hp + 3 rows: header and positions) by row r and slot s % D (D =
 :data:`~swarmpc.coordination.window.DEPTH` steps): row :data:`OWN` the agent's own broadcasts,
 the others one per sender; ``steps`` (R, D), the step of the plan in each slot (:data:`EMPTY`:
@@ -13,9 +13,16 @@ of the receiver: the step of its newest plan the sender held, -1 when not known)
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
 from . import jit
+
+#: The window's arrays (module docstring), as :class:`~swarmpc.coordination.window.PlanWindow`
+#: holds them; the kernels take them as a plain tuple (numba checks a named tuple's type on each
+#: call ~0.5 µs slower) and name them inside with ``WindowArrays(*held)``.
+WindowArrays = namedtuple("WindowArrays", "plans steps acks info row_of")
 
 #: a slot that holds no plan (older than any step)
 EMPTY = -(1 << 62)
@@ -47,7 +54,8 @@ def plans_in(packed):
 def _row_for(sender, held, oldest):
     """The row of ``sender``: its own, else a free one, else one whose plans are all older than
     ``oldest`` (its sender forgotten); -1 when every row is in use."""
-    steps, acks, info, row_of = held[1], held[2], held[3], held[4]
+    w = WindowArrays(*held)
+    steps, acks, info, row_of = w.steps, w.acks, w.info, w.row_of
     if sender >= row_of.shape[0]:
         return -1
     if row_of[sender] >= 0:
@@ -80,7 +88,8 @@ def hold(inbox, inbox_acks, held, oldest):
 
 @jit
 def _hold(inbox, first, step, inbox_acks, held, oldest):
-    plans, steps, acks, info = held[0], held[1], held[2], held[3]
+    w = WindowArrays(*held)
+    plans, steps, acks, info = w.plans, w.steps, w.acks, w.info
     depth, rows = steps.shape[1], plans.shape[2]
     for a in range(first.shape[0]):
         start = first[a]
@@ -110,7 +119,8 @@ def _known_common(r, newest, held, oldest, newest_own, max_age):
     step ``newest``) holds too: the newest plan held whose acknowledgement names an own plan of s
     that the agent holds, and whose own plan of s it holds; -1 when it knows of none (then every
     pair held is used). A sender's acknowledgements do not decrease from plan to plan."""
-    steps, acks = held[1], held[2]
+    w = WindowArrays(*held)
+    steps, acks = w.steps, w.acks
     depth = steps.shape[1]
     for t in range(newest, min(oldest, newest) - 1, -1):  # the plans held, newest first
         if steps[r, t % depth] != t:
@@ -136,7 +146,8 @@ def window_pairs(inbox, inbox_acks, held, max_age, keep):
     it knows of none: the newest pair both hold is never older than such an s, so both agents
     meet its plane whenever both directions of one step's exchange in the window arrived
     (docs/safety.md, "Lossy links"). Without ``keep``: the inbox's plans only."""
-    plans, steps, info, row_of = held[0], held[1], held[3], held[4]
+    w = WindowArrays(*held)
+    plans, steps, info, row_of = w.plans, w.steps, w.info, w.row_of
     depth, rows = steps.shape[1], plans.shape[2]
     newest_own = info[OWN, NEWEST]
     oldest = newest_own - max_age
@@ -187,7 +198,8 @@ def window_pairs(inbox, inbox_acks, held, max_age, keep):
 def remember(packed, held):
     """Keep an own broadcast (``PlanMessage.packed``) in row :data:`OWN`; False when it is of
     another length than the window's plans."""
-    plans, steps, info = held[0], held[1], held[3]
+    w = WindowArrays(*held)
+    plans, steps, info = w.plans, w.steps, w.info
     if packed.shape[0] != plans.shape[2]:
         return False
     s = int(packed[0, 1])
