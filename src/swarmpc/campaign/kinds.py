@@ -13,7 +13,8 @@ Both goal kinds fly a ``hover`` reference at the centre, z = ``GOAL_ALTITUDE``; 
 planar MPC does the avoiding). There are no obstacles. Their random numbers come from the trial's
 own stream (``generator.trial_rng(seed, N, trial)``), so a trial is reproducible from
 (seed, N, trial). With the safe formulation the scenarios set ``[avoidance] crossing_rule = true``
-unless the campaign turns it off (``--no-crossing-rule``); the paper formulation has no crossing rule.
+and ``[deadlock] enabled = true`` unless the campaign turns them off (``--no-crossing-rule``); the
+paper formulation has neither.
 
 Success of a goal trial (:func:`goal_columns`): the minimum distance between any two centres over
 the whole run, recomputed from the trajectories, is at least 2 r_ag; no obstacle violation; and
@@ -141,6 +142,7 @@ def goal_scenario_data(kind: str, seed: int, agents: int, trial: int, duration: 
     avoidance: dict = {"formulation": formulation}
     if formulation == "safe" and crossing_rule:
         avoidance["crossing_rule"] = True
+    extra = {"deadlock": {"enabled": True}} if formulation == "safe" and crossing_rule else {}
     size = (f"{swap_radius(agents):.2f} m circle" if kind == "swap"
             else f"{transition_side(agents):.2f} m square")
     return {
@@ -151,6 +153,7 @@ def goal_scenario_data(kind: str, seed: int, agents: int, trial: int, duration: 
         "agents": [{"start": [float(x) for x in s], "offset": [float(x) for x in g - centre]}
                    for s, g in zip(starts, goals)],
         "avoidance": avoidance,
+        **extra,
         **conditions.tables(seed, agents, trial),
     }
 

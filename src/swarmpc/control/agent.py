@@ -34,6 +34,7 @@ from ..scenario.schema import Formulation, HoverReference, Scenario
 from .altitude import AltitudeMPC, MPCOutcome
 from .attitude import AttitudePID
 from .cascade import Cascade
+from .deadlock import DeadlockResolver
 from .reference_step import ReferenceStep
 from .planar import PlanarMPC
 from .qp import make_solver
@@ -85,6 +86,9 @@ class AgentCommand:
         return float(self.thrust), quaternion_from_rotation(rot)
 
 
+REST_PLAN = 0.05  # m: a neighbour whose plan moves less than this from its first to its last point rests
+
+
 class AvoidanceRows(NamedTuple):
     """One step's avoidance rows (:meth:`AgentController.constraints`): keep-outs (paper formulation)
     or half-spaces (safe), the plan step s used per neighbour, and the rows of kind AGENT and OBSTACLE."""
@@ -131,6 +135,7 @@ class AgentController:
         self.deviation = DeviationBound(a_max, self.ts)
         self.braking = Braking.of(pl, vehicle.gravity, self.ts)
         self.crossing = crossing_rule(self.braking) if av.crossing_rule else NO_CROSSING  # [avoidance] crossing_rule
+        self.deadlock = DeadlockResolver(scenario.deadlock) if scenario.deadlock.enabled else None  # [deadlock]
         self._cascade = Cascade(self)  # the step with DAQP's C path
         self._reference = ReferenceStep(self)  # the step with any other solver object
 
@@ -172,6 +177,7 @@ class AgentController:
     def fail(self, state: np.ndarray) -> None:
         """From now on: silent, and holding the position it has (a hover at it), avoiding nothing."""
         self.failed = True
+        self.deadlock = None
         self.reference = Reference(HoverReference(type="hover", position=tuple(float(v) for v in state[POS])))
 
     def update(self, obs: Observation, inbox: dict[int, PlanMessage]) -> AgentCommand:
@@ -182,10 +188,22 @@ class AgentController:
         # the references at k..k+max(Hp_z, Hp) once; row 0 is recorded, each MPC takes the next Hp
         ref_p, ref_v = self.reference.on_grid(obs.time, self.ts, self._ref_len)
         ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
+        if self.deadlock is not None:  # a detour's waypoint instead of the goal, when stuck
+            ref_p, ref_v = self.deadlock.reference(obs.time, obs.state[POS], vel, ref_p, ref_v,
+                                                   *self._neighbour_positions(obs, inbox))
         if self.plan is None:
             raise RuntimeError(f"agent {self.id}: update before its initial plan (initial_message)")
         step = self._cascade if self._cascade.usable() else self._reference
         return step.update(obs, inbox, vel, ref_now, ref_p, ref_v)
+
+    def _neighbour_positions(self, obs: Observation, inbox: dict[int, PlanMessage]) -> tuple[np.ndarray, np.ndarray]:
+        """(M, 2) m: the ends of the plans received and the sensed positions of the unheard; (M,)
+        bool: which plan to stay where they are (a plan moving less than REST_PLAN; the unheard: no)."""
+        plans = [m.positions for j, m in inbox.items() if j != self.id]
+        unheard = obs.neighbours.without(inbox)
+        where = np.array([q[-1, :2] for q in plans] + [p[:2] for p in unheard.positions], dtype=float).reshape(-1, 2)
+        resting = [float(np.hypot(*(q[-1, :2] - q[0, :2]))) < REST_PLAN for q in plans]
+        return where, np.array(resting + [False] * len(unheard.positions), dtype=bool)
 
     @property
     def planar_u_prev(self) -> np.ndarray:

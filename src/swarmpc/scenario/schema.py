@@ -14,6 +14,7 @@ from typing import Annotated, Optional
 from pydantic import Field, field_validator, model_validator
 
 from .base import NonNeg, PosFloat, Strict, Vec3
+from .deadlock import DeadlockConfig
 from .presets import Preset
 from .references import (  # noqa: F401  (part of this module's public names)
     REFERENCE_TYPES,
@@ -298,6 +299,7 @@ class Scenario(Strict):
     agents: Annotated[list[AgentConfig], Field(min_length=1, max_length=1000)]
     obstacles: list[ObstacleConfig] = []
     avoidance: AvoidanceConfig = AvoidanceConfig()
+    deadlock: DeadlockConfig = DeadlockConfig()  # the deadlock-resolving detour (off by default)
     altitude_mpc: AltitudeMPCConfig = AltitudeMPCConfig()
     planar_mpc: PlanarMPCConfig = PlanarMPCConfig()
     attitude: AttitudeConfig = AttitudeConfig()
