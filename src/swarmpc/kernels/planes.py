@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 from . import jit
+from .window import plans_in
 
 #: rows shorter than this are degenerate (the direction is replaced by a fixed one)
 TINY = 1e-9
@@ -116,18 +117,13 @@ def _extrapolated(plans, i, k, e, c):
 def _layout(packed):
     """The plans stacked in ``packed`` (``PlanMessage.packed`` one after another): each one's first
     position row, length, step, radius and sender."""
-    count, row = 0, 0
-    while row < packed.shape[0]:
-        count += 1
-        row += int(packed[row, 0]) + 2
-    start, length, step = np.empty(count, np.intp), np.empty(count, np.intp), np.empty(count, np.intp)
+    first, step = plans_in(packed)
+    count = first.shape[0]
+    start, length = np.empty(count, np.intp), np.empty(count, np.intp)
     radius, sender = np.empty(count), np.empty(count, np.intp)
-    row = 0
     for a in range(count):
-        length[a], step[a], sender[a], radius[a] = int(packed[row, 0]), int(packed[row, 1]), int(packed[row, 2]), \
-            packed[row + 1, 0]
-        start[a] = row + 2
-        row += length[a] + 2
+        row = first[a]
+        length[a], sender[a], radius[a], start[a] = int(packed[row, 0]), int(packed[row, 2]), packed[row + 1, 0], row + 2
     return start, length, step, radius, sender
 
 
@@ -140,7 +136,7 @@ def separating_rows(others, own, me, step, horizon, first, max_age, eps, ts, cro
     radius r_a, sender j_a); own the same for the own plans kept (agent ``me``). A neighbour is
     used when its plan is at most ``max_age`` steps old (age = step - 1 - s) and the own plan of
     the same s is there (several plans of one sender make one plane each: the plan window of
-    ``avoidance.stacked_plans``); the rows take both plans at t_{step+h} (extrapolated past their
+    :func:`~.window.window_pairs`); the rows take both plans at t_{step+h} (extrapolated past their
     ends) and eps (m,), the tightening of those steps, whatever the pair's age: both agents of a
     pair meet the plane of a pair both hold, so its two rows add up to
     n^T (p_i - p_j) >= r_i + r_j + 2 eps without a margin for the age (docs/safety.md). ``ts``:
