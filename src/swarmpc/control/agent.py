@@ -189,7 +189,7 @@ class AgentController:
         # the references at k..k+max(Hp_z, Hp) once; row 0 is recorded, each MPC takes the next Hp
         ref_p, ref_v = self.reference.on_grid(obs.time, self.ts, self._ref_len)
         ref_now, ref_p, ref_v = ref_p[0], ref_p[1:], ref_v[1:]
-        if self.deadlock is not None:  # a detour's waypoint instead of the goal, when stuck
+        if self.deadlock is not None:  # a yield point or a detour's carrot instead of the goal
             ref_p, ref_v = self.deadlock.reference(obs.time, obs.state[POS], vel, ref_p, ref_v,
                                                    *self._neighbour_positions(obs, inbox))
         if self.plan is None:

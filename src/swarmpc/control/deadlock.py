@@ -6,17 +6,24 @@ closer together than the far rows' pair distance stays in the pocket between the
 point past the gap is outside one of the two half-spaces. Nothing in the rows can change that
 without giving up the guarantee, so the resolution changes only what the agent tracks.
 
-An agent counts as stuck when it is farther than ``tolerance`` from its goal, slower than
-``rest_speed``, has come no closer than ``progress`` to what it tracks over the last ``patience``
-seconds, and has a neighbour within ``neighbour_range``. It then plans a detour: the shortest
-way to its goal round discs of radius ``clearance`` about its neighbours' plan ends (a visibility
-graph over polygons about the discs), edges on its left lengthened by ``LEFT_COST`` (a right-hand
-rule, as the crossing rule's turn), and tracks the detour's waypoints in turn (a hover at each),
-then its goal again. If no such way exists or the way is straight, it tracks a point
-``clearance`` ahead turned ``FALLBACK_TURN`` to its right. An agent knows its neighbours only from
-the plans it received and from its sensor; the same inputs give the same detour (deterministic),
-and each agent decides alone (distributed). The avoidance rows are the same whatever it tracks, so
-the separation guarantee holds with or without a detour.
+The first response is the neighbours': an agent at its goal with a neighbour at rest within
+``yield_range`` (closer than two goals are apart: that neighbour is stuck there) for ``patience``
+seconds hovers ``yield_distance`` from its goal, away from it (or turned to a point clear of its
+other neighbours, so that no one else is pressed on and yields in turn), for ``yield_time``
+seconds, which opens the gap. An agent counts as stuck when it is farther than ``tolerance`` from its goal,
+slower than ``rest_speed``, its way still to go has shrunk by less than ``progress`` over the last
+``detour_patience`` seconds (longer than ``patience``: the yields come first), and a neighbour is
+within ``neighbour_range``. It then plans a detour: the shortest way to its goal round discs of
+radius ``clearance`` about its neighbours' plan ends (a visibility graph over polygons about the
+discs), edges on its left lengthened by ``LEFT_COST`` (a right-hand rule, as the crossing rule's
+turn), not taken if it is more than ``max_extra`` longer than the straight line (it would lead
+the agent far from its goal). It tracks a hover at the point ``lookahead`` along the detour past
+its own projection on it (a carrot, which keeps it moving round the corners), then its goal again.
+If no short way exists or the way is straight, it steps ``clearance`` ahead turned
+``FALLBACK_TURN`` to its right. An agent knows its neighbours only from the plans it received and
+from its sensor; the same inputs give the same choice (deterministic), and each agent decides
+alone (distributed). The avoidance rows are the same whatever it tracks, so the separation
+guarantee holds with or without a detour or a yield.
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ POLYGON_SIDES = 8
 LEFT_COST = 1.3
 #: rad, turn to the right of the goal direction when no detour round the discs helps
 FALLBACK_TURN = np.deg2rad(60.0)
+#: rad, the turns from "away from the neighbour" an agent tries for its yield point, in order
+YIELD_TURNS = np.deg2rad([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0])
 #: m, the planner uses only neighbours within this distance of the segment start-goal
 PLANNING_MARGIN = 3.0
 
@@ -104,27 +113,28 @@ def _shortest(points: np.ndarray, cost: np.ndarray) -> list[np.ndarray] | None:
 
 
 class DeadlockResolver:
-    """One agent's stuck detector and detour (module docstring); :meth:`reference` once per MPC step."""
+    """One agent's stuck detector, yield and detour (module docstring); :meth:`reference` once per MPC step."""
 
     def __init__(self, config: DeadlockConfig) -> None:
         self.config = config
-        self.path: list[np.ndarray] = []  # the detour's waypoints still to reach (the goal not among them)
+        self.path: list[np.ndarray] = []  # the detour as a polyline: where it was taken, ..., the goal
         self.detours = 0  # how many times the agent was stuck and took a detour
         self.yields = 0  # how many times it made room at its goal for a neighbour stuck beside it
+        self._segment = 0  # the path's segment the agent is on
         self._pressed_since: float | None = None  # s, since when a resting neighbour is within yield_range
         self._yield_until = -np.inf  # s
         self._yield_point = np.zeros(2)  # m, where it hovers while it yields
         self._since = 0.0  # s, when the current detour was taken
-        self._window: deque[tuple[float, float]] = deque()  # (t s, distance to what it tracks m)
+        self._window: deque[tuple[float, float]] = deque()  # (t s, way still to go m)
 
     def reference(self, time: float, position: np.ndarray, velocity: np.ndarray, ref_p: np.ndarray,
                   ref_v: np.ndarray, neighbours: np.ndarray, resting: np.ndarray | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
         """What to track at t = ``time`` s: ``ref_p``, ``ref_v`` (H, 3) m, m/s as given, or their
-        x-y replaced by a hover at the detour's next waypoint. ``position``, ``velocity`` (3,):
-        the agent's own; ``neighbours`` (M, 2) m: where its neighbours are (their plans' ends, or
-        sensed), ``resting`` (M,) bool: which of them plan to stay where they are (None: unknown,
-        all). The goal is the reference's last point."""
+        x-y replaced by a hover at the detour's carrot (or at the yield point). ``position``,
+        ``velocity`` (3,): the agent's own; ``neighbours`` (M, 2) m: where its neighbours are
+        (their plans' ends, or sensed), ``resting`` (M,) bool: which of them plan to stay where
+        they are (None: unknown, all). The goal is the reference's last point."""
         cfg, p, goal = self.config, np.asarray(position[:2], float), np.asarray(ref_p[-1, :2], float)
         if time < self._yield_until:  # making room for a neighbour stuck beside it
             return _hover_at(ref_p, ref_v, self._yield_point)
@@ -134,20 +144,52 @@ class DeadlockResolver:
                 return _hover_at(ref_p, ref_v, self._yield_point)
             return ref_p, ref_v
         self._pressed_since = None
-        self._advance(time, p)
-        target = self.path[0] if self.path else goal
-        if self._stuck(time, p, target, velocity, neighbours):
+        if self.path and (time - self._since > cfg.hold or np.linalg.norm(self.path[-1] - goal) > 1e-9):
+            self._clear()  # held long enough (or another goal): check the way afresh
+        carrot, to_go = self._carrot(p) if self.path else (goal, float(np.hypot(*(p - goal))))
+        if self._stuck(time, to_go, velocity, p, neighbours):
             self._take_detour(time, p, goal, neighbours)
-            target = self.path[0] if self.path else goal
+            carrot, to_go = self._carrot(p) if self.path else (goal, to_go)
         if not self.path:
             return ref_p, ref_v
-        return _hover_at(ref_p, ref_v, target)
+        return _hover_at(ref_p, ref_v, carrot)
+
+    def _carrot(self, p: np.ndarray) -> tuple[np.ndarray, float]:
+        """The point ``lookahead`` m along the path past the agent's projection on it, and the way
+        still to go (m); the path is dropped (the goal tracked again) once the carrot is the goal."""
+        path, k = self.path, self._segment
+        while True:  # the segment the agent is on: move on once past its end or near it
+            a, b = path[k], path[k + 1]
+            ab = b - a
+            s = float(np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0))
+            if k + 2 < len(path) and (s >= 1.0 or np.hypot(*(p - b)) <= self.config.waypoint_reach):
+                k += 1
+                continue
+            break
+        self._segment = k
+        here = a + s * ab
+        ahead = self.config.lookahead
+        rest = (1.0 - s) * float(np.hypot(*ab))
+        lengths = [float(np.hypot(*(path[i + 1] - path[i]))) for i in range(k + 1, len(path) - 1)]
+        to_go = float(np.hypot(*(p - here))) + rest + sum(lengths)
+        if rest >= ahead:
+            carrot = here + ahead / max(rest, 1e-12) * (b - here)
+        else:
+            carrot, ahead = path[-1], ahead - rest
+            for i, length in enumerate(lengths, start=k + 1):
+                if length >= ahead:
+                    carrot = path[i] + ahead / length * (path[i + 1] - path[i])
+                    break
+                ahead -= length
+        if np.hypot(*(carrot - path[-1])) < 1e-9:
+            self.path = []
+        return carrot, to_go
 
     def _pressed(self, time: float, p: np.ndarray, goal: np.ndarray, neighbours: np.ndarray,
                  resting: np.ndarray | None) -> bool:
         """At its goal: whether a neighbour at rest has stayed within ``yield_range`` for
         ``patience`` seconds (it is stuck there: goals are farther apart); if so, yield: hover
-        ``yield_distance`` away from it for ``yield_time`` seconds."""
+        ``yield_distance`` away from it (:func:`_yield_point`) for ``yield_time`` seconds."""
         cfg = self.config
         if len(neighbours) == 0:
             self._pressed_since = None
@@ -163,8 +205,7 @@ class DeadlockResolver:
             self._pressed_since = time
         if time - self._pressed_since < cfg.patience - 1e-9:
             return False
-        away = (p - neighbours[j]) / max(dist[j], 1e-9)
-        self._yield_point = goal + cfg.yield_distance * away
+        self._yield_point = _yield_point(goal, p, neighbours, j, cfg.yield_distance, cfg.clearance)
         self._yield_until = time + cfg.yield_time
         self._pressed_since = None
         self.yields += 1
@@ -172,45 +213,71 @@ class DeadlockResolver:
 
     def _clear(self) -> None:
         self.path = []
+        self._segment = 0
         self._window.clear()
 
-    def _advance(self, time: float, p: np.ndarray) -> None:
-        """Drop the waypoints reached; give the detour up after ``hold`` seconds."""
-        if self.path and time - self._since > self.config.hold:
-            self._clear()
-        while self.path and np.hypot(*(p - self.path[0])) <= self.config.waypoint_reach:
-            self.path.pop(0)
-            self._window.clear()  # a new target: progress counts afresh
-
-    def _stuck(self, time: float, p: np.ndarray, target: np.ndarray, velocity: np.ndarray,
-               neighbours: np.ndarray) -> bool:
+    def _stuck(self, time: float, to_go: float, velocity: np.ndarray, p: np.ndarray, neighbours: np.ndarray) -> bool:
+        """Whether the way still to go has shrunk by less than ``progress`` over the last
+        ``detour_patience`` seconds, the agent slower than ``rest_speed`` and a neighbour within
+        ``neighbour_range`` (the yield of the neighbours it presses on comes first)."""
         cfg, window = self.config, self._window
-        window.append((time, float(np.hypot(*(p - target)))))
-        while window and window[0][0] < time - cfg.patience - 1e-9:
+        window.append((time, to_go))
+        while window and window[0][0] < time - cfg.detour_patience - 1e-9:
             window.popleft()
-        if time - window[0][0] < cfg.patience - 1e-9 or window[0][1] - window[-1][1] >= cfg.progress:
+        if time - window[0][0] < cfg.detour_patience - 1e-9 or window[0][1] - to_go >= cfg.progress:
             return False
         if np.hypot(velocity[0], velocity[1]) >= cfg.rest_speed or len(neighbours) == 0:
             return False
         return bool(np.min(np.linalg.norm(neighbours - p[None], axis=1)) < cfg.neighbour_range)
 
     def _take_detour(self, time: float, p: np.ndarray, goal: np.ndarray, neighbours: np.ndarray) -> None:
+        """The shortest way round the neighbours (or narrower gaps), if it is at most ``max_extra``
+        m longer than the straight line; else (or if the way is straight) a step ``clearance``
+        ahead turned ``FALLBACK_TURN`` to the right, then the goal."""
         cfg = self.config
-        span = np.hypot(*(goal - p))
+        span = float(np.hypot(*(goal - p)))
         near = _near_segment(p, goal, neighbours, span + PLANNING_MARGIN)
         way = None
         for clearance in (cfg.clearance, 0.5 * (cfg.clearance + cfg.waypoint_reach) + 0.15):  # then a narrower gap
             way = detour(p, goal, neighbours[near], clearance)
-            if way is not None:
+            if way is not None and _length([p] + way) <= span + cfg.max_extra:
                 break
-        if way is None or len(way) == 1:  # no way round the discs, or a straight one: step to the right
+            way = None
+        if way is None or len(way) == 1:  # no short way round the discs, or a straight one: step to the right
             heading = (goal - p) / max(span, 1e-9)
             turned = np.cos(FALLBACK_TURN) * heading + np.sin(FALLBACK_TURN) * right_of(heading)
             way = [p + cfg.clearance * turned, goal]
-        self.path = [w for w in way[:-1]]
+        self.path = [p.copy()] + [np.asarray(w, float) for w in way]
+        self._segment = 0
         self.detours += 1
         self._since = time
         self._window.clear()
+
+
+def _yield_point(goal: np.ndarray, p: np.ndarray, neighbours: np.ndarray, j: int, distance: float,
+                 clearance: float) -> np.ndarray:
+    """Where an agent at ``p`` (2,) m yields to neighbour ``j`` of ``neighbours`` (M, 2) m:
+    ``distance`` m from ``goal`` (2,), in the direction away from the neighbour or the one
+    nearest it (turned by YIELD_TURNS, right first) whose point is ``clearance`` m clear of the
+    other neighbours (so that it presses on no one else, who would yield in turn); if none is,
+    the one farthest from them."""
+    away = (p - neighbours[j]) / max(float(np.hypot(*(p - neighbours[j]))), 1e-9)
+    others = np.delete(neighbours, j, axis=0)
+    best, best_gap = goal + distance * away, -np.inf
+    for turn in YIELD_TURNS:
+        c, s = np.cos(turn), np.sin(turn)
+        point = goal + distance * (c * away + s * right_of(away))
+        gap = float(np.min(np.linalg.norm(others - point[None], axis=1))) if len(others) else np.inf
+        if gap >= clearance:
+            return point
+        if gap > best_gap + 1e-9:
+            best, best_gap = point, gap
+    return best
+
+
+def _length(points: list[np.ndarray]) -> float:
+    """Length of the polyline through ``points``, m."""
+    return float(sum(np.hypot(*(b - a)) for a, b in zip(points[:-1], points[1:])))
 
 
 def _hover_at(ref_p: np.ndarray, ref_v: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
