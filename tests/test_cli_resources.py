@@ -28,10 +28,10 @@ def test_a_run_too_big_for_memory_is_refused_with_the_estimate(tmp_path, capsys,
 
 def test_the_estimate_counts_the_plan_windows_the_controllers_make():
     from swarmpc import Simulation
-    from swarmpc.coordination.window import DEPTH
-    from swarmpc.resources import WINDOW_SLOTS, estimate
+    from swarmpc.coordination.window import DEPTH, ROWS_STEP
+    from swarmpc.resources import WINDOW_ROWS_STEP, WINDOW_SLOTS, estimate
 
-    assert WINDOW_SLOTS == DEPTH
+    assert (WINDOW_SLOTS, WINDOW_ROWS_STEP) == (DEPTH, ROWS_STEP)
     sc = loads_scenario(many_agents(12, 0.1))
     sim = Simulation(sc)
     sim.run()

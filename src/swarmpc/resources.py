@@ -12,7 +12,8 @@ the solver records (44 bytes), and the plan pairs (2 bytes, and 6 per neighbour 
 none with ``--no-plans``). The metrics compare every pair of agents at every step (float64
 temporaries of ~56 N^2 bytes per step). The controllers' plan windows
 (``coordination.window.PlanWindow``) hold, per agent, ``WINDOW_SLOTS`` plans of every neighbour
-heard and of its own (Hp + 3 rows of 3 float64 each), in rows made 8 at a time as neighbours appear.
+heard and of its own (Hp + 3 rows of 3 float64 each), in rows made ``WINDOW_ROWS_STEP`` at a time
+as neighbours appear.
 """
 
 from __future__ import annotations
@@ -29,9 +30,9 @@ MAX_SCENARIO_BYTES = 10 * 1024 * 1024
 
 _PER_AGENT_STEP = 8 * (12 + 3 + 1 + 2 + 3) + 44  # states, reference, thrust, virtual, set-point; solver log
 _PAIRWISE_PER_STEP = 56  # bytes per agent pair and step in the metrics' temporaries
-#: plans a plan window keeps per sender (``coordination.window.DEPTH``; not imported: this module
-#: imports no numba)
-WINDOW_SLOTS = 18
+#: plans a plan window keeps per sender, and how many senders' rows it makes at a time
+#: (``coordination.window.DEPTH`` and ``ROWS_STEP``; not imported: this module imports no numba)
+WINDOW_SLOTS, WINDOW_ROWS_STEP = 18, 8
 # rough wall time per agent-step, s (DAQP, RK4 plant, 2-core Xeon): base + per neighbour heard
 _STEP_BASE, _STEP_PER_NEIGHBOUR, _RK45_EXTRA, _SLSQP_FACTOR, _START = 90e-6, 2e-6, 70e-6, 12.0, 1.5
 
@@ -67,7 +68,8 @@ def estimate(scenario: Scenario, *, plans: bool = True) -> Estimate:
     comm = scenario.communication
     if comm is not None and comm.range < 1e6:
         heard = min(neighbours, 40)  # a limited range: a few dozen neighbours at most, typically
-    window_rows = max(-(-heard // 8) * 8, min(max(neighbours, 1), 8))  # as PlanWindow makes them (+ its own)
+    step = WINDOW_ROWS_STEP  # rows as PlanWindow makes them (+ its own)
+    window_rows = max(-(-heard // step) * step, min(max(neighbours, 1), step))
     plan_bytes = (scenario.planar_mpc.prediction_horizon + 3) * 3 * 8
     controllers = n * (window_rows + 1) * WINDOW_SLOTS * plan_bytes
     per_step = _STEP_BASE + _STEP_PER_NEIGHBOUR * heard

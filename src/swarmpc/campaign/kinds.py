@@ -140,9 +140,10 @@ def goal_scenario_data(kind: str, seed: int, agents: int, trial: int, duration: 
     starts, goals = goal_geometry(kind, seed, agents, trial)
     centre = np.array([0.0, 0.0, GOAL_ALTITUDE])
     avoidance: dict = {"formulation": formulation}
+    extra: dict = {}  # the [deadlock] table, when on
     if formulation == "safe" and crossing_rule:
         avoidance["crossing_rule"] = True
-    extra = {"deadlock": {"enabled": True}} if formulation == "safe" and crossing_rule else {}
+        extra["deadlock"] = {"enabled": True}
     size = (f"{swap_radius(agents):.2f} m circle" if kind == "swap"
             else f"{transition_side(agents):.2f} m square")
     return {

@@ -114,6 +114,12 @@ def _own_held(steps, s, newest_own, max_age):
 
 
 @jit
+def _pair_held(steps, r, t, newest_own, max_age):
+    """Whether the plan pair of step t is held: row ``r``'s plan of t and the own plan of t."""
+    return steps[r, t % steps.shape[1]] == t and _own_held(steps, t, newest_own, max_age)
+
+
+@jit
 def _known_common(r, newest, held, oldest, newest_own, max_age):
     """The newest step s whose plan pair the agent knows its neighbour (row ``r``, newest plan of
     step ``newest``) holds too: the newest plan held whose acknowledgement names an own plan of s
@@ -166,7 +172,7 @@ def window_pairs(inbox, inbox_acks, held, max_age, keep):
         r = row_of[sender]
         floor[a] = max(_known_common(r, step[a], held, oldest, newest_own, max_age), oldest)
         for t in range(step[a] - 1, floor[a] - 1, -1):
-            count += steps[r, t % depth] == t and _own_held(steps, t, newest_own, max_age)
+            count += _pair_held(steps, r, t, newest_own, max_age)
     others = np.empty((inbox.shape[0] + count * rows, 3))
     others[:inbox.shape[0]] = inbox
     at = inbox.shape[0]
@@ -178,7 +184,7 @@ def window_pairs(inbox, inbox_acks, held, max_age, keep):
             continue
         r = row_of[int(inbox[first[a], 2])]
         for t in range(step[a] - 1, floor[a] - 1, -1):
-            if steps[r, t % depth] == t and _own_held(steps, t, newest_own, max_age):
+            if _pair_held(steps, r, t, newest_own, max_age):
                 others[at:at + rows] = plans[r, t % depth]
                 at += rows
                 wanted[t % depth] = True
